@@ -1,0 +1,20 @@
+#![no_std]
+#![doc = include_str!("../README.md")]
+#![deny(missing_docs)]
+#![forbid(unsafe_op_in_unsafe_fn)]
+
+pub mod config;
+pub mod cost;
+pub mod geometry;
+pub mod kalman;
+pub mod label;
+pub mod message;
+pub mod polar;
+
+pub use config::{ConfigError, FitamConfig};
+pub use cost::{DecodeError, Measurement, VarianceModel};
+pub use geometry::{CellIndex, Pose, PoseError};
+pub use kalman::{CellEstimate, FarFieldError, FarFieldUpdate, KalmanGrid};
+pub use label::{BinLabel, CellObservation, LabelError, LocalCostmap, label_bin};
+pub use message::{FusedMap, MapHeader, SpeedLimitCommand};
+pub use polar::{PolarGeometry, SliceLayout, Swath, SwathError};

@@ -1,0 +1,291 @@
+//! Fixed-size messages that cross process or bus boundaries.
+//!
+//! The fused map goes to shared memory: `#[repr(C)]`, no pointers, every size in the type,
+//! filled in place. The speed-limit command goes over the wire: serde, encoded with postcard
+//! into a caller's buffer.
+
+use core::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::cost::{cost_to_nav2_byte, nav2};
+use crate::kalman::KalmanGrid;
+
+/// Version of the [`FusedMap`] layout; bump on any change to it.
+pub const MAP_LAYOUT_VERSION: u32 = 1;
+
+/// Header of a published fused map.
+///
+/// Cell `[row][col]` of the arrays is world cell `(origin_cell_x + col, origin_cell_y + row)`,
+/// whose centre is at `(origin_x_m + col · resolution_m, origin_y_m + row · resolution_m)`:
+/// row 0 is the southernmost row, as in a ROS `OccupancyGrid`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[repr(C)]
+pub struct MapHeader {
+    /// Increments by one per published map.
+    pub seq: u64,
+    /// Time of the newest data fused, nanoseconds since the Unix epoch.
+    pub stamp_ns: u64,
+    /// World x of the centre of cell [0][0], metres.
+    pub origin_x_m: f64,
+    /// World y of the centre of cell [0][0], metres.
+    pub origin_y_m: f64,
+    /// [`MAP_LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Cell edge, metres.
+    pub resolution_m: f32,
+    /// World cell index of cell [0][0], x.
+    pub origin_cell_x: i32,
+    /// World cell index of cell [0][0], y.
+    pub origin_cell_y: i32,
+    /// Identifies the model whose predictions were fused (e.g. a hash of its weights).
+    pub model_id: u64,
+    /// Cost written for cells without a confident estimate, s/m.
+    pub unknown_cost: f32,
+    /// Cost that maps to byte 0 (1 / robot max speed), s/m.
+    pub byte_min_cost: f32,
+    /// Cost that maps to byte 252, s/m.
+    pub byte_max_cost: f32,
+    /// Keeps the struct free of implicit padding.
+    pub reserved: u32,
+}
+
+/// A fused map of W × H cells, laid out for zero-copy sharing.
+#[derive(Debug, Clone, PartialEq)]
+#[repr(C)]
+pub struct FusedMap<const W: usize, const H: usize> {
+    /// Metadata.
+    pub header: MapHeader,
+    /// Planning cost, s/m: local observation, confident far-field mean, or the unknown cost.
+    pub cost: [[f32; W]; H],
+    /// Variance of the estimate (0 for local cells).
+    pub variance: [[f32; W]; H],
+    /// The planning cost as a Nav2 byte (255 where nothing confident is known).
+    pub costmap: [[u8; W]; H],
+}
+
+/// Publication details for [`FusedMap::fill_from_grid`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapStamp {
+    /// Sequence number.
+    pub seq: u64,
+    /// Stamp, ns since the Unix epoch.
+    pub stamp_ns: u64,
+    /// Model identifier.
+    pub model_id: u64,
+    /// Grid resolution, metres.
+    pub resolution_m: f32,
+    /// Cost at byte 0.
+    pub byte_min_cost: f32,
+    /// Cost at byte 252.
+    pub byte_max_cost: f32,
+}
+
+impl<const W: usize, const H: usize> FusedMap<W, H> {
+    /// Writes the grid's planning view into this (possibly shared-memory) map in place.
+    pub fn fill_from_grid(&mut self, grid: &KalmanGrid<W, H>, stamp: MapStamp) {
+        let o = grid.origin();
+        self.header = MapHeader {
+            seq: stamp.seq,
+            stamp_ns: stamp.stamp_ns,
+            origin_x_m: o.x as f64 * stamp.resolution_m as f64,
+            origin_y_m: o.y as f64 * stamp.resolution_m as f64,
+            layout_version: MAP_LAYOUT_VERSION,
+            width: W as u32,
+            height: H as u32,
+            resolution_m: stamp.resolution_m,
+            origin_cell_x: o.x,
+            origin_cell_y: o.y,
+            model_id: stamp.model_id,
+            unknown_cost: grid.fusion().unknown_cost,
+            byte_min_cost: stamp.byte_min_cost,
+            byte_max_cost: stamp.byte_max_cost,
+            reserved: 0,
+        };
+        let (mut r, mut c) = (0, 0);
+        grid.for_each_cell(|_, e| {
+            let confident = grid.is_confident(e);
+            self.cost[r][c] = grid.planning_cost_of(e);
+            self.variance[r][c] = e.variance;
+            self.costmap[r][c] = if confident {
+                cost_to_nav2_byte(Some(e.mean), stamp.byte_min_cost, stamp.byte_max_cost)
+            } else {
+                nav2::UNKNOWN
+            };
+            c += 1;
+            if c == W {
+                c = 0;
+                r += 1;
+            }
+        });
+    }
+}
+
+/// Why the map-derived speed limit is what it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum SpeedLimitSource {
+    /// Derived from a fresh map.
+    Map = 0,
+    /// The map is stale: the safe speed.
+    StaleMap = 1,
+    /// No map yet: the safe speed.
+    Startup = 2,
+}
+
+/// Speed limit sent to the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SpeedLimitCommand {
+    /// Increments by one per command; the vehicle rejects replays and reordering with it.
+    pub seq: u32,
+    /// Sender time, milliseconds (monotonic).
+    pub stamp_ms: u64,
+    /// Allowed speed, m/s, finite and ≥ 0.
+    pub limit_mps: f32,
+    /// Why.
+    pub source: SpeedLimitSource,
+}
+
+/// Most bytes a postcard-encoded [`SpeedLimitCommand`] takes (varints: 5 + 10 + 4 + 1).
+pub const SPEED_LIMIT_MAX_ENCODED: usize = 20;
+
+/// Why a wire message could not be encoded or decoded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WireError {
+    /// The output buffer is too small.
+    BufferTooSmall,
+    /// The bytes are not a valid encoding (truncated, corrupt, unknown enum tag).
+    Malformed,
+    /// Decoded, but the speed limit is NaN, infinite or negative.
+    InvalidLimit(f32),
+    /// Bytes were left over after the message.
+    TrailingBytes(usize),
+}
+
+impl fmt::Display for WireError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            WireError::BufferTooSmall => f.write_str("output buffer too small for the message"),
+            WireError::Malformed => f.write_str("bytes are not a valid speed-limit message"),
+            WireError::InvalidLimit(v) => {
+                write!(f, "speed limit {v} m/s is not a finite non-negative number")
+            }
+            WireError::TrailingBytes(n) => write!(f, "{n} bytes left over after the message"),
+        }
+    }
+}
+
+impl core::error::Error for WireError {}
+
+impl SpeedLimitCommand {
+    /// Encodes into `buf`, returning the bytes used.
+    pub fn encode<'a>(&self, buf: &'a mut [u8]) -> Result<&'a mut [u8], WireError> {
+        if !(self.limit_mps.is_finite() && self.limit_mps >= 0.0) {
+            return Err(WireError::InvalidLimit(self.limit_mps));
+        }
+        postcard::to_slice(self, buf).map_err(|_| WireError::BufferTooSmall)
+    }
+
+    /// Decodes exactly one command from `bytes` and checks its values.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        let (cmd, rest): (Self, _) =
+            postcard::take_from_bytes(bytes).map_err(|_| WireError::Malformed)?;
+        if !rest.is_empty() {
+            return Err(WireError::TrailingBytes(rest.len()));
+        }
+        if !(cmd.limit_mps.is_finite() && cmd.limit_mps >= 0.0) {
+            return Err(WireError::InvalidLimit(cmd.limit_mps));
+        }
+        Ok(cmd)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::FusionConfig;
+    use crate::geometry::CellIndex;
+
+    #[test]
+    fn header_has_no_padding() {
+        assert_eq!(core::mem::size_of::<MapHeader>(), 8 * 5 + 4 * 10);
+        assert_eq!(core::mem::size_of::<FusedMap<4, 2>>(), 80 + 32 + 32 + 8);
+    }
+
+    #[test]
+    fn speed_limit_round_trip_and_rejections() {
+        let cmd = SpeedLimitCommand {
+            seq: u32::MAX,
+            stamp_ms: u64::MAX,
+            limit_mps: 2.5,
+            source: SpeedLimitSource::StaleMap,
+        };
+        let mut buf = [0u8; SPEED_LIMIT_MAX_ENCODED];
+        let n = cmd.encode(&mut buf).unwrap().len();
+        assert!(n <= SPEED_LIMIT_MAX_ENCODED);
+        assert_eq!(SpeedLimitCommand::decode(&buf[..n]), Ok(cmd));
+        assert_eq!(
+            SpeedLimitCommand::decode(&buf[..n - 1]),
+            Err(WireError::Malformed)
+        );
+        let mut long = [0u8; 32];
+        long[..n].copy_from_slice(&buf[..n]);
+        assert_eq!(
+            SpeedLimitCommand::decode(&long[..n + 2]),
+            Err(WireError::TrailingBytes(2))
+        );
+        let mut bad_tag = buf;
+        bad_tag[n - 1] = 9;
+        assert_eq!(
+            SpeedLimitCommand::decode(&bad_tag[..n]),
+            Err(WireError::Malformed)
+        );
+        let nan = SpeedLimitCommand {
+            limit_mps: f32::NAN,
+            ..cmd
+        };
+        assert!(matches!(
+            nan.encode(&mut buf),
+            Err(WireError::InvalidLimit(_))
+        ));
+        assert_eq!(cmd.encode(&mut buf[..3]), Err(WireError::BufferTooSmall));
+    }
+
+    #[test]
+    fn fused_map_from_grid() {
+        let mut g =
+            KalmanGrid::<4, 3>::new(FusionConfig::default(), CellIndex::new(10, 20)).unwrap();
+        g.observe_local(CellIndex::new(11, 21), 0.2).unwrap();
+        g.observe_local(CellIndex::new(13, 22), f32::INFINITY)
+            .unwrap();
+        let mut m = FusedMap::<4, 3> {
+            header: MapHeader::default(),
+            cost: [[0.0; 4]; 3],
+            variance: [[0.0; 4]; 3],
+            costmap: [[0; 4]; 3],
+        };
+        let stamp = MapStamp {
+            seq: 7,
+            stamp_ns: 1,
+            model_id: 42,
+            resolution_m: 0.5,
+            byte_min_cost: 0.2,
+            byte_max_cost: 10.0,
+        };
+        m.fill_from_grid(&g, stamp);
+        assert_eq!((m.header.origin_x_m, m.header.origin_y_m), (5.0, 10.0));
+        assert_eq!(m.cost[1][1], 0.2);
+        assert_eq!(m.costmap[1][1], nav2::FREE);
+        assert_eq!(m.costmap[2][3], nav2::LETHAL);
+        // The prior (variance 0.4 ≤ σ²_th) is shown as its mean; after one step it is hidden.
+        assert_eq!(m.costmap[0][0], cost_to_nav2_byte(Some(1.0), 0.2, 10.0));
+        g.process_noise_step();
+        m.fill_from_grid(&g, stamp);
+        assert_eq!(m.costmap[0][0], nav2::UNKNOWN);
+        assert_eq!(m.cost[0][0], 1.0);
+    }
+}

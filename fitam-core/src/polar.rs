@@ -1,0 +1,748 @@
+//! Polar bins, their swaths of grid cells, and image columns ↔ slices.
+//!
+//! # The membership rule
+//! A frame is taken with its left image edge looking along `left_yaw`. Slice `i` (0-based,
+//! counted clockwise like image columns) spans the yaw interval `[b(i+1), b(i))` with boundary
+//! rays `b(i) = left_yaw − i·Δθ`; range bin `j` spans `[r_j, r_{j+1})`. Both intervals are
+//! half-open, so adjacent bins and slices **partition** the ring: each cell belongs to exactly
+//! one (slice, bin) of a full panorama (the authors' code closes both ends and updates shared
+//! boundary cells twice).
+//!
+//! Range and bearing are those of the cell centre relative to the centre of the robot's cell,
+//! in cells (the authors' integer-offset rule). Concretely, offset `(dx, dy)` is in bin `j` when
+//! `(r_j/res)² ≤ dx² + dy² < (r_{j+1}/res)²` (squared distances are exact in `f32` up to the
+//! configured maximum range), and in slice `i` when its bearing, measured counter-clockwise from
+//! the unit vector of `b(i+1)`, is in `[0, Δθ)`; the bearing test uses the sign of `f32` cross
+//! products with the boundary unit vectors (from `libm::sincosf`), a point on a boundary ray
+//! belonging to the slice counter-clockwise of it. The wrap at 2π needs no special case: a
+//! panorama whose slices close the circle reuses the first boundary vector as the last, so the
+//! seam is shared bit-for-bit. The robot's own cell belongs to no swath.
+
+use core::f32::consts::TAU;
+use core::fmt;
+use core::ops::Range;
+
+use heapless::Vec;
+
+use crate::config::{CameraModel, ConfigError, MAX_RANGE_BINS, PolarConfig};
+use crate::geometry::CellIndex;
+
+/// Precomputed polar geometry for one configuration and grid resolution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolarGeometry {
+    /// Squared range edges in cell units.
+    edges_sq: Vec<f32, { MAX_RANGE_BINS + 1 }>,
+    slice_width: f32,
+    slice_count: usize,
+    /// Slices close the circle (a panorama with K·Δθ = 2π up to rounding).
+    closes_circle: bool,
+}
+
+/// Why a swath could not be formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SwathError {
+    /// The slice index is ≥ K.
+    SliceOutOfRange {
+        /// Requested slice.
+        slice: usize,
+        /// K.
+        slice_count: usize,
+    },
+    /// The range-bin index is ≥ B.
+    BinOutOfRange {
+        /// Requested bin.
+        bin: usize,
+        /// B.
+        bin_count: usize,
+    },
+    /// The frame's left yaw is NaN or infinite.
+    YawNotFinite,
+}
+
+impl fmt::Display for SwathError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            SwathError::SliceOutOfRange { slice, slice_count } => {
+                write!(
+                    f,
+                    "slice {slice} out of range: the frame has {slice_count} slices"
+                )
+            }
+            SwathError::BinOutOfRange { bin, bin_count } => {
+                write!(
+                    f,
+                    "range bin {bin} out of range: there are {bin_count} bins"
+                )
+            }
+            SwathError::YawNotFinite => f.write_str("frame yaw is NaN or infinite"),
+        }
+    }
+}
+
+impl core::error::Error for SwathError {}
+
+/// The angular part of a slice: its two boundary rays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SliceWedge {
+    /// Unit vector of the clockwise (right) boundary, where the bearing interval starts.
+    right: [f32; 2],
+    /// Unit vector of the counter-clockwise (left) boundary, excluded.
+    left: [f32; 2],
+    kind: WedgeKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum WedgeKind {
+    /// Δθ ≤ π: intersection of two half-planes.
+    Convex,
+    /// π < Δθ < 2π: union of two half-planes.
+    Reflex,
+    /// Δθ = 2π: every bearing.
+    Full,
+}
+
+/// Bearing of `p` measured counter-clockwise from `u` lies in `[0, π)`.
+#[inline(always)]
+fn ccw_from(u: [f32; 2], px: f32, py: f32) -> bool {
+    let c = u[0] * py - u[1] * px;
+    c > 0.0 || (c == 0.0 && u[0] * px + u[1] * py > 0.0)
+}
+
+impl SliceWedge {
+    /// Whether offset `(dx, dy)` (not the origin) lies in the wedge.
+    #[inline(always)]
+    pub fn contains(&self, dx: f32, dy: f32) -> bool {
+        match self.kind {
+            WedgeKind::Convex => ccw_from(self.right, dx, dy) && !ccw_from(self.left, dx, dy),
+            WedgeKind::Reflex => ccw_from(self.right, dx, dy) || !ccw_from(self.left, dx, dy),
+            WedgeKind::Full => true,
+        }
+    }
+}
+
+impl PolarGeometry {
+    /// Validates `config` and precomputes the geometry for cells of `resolution` metres.
+    pub fn new(config: &PolarConfig, resolution: f32) -> Result<Self, ConfigError> {
+        if !(resolution.is_finite() && resolution > 0.0) {
+            return Err(ConfigError::OutOfRange {
+                field: "map.resolution",
+                index: None,
+                value: resolution,
+                expected: "> 0 m",
+            });
+        }
+        config.validate(resolution)?;
+        let mut edges_sq = Vec::new();
+        for &e in &config.range_edges {
+            let c = e / resolution;
+            // Capacity is the config's own, so this cannot fail.
+            let _ = edges_sq.push(c * c);
+        }
+        let slice_count = config.slice_count();
+        let closes_circle = matches!(config.camera, CameraModel::Panorama)
+            && (slice_count as f32 * config.slice_width - TAU).abs() < 1e-4;
+        Ok(Self {
+            edges_sq,
+            slice_width: config.slice_width,
+            slice_count,
+            closes_circle,
+        })
+    }
+
+    /// K.
+    pub fn slice_count(&self) -> usize {
+        self.slice_count
+    }
+
+    /// B.
+    pub fn bin_count(&self) -> usize {
+        self.edges_sq.len() - 1
+    }
+
+    /// Δθ.
+    pub fn slice_width(&self) -> f32 {
+        self.slice_width
+    }
+
+    fn boundary(&self, left_yaw: f32, i: usize) -> [f32; 2] {
+        let i = if self.closes_circle && i == self.slice_count {
+            0
+        } else {
+            i
+        };
+        let a = left_yaw - i as f32 * self.slice_width;
+        let (s, c) = libm::sincosf(a);
+        [c, s]
+    }
+
+    /// The wedge of slice `slice` for a frame whose left edge looks along `left_yaw`.
+    pub fn slice_wedge(&self, left_yaw: f32, slice: usize) -> Result<SliceWedge, SwathError> {
+        if !left_yaw.is_finite() {
+            return Err(SwathError::YawNotFinite);
+        }
+        if slice >= self.slice_count {
+            return Err(SwathError::SliceOutOfRange {
+                slice,
+                slice_count: self.slice_count,
+            });
+        }
+        let kind = if self.slice_width >= TAU - 1e-6 {
+            WedgeKind::Full
+        } else if self.slice_width > core::f32::consts::PI {
+            WedgeKind::Reflex
+        } else {
+            WedgeKind::Convex
+        };
+        Ok(SliceWedge {
+            right: self.boundary(left_yaw, slice + 1),
+            left: self.boundary(left_yaw, slice),
+            kind,
+        })
+    }
+
+    /// The swath of (slice, bin) around `origin`.
+    pub fn swath(
+        &self,
+        origin: CellIndex,
+        left_yaw: f32,
+        slice: usize,
+        bin: usize,
+    ) -> Result<Swath, SwathError> {
+        let wedge = self.slice_wedge(left_yaw, slice)?;
+        self.swath_in_wedge(origin, wedge, bin)
+    }
+
+    /// The swath of range bin `bin` within an already computed wedge.
+    pub fn swath_in_wedge(
+        &self,
+        origin: CellIndex,
+        wedge: SliceWedge,
+        bin: usize,
+    ) -> Result<Swath, SwathError> {
+        if bin >= self.bin_count() {
+            return Err(SwathError::BinOutOfRange {
+                bin,
+                bin_count: self.bin_count(),
+            });
+        }
+        Ok(Swath::new(
+            origin,
+            wedge,
+            self.edges_sq[bin],
+            self.edges_sq[bin + 1],
+        ))
+    }
+}
+
+/// The grid cells of one polar bin at one pose: iterate them with [`Swath::cells`] or, faster,
+/// row by row with [`Swath::runs`]. Neither allocates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Swath {
+    origin: CellIndex,
+    wedge: SliceWedge,
+    r2_in: f32,
+    r2_out: f32,
+    /// Conservative offset bounding box, inclusive: dx0, dx1, dy0, dy1.
+    bbox: [i32; 4],
+}
+
+impl Swath {
+    fn new(origin: CellIndex, wedge: SliceWedge, r2_in: f32, r2_out: f32) -> Self {
+        let r_out = libm::sqrtf(r2_out);
+        let r_in = libm::sqrtf(r2_in);
+        let lim = libm::ceilf(r_out) as i32;
+        let bbox = if wedge.kind == WedgeKind::Convex {
+            let mut lo = [f32::INFINITY; 2];
+            let mut hi = [f32::NEG_INFINITY; 2];
+            let mut add = |p: [f32; 2]| {
+                for k in 0..2 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            };
+            for u in [wedge.right, wedge.left] {
+                add([u[0] * r_in, u[1] * r_in]);
+                add([u[0] * r_out, u[1] * r_out]);
+            }
+            for axis in [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]] {
+                if wedge.contains(axis[0], axis[1]) {
+                    add([axis[0] * r_out, axis[1] * r_out]);
+                }
+            }
+            // One cell of padding absorbs rounding in the corner points.
+            let f = |v: f32, pad: i32| (v as i32 + pad).clamp(-lim, lim);
+            [
+                f(libm::floorf(lo[0]), -1),
+                f(libm::ceilf(hi[0]), 1),
+                f(libm::floorf(lo[1]), -1),
+                f(libm::ceilf(hi[1]), 1),
+            ]
+        } else {
+            [-lim, lim, -lim, lim]
+        };
+        Self {
+            origin,
+            wedge,
+            r2_in,
+            r2_out,
+            bbox,
+        }
+    }
+
+    /// The robot cell the swath is centred on.
+    pub fn origin(&self) -> CellIndex {
+        self.origin
+    }
+
+    /// Whether world cell `cell` belongs to the swath (the rule in the module docs).
+    #[inline]
+    pub fn contains(&self, cell: CellIndex) -> bool {
+        let dx = cell.x - self.origin.x;
+        let dy = cell.y - self.origin.y;
+        let lim = libm::ceilf(libm::sqrtf(self.r2_out)) as i32;
+        if dx.abs() > lim || dy.abs() > lim {
+            return false;
+        }
+        self.contains_offset(dx, dy)
+    }
+
+    #[inline(always)]
+    fn contains_offset(&self, dx: i32, dy: i32) -> bool {
+        if dx == 0 && dy == 0 {
+            return false;
+        }
+        let q = (dx * dx + dy * dy) as f32;
+        q >= self.r2_in && q < self.r2_out && self.wedge.contains(dx as f32, dy as f32)
+    }
+
+    /// Runs of consecutive member cells, one row segment at a time, rows bottom to top.
+    pub fn runs(&self) -> SwathRuns {
+        SwathRuns {
+            swath: *self,
+            dy: self.bbox[2] - 1,
+            spans: [(0, -1); 2],
+            span: 2,
+            x: 0,
+        }
+    }
+
+    /// Every member cell, row by row.
+    pub fn cells(&self) -> SwathCells {
+        SwathCells {
+            runs: self.runs(),
+            current: None,
+        }
+    }
+
+    /// Number of member cells.
+    pub fn cell_count(&self) -> usize {
+        self.runs().map(|r| r.len()).sum()
+    }
+}
+
+/// A row segment of a swath: cells `x_start..x_end` of row `y` (world cells).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SwathRun {
+    /// World row.
+    pub y: i32,
+    /// First column.
+    pub x_start: i32,
+    /// One past the last column.
+    pub x_end: i32,
+}
+
+impl SwathRun {
+    /// Cells in the run.
+    pub fn len(&self) -> usize {
+        (self.x_end - self.x_start) as usize
+    }
+
+    /// Whether the run is empty (never true for runs a swath yields).
+    pub fn is_empty(&self) -> bool {
+        self.x_end <= self.x_start
+    }
+}
+
+/// Iterator over a swath's [`SwathRun`]s.
+#[derive(Debug, Clone)]
+pub struct SwathRuns {
+    swath: Swath,
+    dy: i32,
+    /// Candidate dx intervals of the current row (inclusive), from the annulus ∩ bbox.
+    spans: [(i32, i32); 2],
+    span: usize,
+    x: i32,
+}
+
+/// Largest a ≥ 0 with a² + dy² < r2, or None.
+fn outer_extent(dy2: i32, r2: f32) -> Option<i32> {
+    if dy2 as f32 >= r2 {
+        return None;
+    }
+    let mut a = libm::sqrtf((r2 - dy2 as f32).max(0.0)) as i32;
+    while a > 0 && (a * a + dy2) as f32 >= r2 {
+        a -= 1;
+    }
+    while (((a + 1) * (a + 1) + dy2) as f32) < r2 {
+        a += 1;
+    }
+    Some(a)
+}
+
+/// Smallest a ≥ 0 with a² + dy² ≥ r2.
+fn inner_extent(dy2: i32, r2: f32) -> i32 {
+    if dy2 as f32 >= r2 {
+        return 0;
+    }
+    let mut a = libm::ceilf(libm::sqrtf(r2 - dy2 as f32)) as i32;
+    while a > 0 && (((a - 1) * (a - 1) + dy2) as f32) >= r2 {
+        a -= 1;
+    }
+    while ((a * a + dy2) as f32) < r2 {
+        a += 1;
+    }
+    a
+}
+
+impl SwathRuns {
+    /// Loads the candidate spans of the next row; false when the rows are exhausted.
+    fn next_row(&mut self) -> bool {
+        let s = &self.swath;
+        loop {
+            self.dy += 1;
+            if self.dy > s.bbox[3] {
+                return false;
+            }
+            let dy2 = self.dy * self.dy;
+            let Some(a_out) = outer_extent(dy2, s.r2_out) else {
+                continue;
+            };
+            let a_in = inner_extent(dy2, s.r2_in);
+            if a_in > a_out {
+                continue;
+            }
+            let (x0, x1) = (s.bbox[0], s.bbox[1]);
+            let clip = |lo: i32, hi: i32| (lo.max(x0), hi.min(x1));
+            self.spans = if a_in == 0 {
+                [clip(-a_out, a_out), (0, -1)]
+            } else {
+                [clip(-a_out, -a_in), clip(a_in, a_out)]
+            };
+            self.span = 0;
+            self.x = self.spans[0].0;
+            return true;
+        }
+    }
+}
+
+impl Iterator for SwathRuns {
+    type Item = SwathRun;
+
+    fn next(&mut self) -> Option<SwathRun> {
+        loop {
+            if self.span >= 2 {
+                if !self.next_row() {
+                    return None;
+                }
+            }
+            let (_, hi) = self.spans[self.span];
+            let dy = self.dy;
+            while self.x <= hi && !self.swath.contains_offset(self.x, dy) {
+                self.x += 1;
+            }
+            if self.x > hi {
+                self.span += 1;
+                if self.span < 2 {
+                    self.x = self.spans[self.span].0;
+                }
+                continue;
+            }
+            let start = self.x;
+            while self.x <= hi && self.swath.contains_offset(self.x, dy) {
+                self.x += 1;
+            }
+            let o = self.swath.origin;
+            return Some(SwathRun {
+                y: o.y + dy,
+                x_start: o.x + start,
+                x_end: o.x + self.x,
+            });
+        }
+    }
+}
+
+/// Iterator over a swath's cells.
+#[derive(Debug, Clone)]
+pub struct SwathCells {
+    runs: SwathRuns,
+    current: Option<SwathRun>,
+}
+
+impl Iterator for SwathCells {
+    type Item = CellIndex;
+
+    fn next(&mut self) -> Option<CellIndex> {
+        loop {
+            if let Some(run) = &mut self.current {
+                if run.x_start < run.x_end {
+                    let c = CellIndex::new(run.x_start, run.y);
+                    run.x_start += 1;
+                    return Some(c);
+                }
+            }
+            self.current = Some(self.runs.next()?);
+        }
+    }
+}
+
+/// Maps image columns to slices for the configured camera.
+///
+/// Column `c`'s centre looks `offset(c)` clockwise of the frame's left yaw: `2π(c + ½)/W` for a
+/// panorama, `fov/2 − atan((W/2 − c − ½)/f)` with `f = (W/2)/tan(fov/2)` for a pinhole camera. It
+/// belongs to slice `floor(offset / Δθ)` (the last slice takes any remainder), matching
+/// [`PolarGeometry`]'s slices for the same left yaw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SliceLayout {
+    camera: CameraModel,
+    slice_width: f32,
+    slice_count: usize,
+    width_px: u32,
+}
+
+/// Why a slice layout could not be made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SliceLayoutError {
+    /// The polar configuration is invalid.
+    Config(ConfigError),
+    /// The image has fewer columns than slices.
+    TooNarrow {
+        /// Image width in pixels.
+        width_px: u32,
+        /// K.
+        slice_count: usize,
+    },
+}
+
+impl fmt::Display for SliceLayoutError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SliceLayoutError::Config(e) => write!(f, "{e}"),
+            SliceLayoutError::TooNarrow {
+                width_px,
+                slice_count,
+            } => write!(
+                f,
+                "image is {width_px} px wide, fewer columns than its {slice_count} slices"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for SliceLayoutError {}
+
+impl SliceLayout {
+    /// A layout for images `width_px` wide.
+    pub fn new(config: &PolarConfig, width_px: u32) -> Result<Self, SliceLayoutError> {
+        config.validate(1.0).map_err(SliceLayoutError::Config)?;
+        let slice_count = config.slice_count();
+        if (width_px as usize) < slice_count {
+            return Err(SliceLayoutError::TooNarrow {
+                width_px,
+                slice_count,
+            });
+        }
+        Ok(Self {
+            camera: config.camera,
+            slice_width: config.slice_width,
+            slice_count,
+            width_px,
+        })
+    }
+
+    /// K.
+    pub fn slice_count(&self) -> usize {
+        self.slice_count
+    }
+
+    /// The frame's left yaw (the yaw [`PolarGeometry`] takes) for a camera looking along
+    /// `camera_yaw`: the panorama's column-0 yaw is `camera_yaw` itself; a forward camera's left
+    /// edge is half its FOV counter-clockwise of its axis.
+    pub fn left_yaw(&self, camera_yaw: f32) -> f32 {
+        match self.camera {
+            CameraModel::Panorama => camera_yaw,
+            CameraModel::Forward { fov } => camera_yaw + fov / 2.0,
+        }
+    }
+
+    /// Clockwise angle of column `c`'s centre from the left edge.
+    pub fn column_offset(&self, c: u32) -> f32 {
+        let w = self.width_px as f32;
+        let u = c as f32 + 0.5;
+        match self.camera {
+            CameraModel::Panorama => TAU * u / w,
+            CameraModel::Forward { fov } => {
+                let f = (w / 2.0) / libm::tanf(fov / 2.0);
+                fov / 2.0 - libm::atanf((w / 2.0 - u) / f)
+            }
+        }
+    }
+
+    /// The slice column `c` belongs to, or None for a column outside the image.
+    pub fn column_slice(&self, c: u32) -> Option<usize> {
+        if c >= self.width_px {
+            return None;
+        }
+        let s = libm::floorf(self.column_offset(c) / self.slice_width) as usize;
+        Some(s.min(self.slice_count - 1))
+    }
+
+    /// The columns of slice `i` (empty for a slice narrower than a column), or None if i ≥ K.
+    pub fn slice_columns(&self, i: usize) -> Option<Range<u32>> {
+        if i >= self.slice_count {
+            return None;
+        }
+        // column_slice is non-decreasing in c: binary-search the first column of slices i, i+1.
+        let first = |s: usize| -> u32 {
+            let (mut lo, mut hi) = (0u32, self.width_px);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if self.column_slice(mid).unwrap_or(usize::MAX) >= s {
+                    hi = mid
+                } else {
+                    lo = mid + 1
+                }
+            }
+            lo
+        };
+        Some(first(i)..first(i + 1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PolarConfig;
+
+    fn geometry() -> PolarGeometry {
+        PolarGeometry::new(&PolarConfig::default(), 1.0).unwrap()
+    }
+
+    #[test]
+    fn default_ring_is_partitioned_exactly() {
+        let g = geometry();
+        let o = CellIndex::new(7, -3);
+        let mut total = 0;
+        let mut per_bin = [0usize; 3];
+        for s in 0..32 {
+            for b in 0..3 {
+                let n = g.swath(o, 0.3, s, b).unwrap().cell_count();
+                per_bin[b] += n;
+                total += n;
+            }
+        }
+        // Annulus cell counts: every cell with 625 ≤ dx²+dy² < 10000 exactly once.
+        let mut expected = 0;
+        for dy in -100i32..=100 {
+            for dx in -100i32..=100 {
+                let q = dx * dx + dy * dy;
+                if (625..10000).contains(&q) {
+                    expected += 1;
+                }
+            }
+        }
+        assert_eq!(total, expected);
+        // ≈ 196 / 319 / 443 cells per wedge in the reference (which double-counts boundaries).
+        assert!(
+            per_bin[0] / 32 > 170 && per_bin[0] / 32 < 200,
+            "{per_bin:?}"
+        );
+        assert!(
+            per_bin[2] / 32 > 410 && per_bin[2] / 32 < 450,
+            "{per_bin:?}"
+        );
+    }
+
+    #[test]
+    fn cells_of_a_swath_match_its_predicate_and_lie_in_the_right_direction() {
+        let g = geometry();
+        let o = CellIndex::new(0, 0);
+        // Left yaw π/2 + Δθ/2: slice 0 is centred on +y.
+        let sw = g
+            .swath(
+                o,
+                core::f32::consts::FRAC_PI_2 + g.slice_width() / 2.0,
+                0,
+                1,
+            )
+            .unwrap();
+        assert!(sw.contains(CellIndex::new(0, 60)));
+        assert!(!sw.contains(CellIndex::new(0, -60)));
+        assert!(!sw.contains(CellIndex::new(0, 49)));
+        assert!(sw.contains(CellIndex::new(0, 50)));
+        assert!(!sw.contains(CellIndex::new(0, 75)));
+        for c in sw.cells() {
+            assert!(sw.contains(c));
+            assert!(c.y > 45);
+        }
+    }
+
+    #[test]
+    fn bad_indices_and_yaw_are_errors() {
+        let g = geometry();
+        let o = CellIndex::new(0, 0);
+        assert_eq!(
+            g.swath(o, 0.0, 32, 0),
+            Err(SwathError::SliceOutOfRange {
+                slice: 32,
+                slice_count: 32
+            })
+        );
+        assert_eq!(
+            g.swath(o, 0.0, 0, 3),
+            Err(SwathError::BinOutOfRange {
+                bin: 3,
+                bin_count: 3
+            })
+        );
+        assert_eq!(g.swath(o, f32::NAN, 0, 0), Err(SwathError::YawNotFinite));
+    }
+
+    #[test]
+    fn panorama_columns_partition_into_equal_slices() {
+        let l = SliceLayout::new(&PolarConfig::default(), 4608).unwrap();
+        let mut next = 0;
+        for i in 0..32 {
+            let r = l.slice_columns(i).unwrap();
+            assert_eq!(r.start, next);
+            assert_eq!(r.len(), 144);
+            next = r.end;
+        }
+        assert_eq!(next, 4608);
+        assert_eq!(l.column_slice(4608), None);
+        assert_eq!(l.column_slice(145), Some(1));
+    }
+
+    #[test]
+    fn forward_camera_columns_cover_the_image_monotonically() {
+        let mut cfg = PolarConfig::default();
+        cfg.slice_width = core::f32::consts::PI / 20.0;
+        cfg.camera = CameraModel::Forward { fov: 1.5 };
+        let l = SliceLayout::new(&cfg, 1440).unwrap();
+        assert_eq!(l.slice_count(), 10);
+        let mut next = 0;
+        for i in 0..l.slice_count() {
+            let r = l.slice_columns(i).unwrap();
+            assert_eq!(r.start, next);
+            for c in r.clone() {
+                assert_eq!(l.column_slice(c), Some(i));
+            }
+            next = r.end;
+        }
+        assert_eq!(next, 1440);
+        // Pinhole: a radian spans more pixels near the image edge (x = f·tan θ).
+        let centre = l.slice_columns(4).unwrap().len();
+        let edge = l.slice_columns(0).unwrap().len();
+        assert!(edge > centre, "{edge} {centre}");
+        assert!((l.left_yaw(0.0) - 0.75).abs() < 1e-6);
+    }
+}
