@@ -320,9 +320,9 @@ impl Swath {
         SwathRuns {
             swath: *self,
             dy: self.bbox[2] - 1,
-            spans: [(0, -1); 2],
-            span: 2,
-            x: 0,
+            runs: [EMPTY; 5],
+            len: 0,
+            next: 0,
         }
     }
 
@@ -364,14 +364,87 @@ impl SwathRun {
 }
 
 /// Iterator over a swath's [`SwathRun`]s.
+///
+/// Each row's runs are computed, not searched cell by cell: the annulus gives at most two
+/// spans (integer square-root extents, checked exactly), and each boundary half-plane restricted
+/// to a row is a half-line of dx because the `f32` cross product is monotone in dx; its end is
+/// found from the analytic crossing and confirmed with the exact predicate.
 #[derive(Debug, Clone)]
 pub struct SwathRuns {
     swath: Swath,
     dy: i32,
-    /// Candidate dx intervals of the current row (inclusive), from the annulus ∩ bbox.
-    spans: [(i32, i32); 2],
-    span: usize,
-    x: i32,
+    runs: [(i32, i32); 5],
+    len: usize,
+    next: usize,
+}
+
+/// Inclusive interval; empty when lo > hi.
+type Span = (i32, i32);
+const EMPTY: Span = (1, 0);
+
+fn intersect(a: Span, b: Span) -> Span {
+    (a.0.max(b.0), a.1.min(b.1))
+}
+
+/// The complement within `[x0, x1]` of a span that touches one of its ends.
+fn complement(iv: Span, x0: i32, x1: i32) -> Span {
+    if iv.0 > iv.1 {
+        (x0, x1)
+    } else if iv.0 <= x0 && iv.1 >= x1 {
+        EMPTY
+    } else if iv.0 <= x0 {
+        (iv.1 + 1, x1)
+    } else {
+        (x0, iv.0 - 1)
+    }
+}
+
+/// The dx in `[x0, x1]` of row `dy` with `ccw_from(u, dx, dy)`: a half-line clipped to the range.
+fn ccw_span(u: [f32; 2], dy: i32, x0: i32, x1: i32) -> Span {
+    let p = |dx: i32| ccw_from(u, dx as f32, dy as f32);
+    if x0 > x1 {
+        return EMPTY;
+    }
+    let (a, b) = (p(x0), p(x1));
+    if a == b {
+        return if a { (x0, x1) } else { EMPTY };
+    }
+    // The crossing: u0·dy − u1·dx = 0. Start there and walk to the exact flip.
+    let t = if u[1] != 0.0 {
+        u[0] * dy as f32 / u[1]
+    } else {
+        0.0
+    };
+    let mut g = if t.is_finite() {
+        (libm::floorf(t) as i64).clamp(x0 as i64, x1 as i64) as i32
+    } else {
+        x0
+    };
+    if a {
+        // True on the left: find the last true.
+        if p(g) {
+            while g < x1 && p(g + 1) {
+                g += 1;
+            }
+        } else {
+            while !p(g) {
+                g -= 1;
+            }
+        }
+        (x0, g)
+    } else {
+        // True on the right: find the first true.
+        if p(g) {
+            while g > x0 && p(g - 1) {
+                g -= 1;
+            }
+        } else {
+            while !p(g) {
+                g += 1;
+            }
+        }
+        (g, x1)
+    }
 }
 
 /// Largest a ≥ 0 with a² + dy² < r2, or None.
@@ -405,15 +478,16 @@ fn inner_extent(dy2: i32, r2: f32) -> i32 {
 }
 
 impl SwathRuns {
-    /// Loads the candidate spans of the next row; false when the rows are exhausted.
+    /// Computes the runs of the next non-empty row; false when the rows are exhausted.
     fn next_row(&mut self) -> bool {
         let s = &self.swath;
         loop {
             self.dy += 1;
-            if self.dy > s.bbox[3] {
+            let dy = self.dy;
+            if dy > s.bbox[3] {
                 return false;
             }
-            let dy2 = self.dy * self.dy;
+            let dy2 = dy * dy;
             let Some(a_out) = outer_extent(dy2, s.r2_out) else {
                 continue;
             };
@@ -421,15 +495,66 @@ impl SwathRuns {
             if a_in > a_out {
                 continue;
             }
-            let (x0, x1) = (s.bbox[0], s.bbox[1]);
-            let clip = |lo: i32, hi: i32| (lo.max(x0), hi.min(x1));
-            self.spans = if a_in == 0 {
-                [clip(-a_out, a_out), (0, -1)]
+            let (x0, x1) = (s.bbox[0].max(-a_out), s.bbox[1].min(a_out));
+            let annulus = if a_in == 0 {
+                [(x0, x1), EMPTY]
             } else {
-                [clip(-a_out, -a_in), clip(a_in, a_out)]
+                [(x0, -a_in), (a_in, x1)]
             };
-            self.span = 0;
-            self.x = self.spans[0].0;
+            let w = &s.wedge;
+            let wedge = match w.kind {
+                WedgeKind::Full => [(x0, x1), EMPTY],
+                WedgeKind::Convex => {
+                    let right = ccw_span(w.right, dy, x0, x1);
+                    let not_left = complement(ccw_span(w.left, dy, x0, x1), x0, x1);
+                    [intersect(right, not_left), EMPTY]
+                }
+                WedgeKind::Reflex => {
+                    let right = ccw_span(w.right, dy, x0, x1);
+                    let not_left = complement(ccw_span(w.left, dy, x0, x1), x0, x1);
+                    // Union of two spans, each touching an end of [x0, x1].
+                    let (a, b) = if right.0 <= not_left.0 {
+                        (right, not_left)
+                    } else {
+                        (not_left, right)
+                    };
+                    if a.0 > a.1 {
+                        [b, EMPTY]
+                    } else if b.0 > b.1 {
+                        [a, EMPTY]
+                    } else if b.0 <= a.1 + 1 {
+                        [(a.0, a.1.max(b.1)), EMPTY]
+                    } else {
+                        [a, b]
+                    }
+                }
+            };
+            self.len = 0;
+            for an in annulus {
+                for we in wedge {
+                    let r = intersect(an, we);
+                    if r.0 > r.1 {
+                        continue;
+                    }
+                    // The robot's own cell belongs to no swath.
+                    if dy == 0 && r.0 <= 0 && r.1 >= 0 {
+                        for part in [(r.0, -1), (1, r.1)] {
+                            if part.0 <= part.1 {
+                                self.runs[self.len] = part;
+                                self.len += 1;
+                            }
+                        }
+                    } else {
+                        self.runs[self.len] = r;
+                        self.len += 1;
+                    }
+                }
+            }
+            if self.len == 0 {
+                continue;
+            }
+            self.runs[..self.len].sort_unstable();
+            self.next = 0;
             return true;
         }
     }
@@ -439,35 +564,17 @@ impl Iterator for SwathRuns {
     type Item = SwathRun;
 
     fn next(&mut self) -> Option<SwathRun> {
-        loop {
-            if self.span >= 2 {
-                if !self.next_row() {
-                    return None;
-                }
-            }
-            let (_, hi) = self.spans[self.span];
-            let dy = self.dy;
-            while self.x <= hi && !self.swath.contains_offset(self.x, dy) {
-                self.x += 1;
-            }
-            if self.x > hi {
-                self.span += 1;
-                if self.span < 2 {
-                    self.x = self.spans[self.span].0;
-                }
-                continue;
-            }
-            let start = self.x;
-            while self.x <= hi && self.swath.contains_offset(self.x, dy) {
-                self.x += 1;
-            }
-            let o = self.swath.origin;
-            return Some(SwathRun {
-                y: o.y + dy,
-                x_start: o.x + start,
-                x_end: o.x + self.x,
-            });
+        if self.next >= self.len && !self.next_row() {
+            return None;
         }
+        let (lo, hi) = self.runs[self.next];
+        self.next += 1;
+        let o = self.swath.origin;
+        Some(SwathRun {
+            y: o.y + self.dy,
+            x_start: o.x + lo,
+            x_end: o.x + hi + 1,
+        })
     }
 }
 
