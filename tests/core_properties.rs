@@ -306,13 +306,15 @@ proptest! {
             }
         }
         let map = Map(seed_cells.iter().map(|&(k, u)| (u < 0.6).then(|| COSTS[k as usize])).collect());
-        let mut cfg = FitamConfig::default();
-        cfg.polar = small_polar(32);
-        cfg.label = LabelConfig {
-            min_class_fraction: rho,
-            min_weight,
-            denominator: if observed_only { LabelDenominator::ObservedCells } else { LabelDenominator::AllCells },
-            no_winner: if no_label { NoWinnerRule::NoLabel } else { NoWinnerRule::SlowestClass },
+        let cfg = FitamConfig {
+            polar: small_polar(32),
+            label: LabelConfig {
+                min_class_fraction: rho,
+                min_weight,
+                denominator: if observed_only { LabelDenominator::ObservedCells } else { LabelDenominator::AllCells },
+                no_winner: if no_label { NoWinnerRule::NoLabel } else { NoWinnerRule::SlowestClass },
+            },
+            ..FitamConfig::default()
         };
         let geo = PolarGeometry::new(&cfg.polar, 1.0).unwrap();
         let sw = geo.swath(CellIndex::new(0, 0), yaw, slice, bin).unwrap();

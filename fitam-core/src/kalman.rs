@@ -26,32 +26,9 @@ use crate::polar::{PolarGeometry, Swath, SwathError};
 
 /// Stamp that marks a frozen (locally observed) cell.
 const FROZEN: u32 = u32::MAX;
-/// The step counter is rebased (one pass over the grid) before it reaches this.
-const STEP_LIMIT: u32 = u32::MAX - 1;
-
-/// One cell of the grid as stored.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(C)]
-pub struct KalmanCell {
-    mean: f32,
-    variance: f32,
-    stamp: u32,
-}
-
-impl KalmanCell {
-    const fn fresh(mean: f32, variance: f32, stamp: u32) -> Self {
-        Self {
-            mean,
-            variance,
-            stamp,
-        }
-    }
-
-    /// Whether a local observation froze this cell.
-    pub fn is_local(&self) -> bool {
-        self.stamp == FROZEN
-    }
-}
+/// The step counter is rebased (one pass over the grid) before it reaches this, so elapsed
+/// step counts always fit an `i32`.
+const STEP_LIMIT: u32 = i32::MAX as u32;
 
 /// What the grid believes about one cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,13 +153,19 @@ pub fn check_measurement(m: &Measurement) -> Result<(), MeasurementFault> {
 
 /// The rolling Kalman grid, W columns by H rows, with all storage inline so it can live in a
 /// `static` (see [`KalmanGrid::init_in_place`]).
+///
+/// Storage is structure-of-arrays (means, variances, stamps), so the swath update over a row
+/// run is a branch-free loop the compiler vectorises.
 #[derive(Debug, Clone)]
 pub struct KalmanGrid<const W: usize, const H: usize> {
     fusion: FusionConfig,
     /// World cell at the window's south-west corner.
     origin: CellIndex,
     step: u32,
-    cells: [[KalmanCell; W]; H],
+    mean: [[f32; W]; H],
+    variance: [[f32; W]; H],
+    /// Step at which the variance was last written, or [`FROZEN`].
+    stamp: [[u32; W]; H],
 }
 
 impl<const W: usize, const H: usize> KalmanGrid<W, H> {
@@ -190,12 +173,13 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     /// those with [`init_in_place`](Self::init_in_place) in a `static` or heap slot instead.
     pub fn new(fusion: FusionConfig, origin: CellIndex) -> Result<Self, ConfigError> {
         fusion.validate()?;
-        let fresh = KalmanCell::fresh(fusion.initial_mean, fusion.initial_variance, 0);
         Ok(Self {
             fusion,
             origin,
             step: 0,
-            cells: [[fresh; W]; H],
+            mean: [[fusion.initial_mean; W]; H],
+            variance: [[fusion.initial_variance; W]; H],
+            stamp: [[0; W]; H],
         })
     }
 
@@ -208,16 +192,19 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     ) -> Result<&mut Self, ConfigError> {
         fusion.validate()?;
         let p = slot.as_mut_ptr();
-        let fresh = KalmanCell::fresh(fusion.initial_mean, fusion.initial_variance, 0);
         // SAFETY: every field is written through raw pointers before the reference is formed;
-        // `KalmanCell` is `Copy` with no invalid bit patterns to drop.
+        // all fields are plain numbers without drop glue.
         unsafe {
             core::ptr::addr_of_mut!((*p).fusion).write(fusion);
             core::ptr::addr_of_mut!((*p).origin).write(origin);
             core::ptr::addr_of_mut!((*p).step).write(0);
-            let cells = core::ptr::addr_of_mut!((*p).cells) as *mut KalmanCell;
+            let mean = core::ptr::addr_of_mut!((*p).mean) as *mut f32;
+            let variance = core::ptr::addr_of_mut!((*p).variance) as *mut f32;
+            let stamp = core::ptr::addr_of_mut!((*p).stamp) as *mut u32;
             for i in 0..W * H {
-                cells.add(i).write(fresh);
+                mean.add(i).write(fusion.initial_mean);
+                variance.add(i).write(fusion.initial_variance);
+                stamp.add(i).write(0);
             }
             Ok(slot.assume_init_mut())
         }
@@ -258,18 +245,20 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     #[inline]
-    fn estimate_of(&self, c: &KalmanCell) -> CellEstimate {
-        if c.stamp == FROZEN {
+    fn estimate_at(&self, sx: usize, sy: usize) -> CellEstimate {
+        let (mean, variance, stamp) =
+            (self.mean[sy][sx], self.variance[sy][sx], self.stamp[sy][sx]);
+        if stamp == FROZEN {
             CellEstimate {
-                mean: c.mean,
-                variance: c.variance,
+                mean,
+                variance,
                 local: true,
             }
         } else {
-            let elapsed = self.step.wrapping_sub(c.stamp) as f32;
+            let elapsed = self.step.wrapping_sub(stamp) as f32;
             CellEstimate {
-                mean: c.mean,
-                variance: c.variance + self.fusion.process_noise * elapsed,
+                mean,
+                variance: variance + self.fusion.process_noise * elapsed,
                 local: false,
             }
         }
@@ -278,7 +267,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     /// The belief at `cell`, or None outside the window.
     pub fn estimate(&self, cell: CellIndex) -> Option<CellEstimate> {
         let (sx, sy) = self.slot(cell)?;
-        Some(self.estimate_of(&self.cells[sy][sx]))
+        Some(self.estimate_at(sx, sy))
     }
 
     /// The cost the planner sees at `cell` (None outside the window): the local observation if
@@ -290,7 +279,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     /// The planning view of an estimate (see [`planning_cost`](Self::planning_cost)).
     #[inline]
     pub fn planning_cost_of(&self, e: &CellEstimate) -> f32 {
-        if e.local || e.variance <= self.fusion.variance_threshold {
+        if self.is_confident(e) {
             e.mean
         } else {
             self.fusion.unknown_cost
@@ -317,11 +306,9 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         let Some((sx, sy)) = self.slot(cell) else {
             return Ok(false);
         };
-        self.cells[sy][sx] = KalmanCell {
-            mean: cost,
-            variance: 0.0,
-            stamp: FROZEN,
-        };
+        self.mean[sy][sx] = cost;
+        self.variance[sy][sx] = 0.0;
+        self.stamp[sy][sx] = FROZEN;
         Ok(true)
     }
 
@@ -379,6 +366,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     fn apply_swath(&mut self, swath: &Swath, m: Measurement) -> FarFieldUpdate {
         let mut report = FarFieldUpdate::default();
         let (ox, oy) = (self.origin.x, self.origin.y);
+        let (step, q) = (self.step, self.fusion.process_noise);
         for run in swath.runs() {
             let dy = run.y.wrapping_sub(oy);
             if !(0..H as i32).contains(&dy) {
@@ -393,17 +381,24 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                 continue;
             }
             report.outside += run.len() - (x1 - x0) as usize;
-            let row = &mut self.cells[run.y.rem_euclid(H as i32) as usize];
+            let sy = run.y.rem_euclid(H as i32) as usize;
             let s0 = x0.rem_euclid(W as i32) as usize;
             let n = (x1 - x0) as usize;
             // Circular indexing: the run may wrap around the end of the row.
             let first = n.min(W - s0);
-            let (step, q) = (self.step, self.fusion.process_noise);
-            let (head, tail) = row.split_at_mut(s0);
-            for part in [&mut tail[..first], &mut head[..n - first]] {
-                let (u, f) = kalman_update(part, m.cost, m.variance, q, step);
-                report.updated += u;
-                report.frozen += f;
+            for (start, len) in [(s0, first), (0, n - first)] {
+                let range = start..start + len;
+                let frozen = kalman_update(
+                    &mut self.mean[sy][range.clone()],
+                    &mut self.variance[sy][range.clone()],
+                    &mut self.stamp[sy][range],
+                    m.cost,
+                    m.variance,
+                    q,
+                    step,
+                );
+                report.updated += len - frozen;
+                report.frozen += frozen;
             }
         }
         report
@@ -418,16 +413,27 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     /// Folds the accumulated process noise into every cell and restarts the step count; runs
-    /// once every 2³² − 2 steps.
+    /// once every 2³¹ − 1 steps.
     fn rebase(&mut self) {
         let (step, q) = (self.step, self.fusion.process_noise);
-        for c in self.cells.iter_mut().flatten() {
-            if c.stamp != FROZEN {
-                c.variance += q * step.wrapping_sub(c.stamp) as f32;
-                c.stamp = 0;
+        for (v, t) in self
+            .variance
+            .iter_mut()
+            .flatten()
+            .zip(self.stamp.iter_mut().flatten())
+        {
+            if *t != FROZEN {
+                *v += q * step.wrapping_sub(*t) as f32;
+                *t = 0;
             }
         }
         self.step = 0;
+    }
+
+    fn reset_slot(&mut self, sx: usize, sy: usize) {
+        self.mean[sy][sx] = self.fusion.initial_mean;
+        self.variance[sy][sx] = self.fusion.initial_variance;
+        self.stamp[sy][sx] = self.step;
     }
 
     /// Moves the window so that its south-west corner is `origin`. Slots whose world cells
@@ -439,15 +445,12 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         if sx == 0 && sy == 0 {
             return 0;
         }
-        let fresh = KalmanCell::fresh(
-            self.fusion.initial_mean,
-            self.fusion.initial_variance,
-            self.step,
-        );
         self.origin = origin;
         if sx.unsigned_abs() >= W as u64 || sy.unsigned_abs() >= H as u64 {
-            for c in self.cells.iter_mut().flatten() {
-                *c = fresh;
+            for y in 0..H {
+                for x in 0..W {
+                    self.reset_slot(x, y);
+                }
             }
             return W * H;
         }
@@ -460,8 +463,8 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         };
         for x in cols {
             let s = x.rem_euclid(W as i32) as usize;
-            for row in self.cells.iter_mut() {
-                row[s] = fresh;
+            for y in 0..H {
+                self.reset_slot(s, y);
             }
             reset += H;
         }
@@ -472,7 +475,9 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         };
         for y in rows {
             let s = y.rem_euclid(H as i32) as usize;
-            self.cells[s] = [fresh; W];
+            for x in 0..W {
+                self.reset_slot(x, s);
+            }
             reset += W;
         }
         reset
@@ -488,37 +493,48 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     pub fn for_each_cell(&self, mut f: impl FnMut(CellIndex, &CellEstimate)) {
         for r in 0..H as i32 {
             let y = self.origin.y + r;
-            let row = &self.cells[y.rem_euclid(H as i32) as usize];
+            let sy = y.rem_euclid(H as i32) as usize;
             for c in 0..W as i32 {
                 let x = self.origin.x + c;
                 f(
                     CellIndex::new(x, y),
-                    &self.estimate_of(&row[x.rem_euclid(W as i32) as usize]),
+                    &self.estimate_at(x.rem_euclid(W as i32) as usize, sy),
                 );
             }
         }
     }
 }
 
-/// The per-cell filter over one contiguous run of slots. Returns (updated, frozen).
+/// The per-cell filter over one contiguous run of slots, branch-free. Returns the number of
+/// frozen cells left alone.
 #[inline]
-fn kalman_update(cells: &mut [KalmanCell], z: f32, r: f32, q: f32, step: u32) -> (usize, usize) {
+fn kalman_update(
+    mean: &mut [f32],
+    variance: &mut [f32],
+    stamp: &mut [u32],
+    z: f32,
+    r: f32,
+    q: f32,
+    step: u32,
+) -> usize {
+    let n = mean.len().min(variance.len()).min(stamp.len());
+    let (mean, variance, stamp) = (&mut mean[..n], &mut variance[..n], &mut stamp[..n]);
     let mut frozen = 0;
-    for c in cells.iter_mut() {
-        if c.stamp == FROZEN {
-            frozen += 1;
-            continue;
-        }
-        let p = c.variance + q * step.wrapping_sub(c.stamp) as f32;
+    for i in 0..n {
+        let (x, v, t) = (mean[i], variance[i], stamp[i]);
+        let is_frozen = t == FROZEN;
+        // Elapsed steps; the i32 conversion is one instruction and exact below 2³¹ (STEP_LIMIT).
+        let p = v + q * (step.wrapping_sub(t) as i32) as f32;
         let s = p + r;
         let k = if s > 0.0 { p / s } else { 0.0 };
-        if c.mean != f32::INFINITY {
-            c.mean += k * (z - c.mean);
-        }
-        c.variance = (1.0 - k) * p;
-        c.stamp = step;
+        // Unfrozen means are always finite (the initial mean and every z are), so the
+        // reference's "+inf stays +inf" only concerns frozen cells, which keep everything.
+        mean[i] = if is_frozen { x } else { x + k * (z - x) };
+        variance[i] = if is_frozen { v } else { (1.0 - k) * p };
+        stamp[i] = if is_frozen { t } else { step };
+        frozen += is_frozen as usize;
     }
-    (cells.len() - frozen, frozen)
+    frozen
 }
 
 #[cfg(test)]
@@ -626,7 +642,10 @@ mod tests {
             g.fuse_frame(&geo, CellIndex::new(0, 0), f32::NAN, &frame),
             Err(FarFieldError::Swath(SwathError::YawNotFinite))
         ));
-        assert_eq!(g.cells, before.cells);
+        assert_eq!(
+            (g.mean, g.variance, g.stamp),
+            (before.mean, before.variance, before.stamp)
+        );
     }
 
     #[test]
@@ -639,7 +658,7 @@ mod tests {
         // Shift east by 5 columns and north by 3 rows.
         let reset = g.move_window(CellIndex::new(-27, -21));
         assert_eq!(reset, 5 * 48 + 3 * 64);
-        assert_eq!(g.estimate(keep).unwrap().local, true);
+        assert!(g.estimate(keep).unwrap().local);
         assert_eq!(g.estimate(gone), None);
         // The cell that re-enters the slot of `gone` is fresh.
         let new = CellIndex::new(gone.x + 64, gone.y);
@@ -658,7 +677,8 @@ mod tests {
         let mut slot = MaybeUninit::<Small>::uninit();
         let a = Small::init_in_place(&mut slot, FusionConfig::default(), CellIndex::new(-32, -24))
             .unwrap();
-        assert_eq!(a.cells, grid().cells);
+        let b = grid();
+        assert_eq!((a.mean, a.variance, a.stamp), (b.mean, b.variance, b.stamp));
         let mut bad = FusionConfig::default();
         bad.process_noise = f32::NAN;
         assert!(Small::new(bad, CellIndex::new(0, 0)).is_err());
@@ -669,7 +689,7 @@ mod tests {
         let mut g = grid();
         g.step = STEP_LIMIT - 1;
         let c = CellIndex::new(0, 0);
-        g.cells[0][0].stamp = STEP_LIMIT - 3;
+        g.stamp[0][0] = STEP_LIMIT - 3;
         let before = g.estimate(c).unwrap().variance;
         g.process_noise_step();
         g.process_noise_step();

@@ -2,6 +2,8 @@
 #![doc = include_str!("../README.md")]
 #![deny(missing_docs)]
 #![forbid(unsafe_op_in_unsafe_fn)]
+// Tests tweak one field of a default config at a time; that reads best as an assignment.
+#![cfg_attr(test, allow(clippy::field_reassign_with_default))]
 
 pub mod config;
 pub mod cost;

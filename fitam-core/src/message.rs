@@ -86,6 +86,34 @@ pub struct MapStamp {
 }
 
 impl<const W: usize, const H: usize> FusedMap<W, H> {
+    /// An all-zero map, for a `static` (it lands in `.bss`). Publishers on shared memory fill
+    /// a loaned sample in place with [`fill_from_grid`](Self::fill_from_grid) instead.
+    pub const fn zeroed() -> Self {
+        const ZERO: MapHeader = MapHeader {
+            seq: 0,
+            stamp_ns: 0,
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+            layout_version: MAP_LAYOUT_VERSION,
+            width: 0,
+            height: 0,
+            resolution_m: 0.0,
+            origin_cell_x: 0,
+            origin_cell_y: 0,
+            model_id: 0,
+            unknown_cost: 0.0,
+            byte_min_cost: 0.0,
+            byte_max_cost: 0.0,
+            reserved: 0,
+        };
+        Self {
+            header: ZERO,
+            cost: [[0.0; W]; H],
+            variance: [[0.0; W]; H],
+            costmap: [[0; W]; H],
+        }
+    }
+
     /// Writes the grid's planning view into this (possibly shared-memory) map in place.
     pub fn fill_from_grid(&mut self, grid: &KalmanGrid<W, H>, stamp: MapStamp) {
         let o = grid.origin();
@@ -262,12 +290,7 @@ mod tests {
         g.observe_local(CellIndex::new(11, 21), 0.2).unwrap();
         g.observe_local(CellIndex::new(13, 22), f32::INFINITY)
             .unwrap();
-        let mut m = FusedMap::<4, 3> {
-            header: MapHeader::default(),
-            cost: [[0.0; 4]; 3],
-            variance: [[0.0; 4]; 3],
-            costmap: [[0; 4]; 3],
-        };
+        let mut m = FusedMap::<4, 3>::zeroed();
         let stamp = MapStamp {
             seq: 7,
             stamp_ns: 1,

@@ -400,46 +400,50 @@ fn complement(iv: Span, x0: i32, x1: i32) -> Span {
 }
 
 /// The dx in `[x0, x1]` of row `dy` with `ccw_from(u, dx, dy)`: a half-line clipped to the range.
+///
+/// `c(dx) = u0·dy − u1·dx` is monotone in dx (rounding is monotone), decreasing when u1 > 0, so
+/// the set is `dx < crossing` (u1 > 0) or `dx > crossing` (u1 < 0); exact ties (c = 0, at most
+/// one dx per row) are settled by the predicate itself during the walk to the exact end.
 fn ccw_span(u: [f32; 2], dy: i32, x0: i32, x1: i32) -> Span {
     let p = |dx: i32| ccw_from(u, dx as f32, dy as f32);
     if x0 > x1 {
         return EMPTY;
     }
-    let (a, b) = (p(x0), p(x1));
-    if a == b {
-        return if a { (x0, x1) } else { EMPTY };
+    if u[1] == 0.0 {
+        // Boundary parallel to the rows: constant off the axis, a half-line on it.
+        return if dy != 0 {
+            if p(x0) { (x0, x1) } else { EMPTY }
+        } else if u[0] > 0.0 {
+            intersect((1, x1), (x0, x1))
+        } else {
+            intersect((x0, -1), (x0, x1))
+        };
     }
-    // The crossing: u0·dy − u1·dx = 0. Start there and walk to the exact flip.
-    let t = if u[1] != 0.0 {
-        u[0] * dy as f32 / u[1]
-    } else {
-        0.0
-    };
-    let mut g = if t.is_finite() {
-        (libm::floorf(t) as i64).clamp(x0 as i64, x1 as i64) as i32
-    } else {
-        x0
-    };
-    if a {
-        // True on the left: find the last true.
-        if p(g) {
+    let t = u[0] * dy as f32 / u[1];
+    // Start at the analytic crossing, clamped one past either end.
+    let mut g = (t as i64).clamp(x0 as i64 - 1, x1 as i64 + 1) as i32;
+    if u[1] > 0.0 {
+        // True on the left: g ends as the last true dx (x0 − 1 when none).
+        if g >= x0 && g <= x1 && p(g) {
             while g < x1 && p(g + 1) {
                 g += 1;
             }
         } else {
-            while !p(g) {
+            g = g.min(x1);
+            while g >= x0 && !p(g) {
                 g -= 1;
             }
         }
         (x0, g)
     } else {
-        // True on the right: find the first true.
-        if p(g) {
+        // True on the right: g ends as the first true dx (x1 + 1 when none).
+        if g >= x0 && g <= x1 && p(g) {
             while g > x0 && p(g - 1) {
                 g -= 1;
             }
         } else {
-            while !p(g) {
+            g = g.max(x0);
+            while g <= x1 && !p(g) {
                 g += 1;
             }
         }
@@ -452,6 +456,7 @@ fn outer_extent(dy2: i32, r2: f32) -> Option<i32> {
     if dy2 as f32 >= r2 {
         return None;
     }
+    // Truncation is floor here; the walks below make the extent exact.
     let mut a = libm::sqrtf((r2 - dy2 as f32).max(0.0)) as i32;
     while a > 0 && (a * a + dy2) as f32 >= r2 {
         a -= 1;
@@ -467,7 +472,7 @@ fn inner_extent(dy2: i32, r2: f32) -> i32 {
     if dy2 as f32 >= r2 {
         return 0;
     }
-    let mut a = libm::ceilf(libm::sqrtf(r2 - dy2 as f32)) as i32;
+    let mut a = libm::sqrtf(r2 - dy2 as f32) as i32 + 1;
     while a > 0 && (((a - 1) * (a - 1) + dy2) as f32) >= r2 {
         a -= 1;
     }
@@ -550,10 +555,10 @@ impl SwathRuns {
                     }
                 }
             }
+            // Runs come out west to east: annulus spans and wedge spans are each ordered.
             if self.len == 0 {
                 continue;
             }
-            self.runs[..self.len].sort_unstable();
             self.next = 0;
             return true;
         }
@@ -590,12 +595,12 @@ impl Iterator for SwathCells {
 
     fn next(&mut self) -> Option<CellIndex> {
         loop {
-            if let Some(run) = &mut self.current {
-                if run.x_start < run.x_end {
-                    let c = CellIndex::new(run.x_start, run.y);
-                    run.x_start += 1;
-                    return Some(c);
-                }
+            if let Some(run) = &mut self.current
+                && run.x_start < run.x_end
+            {
+                let c = CellIndex::new(run.x_start, run.y);
+                run.x_start += 1;
+                return Some(c);
             }
             self.current = Some(self.runs.next()?);
         }
@@ -741,9 +746,9 @@ mod tests {
         let mut total = 0;
         let mut per_bin = [0usize; 3];
         for s in 0..32 {
-            for b in 0..3 {
+            for (b, count) in per_bin.iter_mut().enumerate() {
                 let n = g.swath(o, 0.3, s, b).unwrap().cell_count();
-                per_bin[b] += n;
+                *count += n;
                 total += n;
             }
         }
