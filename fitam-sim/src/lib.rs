@@ -7,7 +7,9 @@
 
 pub use fitam_core as core;
 
+pub mod eval;
 pub mod planner;
 pub mod render;
 pub mod sensing;
 pub mod world;
+pub mod worldgen;

@@ -1,1 +1,33 @@
-//! (being written)
+//! The global planner: D* Lite on the 8-connected costmap, and a Dijkstra oracle.
+//!
+//! Edge model (the reference's `dstar-lite` port, `fitam-reference-code.md` §8): moving from a
+//! cell to one of its 8 neighbours costs the **destination** cell's cost (s/m) times the step
+//! length (resolution, × √2 diagonally); `+inf` cells cannot be entered; corner cutting is
+//! allowed; out-of-grid neighbours do not exist. Path costs are therefore in seconds, and equal
+//! the reference's trial-cost accounting ([`CostGrid::path_cost`]).
+//!
+//! The replanning loop hands [`DStarLite::update_cells`] exactly the cells whose cost changed
+//! (tracked where they changed), instead of the reference's full-map diff per iteration.
+
+mod dijkstra;
+mod dstar;
+mod grid;
+mod open_list;
+
+pub use dijkstra::{dijkstra, path_exists};
+pub use dstar::{DStarLite, PlanError, SearchBudget};
+pub use grid::{CellCostError, CostGrid, CostGridError};
+
+use fitam_core::CellIndex;
+
+/// A path from a start to a goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    /// Cells from the start to the goal, both included; consecutive cells are 8-neighbours.
+    pub cells: Vec<CellIndex>,
+    /// Summed edge cost in seconds (see the module docs); 0 when start = goal.
+    pub cost: f64,
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,91 @@
+//! Far-field predictors plugged into the sense–plan–act loop, and the ground-truth one.
+
+use fitam_core::config::FitamConfig;
+use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
+use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
+
+use crate::world::World;
+
+/// What a far-field predictor sees at one observation.
+pub struct FrameContext<'a> {
+    /// The world (a predictor that renders images renders them from it; the ground-truth
+    /// predictor reads its costs).
+    pub world: &'a World,
+    /// Robot pose (its cell centre and heading).
+    pub pose: Pose,
+    /// Robot cell.
+    pub robot: CellIndex,
+    /// Yaw of the frame's left edge (slice 0 starts here, slices run clockwise).
+    pub left_yaw: f32,
+    /// Polar geometry of the configuration.
+    pub geometry: &'a PolarGeometry,
+    /// The far-field configuration.
+    pub config: &'a FitamConfig,
+    /// Seed for anything random in this frame (rendering jitter, …).
+    pub frame_seed: u64,
+}
+
+/// Why a predictor failed on a frame.
+#[derive(Debug, thiserror::Error)]
+#[error("far-field predictor `{predictor}`: {reason}")]
+pub struct PredictError {
+    /// Predictor name.
+    pub predictor: String,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// A far-field predictor: for a frame, one measurement per (slice, bin) or None where it has
+/// nothing to say. Implemented by the ground truth here, and by FITAM's ensemble and the
+/// Hadsell baseline elsewhere; shared by the trial threads, so it takes `&self`.
+pub trait FarFieldPredictor: Send + Sync {
+    /// Short name used in reports.
+    fn name(&self) -> &str;
+
+    /// Fills `out` (cleared first) with K · B entries, slice-major.
+    fn predict(&self, ctx: &FrameContext<'_>, out: &mut Vec<Option<Measurement>>) -> Result<(), PredictError>;
+}
+
+/// The true map as a fully observed local costmap.
+struct TrueMap<'a>(&'a World);
+
+impl LocalCostmap for TrueMap<'_> {
+    fn observation(&self, cell: CellIndex) -> Option<CellObservation> {
+        self.0.cost_at(cell).map(CellObservation::Known)
+    }
+}
+
+/// "GT FF": labels from the true map by the label rule, with the reference's confidence
+/// (logit 2.5 on the label, p = e^2.5 / (e^2.5 + G − 1)), decoded like a model's output.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GroundTruthFarField;
+
+impl FarFieldPredictor for GroundTruthFarField {
+    fn name(&self) -> &str {
+        "GT FF"
+    }
+
+    fn predict(&self, ctx: &FrameContext<'_>, out: &mut Vec<Option<Measurement>>) -> Result<(), PredictError> {
+        out.clear();
+        let err = |reason: String| PredictError { predictor: self.name().into(), reason };
+        let classes = &ctx.config.classes;
+        for slice in 0..ctx.geometry.slice_count() {
+            let wedge = ctx.geometry.slice_wedge(ctx.left_yaw, slice).map_err(|e| err(e.to_string()))?;
+            for bin in 0..ctx.geometry.bin_count() {
+                let swath = ctx.geometry.swath_in_wedge(ctx.robot, wedge, bin).map_err(|e| err(e.to_string()))?;
+                let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)
+                    .map_err(|e| err(e.to_string()))?;
+                let m = match label {
+                    Some(l) => Some(
+                        classes
+                            .decode(&classes.gt_distribution(l.class), classes.variance_model)
+                            .map_err(|e| err(e.to_string()))?,
+                    ),
+                    None => None,
+                };
+                out.push(m);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,259 @@
+//! The paper's simulated evaluation (Section V): worlds, queries, trials of every policy in
+//! parallel with a fixed thread count, paired metrics against No FF, and reports.
+
+pub mod farfield;
+pub mod metrics;
+pub mod plot;
+pub mod queries;
+pub mod trial;
+
+use std::io::Write;
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, PredictError};
+pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
+pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
+pub use trial::{Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner};
+
+use crate::world::World;
+use crate::worldgen::{WorldConfig, generate};
+
+/// Name of the baseline policy in reports.
+pub const BASELINE: &str = "No FF";
+
+/// An evaluation: which worlds, which queries, how trials run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Seed of everything (world i uses seed + i, its queries seed + 1000 + i).
+    pub seed: u64,
+    /// Number of test worlds.
+    pub worlds: usize,
+    /// Generator settings of the test worlds (their seeds are replaced as above).
+    pub world: WorldConfig,
+    /// Queries per world.
+    pub queries: QueryConfig,
+    /// The sense–plan–act loop.
+    pub trial: TrialConfig,
+    /// Worker threads (fixed, so that results and timings repeat).
+    pub threads: usize,
+}
+
+impl Default for EvalConfig {
+    /// The embedded default: small enough for a few minutes on 2 cores.
+    fn default() -> Self {
+        Self {
+            seed: 7,
+            worlds: 4,
+            world: WorldConfig::square(600.0, 0),
+            queries: QueryConfig { count: 10, min_distance_m: 300.0, edge_margin_m: 50.0, ..QueryConfig::default() },
+            trial: TrialConfig::default(),
+            threads: 2,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// The paper's scale: 5 km worlds, queries ≥ 1 km apart, 100 per world.
+    pub fn paper_scale() -> Self {
+        Self {
+            worlds: 1,
+            world: WorldConfig::square(5000.0, 0),
+            queries: QueryConfig::default(),
+            ..Self::default()
+        }
+    }
+}
+
+/// One trial's line in the results file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialRecord {
+    /// World index.
+    pub world: usize,
+    /// Query index within the world.
+    pub query: usize,
+    /// Policy name.
+    pub policy: String,
+    /// Start cell (x, y).
+    pub start: (i32, i32),
+    /// Goal cell (x, y).
+    pub goal: (i32, i32),
+    /// Straight-line start–goal distance, metres.
+    pub straight_line_m: f64,
+    /// Optimal cost on the fully known map, seconds.
+    pub optimal_cost_s: f64,
+    /// Reached the goal.
+    pub reached_goal: bool,
+    /// True cost of the cells traversed, seconds.
+    pub cost_s: f64,
+    /// Distance driven, metres.
+    pub distance_m: f64,
+    /// Replanning iterations.
+    pub iterations: u32,
+    /// Failure reason, if any.
+    pub failure: Option<TrialFailure>,
+}
+
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A world could not be generated.
+    #[error("world {index}: {source}")]
+    World {
+        /// World index.
+        index: usize,
+        /// Cause.
+        source: crate::world::WorldError,
+    },
+    /// Queries could not be drawn.
+    #[error("world {index}: {source}")]
+    Queries {
+        /// World index.
+        index: usize,
+        /// Cause.
+        source: QueryError,
+    },
+    /// The trial configuration is invalid.
+    #[error(transparent)]
+    Setup(#[from] trial::TrialSetupError),
+    /// The thread pool could not start.
+    #[error("thread pool: {0}")]
+    Threads(String),
+    /// Writing results failed.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+}
+
+/// A generated test world with its queries.
+pub struct TestWorld {
+    /// The world.
+    pub world: World,
+    /// Its queries.
+    pub queries: Vec<PlannedQuery>,
+}
+
+/// Generates the test worlds and their queries (in parallel, deterministically).
+pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
+    let min_cost = 1.0 / cfg.trial.fitam.robot_max_speed;
+    let pool = pool(cfg.threads)?;
+    pool.install(|| {
+        (0..cfg.worlds)
+            .into_par_iter()
+            .map(|i| {
+                let wc = WorldConfig { seed: cfg.seed.wrapping_add(i as u64), ..cfg.world.clone() };
+                let world = generate(&wc).map_err(|source| EvalError::World { index: i, source })?;
+                let queries = sample_queries(&world, &cfg.queries, min_cost, cfg.seed.wrapping_add(1000 + i as u64))
+                    .map_err(|source| EvalError::Queries { index: i, source })?;
+                Ok(TestWorld { world, queries })
+            })
+            .collect()
+    })
+}
+
+fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
+    rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().map_err(|e| EvalError::Threads(e.to_string()))
+}
+
+/// Runs every policy on every query of every world; `progress` is called after each trial.
+/// Records come back in (world, query, policy) order whatever the thread count.
+pub fn run_trials(
+    cfg: &EvalConfig,
+    worlds: &[TestWorld],
+    policies: &[Policy],
+    progress: &(dyn Fn() + Sync),
+) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
+    let runner = TrialRunner::new(cfg.trial.clone())?;
+    let jobs: Vec<(usize, usize, usize)> = worlds
+        .iter()
+        .enumerate()
+        .flat_map(|(w, tw)| (0..tw.queries.len()).flat_map(move |q| (0..policies.len()).map(move |p| (w, q, p))))
+        .collect();
+    let results: Vec<(TrialRecord, TrialOutcome)> = pool(cfg.threads)?.install(|| {
+        jobs.par_iter()
+            .map(|&(w, q, p)| {
+                let tw = &worlds[w];
+                let pq = tw.queries[q];
+                // The same seed for every policy of a query: paired trials see the same headings.
+                let seed = cfg.seed ^ ((w as u64) << 40) ^ ((q as u64) << 20);
+                let out = runner.run(&tw.world, pq.query, &policies[p], seed);
+                progress();
+                let (s, g) = (pq.query.start, pq.query.goal);
+                let record = TrialRecord {
+                    world: w,
+                    query: q,
+                    policy: policies[p].name(),
+                    start: (s.x, s.y),
+                    goal: (g.x, g.y),
+                    straight_line_m: (((s.x - g.x).pow(2) + (s.y - g.y).pow(2)) as f64).sqrt()
+                        * tw.world.resolution as f64,
+                    optimal_cost_s: pq.optimal_cost_s,
+                    reached_goal: out.reached_goal,
+                    cost_s: out.cost_s,
+                    distance_m: out.distance_m,
+                    iterations: out.iterations,
+                    failure: out.failure.clone(),
+                };
+                (record, out)
+            })
+            .collect()
+    });
+    Ok(results.into_iter().unzip())
+}
+
+/// Writes `trials.jsonl`, `trials.csv`, `summary.json` and `table.md` into `dir`.
+pub fn write_results(dir: &Path, records: &[TrialRecord], summaries: &[MethodSummary]) -> Result<(), EvalError> {
+    let io = |path: &Path| {
+        let p = path.display().to_string();
+        move |source| EvalError::Io { path: p.clone(), source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let jsonl = dir.join("trials.jsonl");
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&jsonl).map_err(io(&jsonl))?);
+    for r in records {
+        writeln!(f, "{}", serde_json::to_string(r).expect("records serialise")).map_err(io(&jsonl))?;
+    }
+    f.flush().map_err(io(&jsonl))?;
+    let csv = dir.join("trials.csv");
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv).map_err(io(&csv))?);
+    writeln!(
+        f,
+        "world,query,policy,start_x,start_y,goal_x,goal_y,straight_line_m,optimal_cost_s,reached_goal,cost_s,distance_m,iterations,failure"
+    )
+    .map_err(io(&csv))?;
+    for r in records {
+        let failure = r.failure.as_ref().map(|f| serde_json::to_string(f).expect("serialises").replace(',', ";"));
+        writeln!(
+            f,
+            "{},{},{},{},{},{},{},{:.3},{:.3},{},{:.3},{:.3},{},{}",
+            r.world,
+            r.query,
+            r.policy,
+            r.start.0,
+            r.start.1,
+            r.goal.0,
+            r.goal.1,
+            r.straight_line_m,
+            r.optimal_cost_s,
+            r.reached_goal,
+            r.cost_s,
+            r.distance_m,
+            r.iterations,
+            failure.unwrap_or_default()
+        )
+        .map_err(io(&csv))?;
+    }
+    f.flush().map_err(io(&csv))?;
+    let summary = dir.join("summary.json");
+    std::fs::write(&summary, serde_json::to_string_pretty(summaries).expect("serialises")).map_err(io(&summary))?;
+    let table = dir.join("table.md");
+    std::fs::write(&table, markdown_table(summaries, BASELINE)).map_err(io(&table))?;
+    Ok(())
+}

@@ -1,0 +1,299 @@
+//! Hand-checked planner cases. The randomised D* Lite vs Dijkstra comparison lives in the
+//! workspace test `tests/planner_dstar_vs_dijkstra.rs`.
+
+use super::*;
+
+const INF: f32 = f32::INFINITY;
+const R2: f64 = std::f64::consts::SQRT_2;
+
+fn c(x: i32, y: i32) -> CellIndex {
+    CellIndex::new(x, y)
+}
+
+/// A grid from rows written north-up (the first row is the northernmost, y = height − 1).
+fn grid_from_rows(rows: &[&[f32]], resolution: f32) -> CostGrid {
+    let height = rows.len();
+    let width = rows[0].len();
+    let costs = rows.iter().rev().flat_map(|r| r.iter().copied()).collect();
+    CostGrid::new(width, height, resolution, 0.2, costs).unwrap()
+}
+
+fn plan(grid: &CostGrid, start: CellIndex, goal: CellIndex) -> Result<Path, PlanError> {
+    DStarLite::new(grid.clone(), start, goal, SearchBudget::UNLIMITED)?.compute_path()
+}
+
+fn assert_close(a: f64, b: f64) {
+    assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "{a} != {b}");
+}
+
+/// Connected, from start to goal, and `cost` is the summed edge cost.
+fn assert_valid(grid: &CostGrid, p: &Path, start: CellIndex, goal: CellIndex) {
+    assert_eq!(p.cells.first(), Some(&start));
+    assert_eq!(p.cells.last(), Some(&goal));
+    let sum = grid
+        .path_cost(&p.cells)
+        .expect("path steps between 8-neighbours");
+    assert_close(sum, p.cost);
+}
+
+#[test]
+fn planner_straight_line_cost_is_destination_costs() {
+    let g = grid_from_rows(&[&[1.0, 2.0, 3.0, 4.0, 5.0]], 1.0);
+    let p = plan(&g, c(0, 0), c(4, 0)).unwrap();
+    assert_eq!(p.cells, (0..5).map(|x| c(x, 0)).collect::<Vec<_>>());
+    assert_close(p.cost, 2.0 + 3.0 + 4.0 + 5.0);
+    // Backwards the start's cost 5 is never paid, the goal's 1 is.
+    let back = plan(&g, c(4, 0), c(0, 0)).unwrap();
+    assert_close(back.cost, 4.0 + 3.0 + 2.0 + 1.0);
+    assert_close(dijkstra(&g, c(0, 0), c(4, 0)).unwrap().cost, 14.0);
+    assert_close(dijkstra(&g, c(4, 0), c(0, 0)).unwrap().cost, 10.0);
+}
+
+#[test]
+fn planner_diagonal_steps_cost_sqrt2_times_resolution() {
+    let g = CostGrid::filled(4, 4, 0.5, 0.2, 2.0).unwrap();
+    let p = plan(&g, c(0, 0), c(3, 3)).unwrap();
+    assert_eq!(p.cells, vec![c(0, 0), c(1, 1), c(2, 2), c(3, 3)]);
+    assert_close(p.cost, 3.0 * 2.0 * 0.5 * R2);
+    assert_valid(&g, &p, c(0, 0), c(3, 3));
+}
+
+#[test]
+fn planner_wall_forces_detour() {
+    let x = INF;
+    let g = grid_from_rows(
+        &[
+            &[1.0, 1.0, 1.0, 1.0, 1.0],
+            &[1.0, 1.0, x, 1.0, 1.0],
+            &[1.0, 1.0, x, 1.0, 1.0],
+            &[1.0, 1.0, x, 1.0, 1.0],
+            &[1.0, 1.0, x, 1.0, 1.0],
+        ],
+        1.0,
+    );
+    let p = plan(&g, c(0, 0), c(4, 0)).unwrap();
+    assert!(p.cells.contains(&c(2, 4)), "{:?}", p.cells);
+    // (0,0)→(2,4) and (2,4)→(4,0): 2 diagonals + 2 straight each.
+    assert_close(p.cost, 4.0 + 4.0 * R2);
+    assert_valid(&g, &p, c(0, 0), c(4, 0));
+    assert_close(dijkstra(&g, c(0, 0), c(4, 0)).unwrap().cost, p.cost);
+}
+
+#[test]
+fn planner_corner_cutting_is_allowed() {
+    let g = grid_from_rows(&[&[INF, 1.0], &[1.0, INF]], 1.0);
+    let p = plan(&g, c(0, 0), c(1, 1)).unwrap();
+    assert_eq!(p.cells, vec![c(0, 0), c(1, 1)]);
+    assert_close(p.cost, R2);
+}
+
+#[test]
+fn planner_no_path_then_opened_incrementally() {
+    let x = INF;
+    let g = grid_from_rows(
+        &[
+            &[1.0, 1.0, x, 1.0],
+            &[1.0, 1.0, x, 1.0],
+            &[1.0, 1.0, x, 1.0],
+        ],
+        1.0,
+    );
+    let mut d = DStarLite::new(g.clone(), c(0, 0), c(3, 0), SearchBudget::UNLIMITED).unwrap();
+    assert_eq!(
+        d.compute_path(),
+        Err(PlanError::NoPath {
+            start: c(0, 0),
+            goal: c(3, 0)
+        })
+    );
+    assert_eq!(dijkstra(&g, c(0, 0), c(3, 0)), None);
+    assert!(!path_exists(&g, c(0, 0), c(3, 0)));
+    assert!(path_exists(&g, c(0, 0), c(1, 2)));
+
+    assert_eq!(d.update_cells([(c(2, 2), 3.0)]), Ok(1));
+    let p = d.compute_path().unwrap();
+    let mut g2 = g.clone();
+    g2.set_cost(c(2, 2), 3.0).unwrap();
+    assert!(path_exists(&g2, c(0, 0), c(3, 0)));
+    assert_close(p.cost, dijkstra(&g2, c(0, 0), c(3, 0)).unwrap().cost);
+    assert_valid(&g2, &p, c(0, 0), c(3, 0));
+    // (0,0)→(0,1)→(1,2)→(2,2)→(3,1)→(3,0): entering the gap straight beats diagonally.
+    assert_close(p.cost, 1.0 + R2 + 3.0 + R2 + 1.0);
+}
+
+#[test]
+fn planner_budget_exhaustion_is_reported_and_resumable() {
+    let g = CostGrid::filled(30, 30, 1.0, 0.2, 1.0).unwrap();
+    let mut d = DStarLite::new(g.clone(), c(0, 0), c(29, 17), SearchBudget::new(10)).unwrap();
+    assert_eq!(
+        d.compute_path(),
+        Err(PlanError::BudgetExhausted { expanded: 10 })
+    );
+    assert_eq!(d.last_expansions(), 10);
+    // Resuming call by call finishes with the optimal path.
+    let p = loop {
+        match d.compute_path() {
+            Ok(p) => break p,
+            Err(PlanError::BudgetExhausted { expanded }) => assert_eq!(expanded, 10),
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let want = dijkstra(&g, c(0, 0), c(29, 17)).unwrap().cost;
+    assert_close(p.cost, want);
+    assert_close(want, 12.0 + 17.0 * R2);
+    // A consistent planner needs no expansions, even with a zero budget.
+    d.set_budget(SearchBudget::new(0));
+    assert_eq!(d.compute_path().unwrap().cost, p.cost);
+    assert_eq!(d.last_expansions(), 0);
+}
+
+#[test]
+fn planner_rejects_bad_inputs() {
+    let g = CostGrid::filled(4, 3, 1.0, 0.5, 1.0).unwrap();
+    let b = SearchBudget::UNLIMITED;
+    assert_eq!(
+        DStarLite::new(g.clone(), c(-1, 0), c(1, 1), b).err(),
+        Some(PlanError::StartOutOfGrid { cell: c(-1, 0) })
+    );
+    assert_eq!(
+        DStarLite::new(g.clone(), c(0, 0), c(4, 0), b).err(),
+        Some(PlanError::GoalOutOfGrid { cell: c(4, 0) })
+    );
+    let mut d = DStarLite::new(g.clone(), c(0, 0), c(3, 2), b).unwrap();
+    assert_eq!(
+        d.move_start(c(0, 3)),
+        Err(PlanError::StartOutOfGrid { cell: c(0, 3) })
+    );
+    assert_eq!(d.start(), c(0, 0));
+    // Invalid entries reject the whole batch: the valid first entry is not applied either.
+    for bad in [f32::NAN, -1.0, 0.0, 0.4, f32::NEG_INFINITY] {
+        assert!(matches!(
+            d.update_cells([(c(1, 1), 2.0), (c(2, 1), bad)]),
+            Err(CellCostError::InvalidCost { cell, .. }) if cell == c(2, 1)
+        ));
+    }
+    assert_eq!(
+        d.update_cells([(c(1, 1), 2.0), (c(9, 9), 1.0)]),
+        Err(CellCostError::OutOfGrid { cell: c(9, 9) })
+    );
+    assert_eq!(d.cost(c(1, 1)), 1.0);
+    assert_eq!(d.cost(c(-5, 1)), INF);
+    assert_eq!(d.grid(), &g);
+    // Impassable goal.
+    d.update_cells([(c(3, 2), INF)]).unwrap();
+    assert_eq!(
+        d.compute_path(),
+        Err(PlanError::GoalImpassable { cell: c(3, 2) })
+    );
+    d.update_cells([(c(3, 2), 1.0)]).unwrap();
+    assert_close(d.compute_path().unwrap().cost, 1.0 + 2.0 * R2);
+}
+
+#[test]
+fn planner_start_cases() {
+    let mut g = CostGrid::filled(5, 5, 1.0, 0.2, 1.0).unwrap();
+    // Start = goal: the empty move, even on an impassable cell.
+    g.set_cost(c(2, 2), INF).unwrap();
+    let p = plan(&g, c(2, 2), c(2, 2)).unwrap();
+    assert_eq!(p.cells, vec![c(2, 2)]);
+    assert_eq!(p.cost, 0.0);
+    // An impassable start can be left; its own cost is never paid.
+    let p = plan(&g, c(2, 2), c(4, 2)).unwrap();
+    assert_close(p.cost, 2.0);
+    assert_eq!(dijkstra(&g, c(2, 2), c(4, 2)).unwrap().cost, p.cost);
+    assert!(path_exists(&g, c(2, 2), c(4, 2)));
+    assert!(!path_exists(&g, c(4, 2), c(2, 2)));
+    assert_eq!(dijkstra(&g, c(9, 2), c(4, 2)), None);
+    assert!(!path_exists(&g, c(0, 0), c(0, 9)));
+}
+
+#[test]
+fn planner_unchanged_costs_are_no_ops() {
+    let g = CostGrid::filled(20, 20, 1.0, 0.2, 1.0).unwrap();
+    let mut d = DStarLite::new(g, c(1, 1), c(18, 15), SearchBudget::UNLIMITED).unwrap();
+    let first = d.compute_path().unwrap();
+    assert!(d.last_expansions() > 0);
+    let same: Vec<_> = (0..20).map(|x| (c(x, 7), 1.0)).collect();
+    assert_eq!(d.update_cells(same), Ok(0));
+    assert_eq!(d.compute_path().unwrap(), first);
+    assert_eq!(d.last_expansions(), 0);
+}
+
+#[test]
+fn planner_replans_after_blocking_and_moving() {
+    let mut g = CostGrid::filled(12, 9, 1.0, 0.2, 1.0).unwrap();
+    let (start, goal) = (c(0, 4), c(11, 4));
+    let mut d = DStarLite::new(g.clone(), start, goal, SearchBudget::UNLIMITED).unwrap();
+    let p = d.compute_path().unwrap();
+    assert_close(p.cost, 11.0);
+    // Block the straight line with a costly band, move 3 cells along, replan.
+    let band: Vec<_> = (0..9).filter(|&y| y != 0).map(|y| (c(6, y), 8.0)).collect();
+    for &(cell, v) in &band {
+        g.set_cost(cell, v).unwrap();
+    }
+    assert_eq!(d.update_cells(band.iter().copied()), Ok(8));
+    d.move_start(p.cells[3]).unwrap();
+    let q = d.compute_path().unwrap();
+    let want = dijkstra(&g, p.cells[3], goal).unwrap();
+    assert_close(q.cost, want.cost);
+    assert_valid(&g, &q, p.cells[3], goal);
+    // Cheaper again: back to the straight line from the new start.
+    let back: Vec<_> = band.iter().map(|&(cell, _)| (cell, 1.0)).collect();
+    for &(cell, v) in &back {
+        g.set_cost(cell, v).unwrap();
+    }
+    d.update_cells(back).unwrap();
+    let r = d.compute_path().unwrap();
+    assert_close(r.cost, 8.0);
+    assert_valid(&g, &r, p.cells[3], goal);
+}
+
+#[test]
+fn planner_tiny_min_cost_still_exact() {
+    // A tiny `min_cost` makes the heuristic nearly zero and the open list's buckets tiny.
+    let mut costs = Vec::new();
+    for i in 0..40 * 30 {
+        costs.push(if i % 7 == 3 {
+            INF
+        } else {
+            1e-6 + (i * 37 % 11) as f32
+        });
+    }
+    let g = CostGrid::new(40, 30, 0.5, 1e-6, costs).unwrap();
+    let (s, t) = (c(1, 2), c(38, 27));
+    let mut d = DStarLite::new(g.clone(), s, t, SearchBudget::UNLIMITED).unwrap();
+    let p = d.compute_path().unwrap();
+    assert_close(p.cost, dijkstra(&g, s, t).unwrap().cost);
+    assert_valid(&g, &p, s, t);
+    let mut g2 = g.clone();
+    let changes: Vec<_> = (5..35).map(|x| (c(x, 14), 1e-6)).collect();
+    for &(cell, v) in &changes {
+        g2.set_cost(cell, v).unwrap();
+    }
+    d.update_cells(changes).unwrap();
+    d.move_start(p.cells[4]).unwrap();
+    let q = d.compute_path().unwrap();
+    assert_close(q.cost, dijkstra(&g2, p.cells[4], t).unwrap().cost);
+    assert_valid(&g2, &q, p.cells[4], t);
+}
+
+#[test]
+fn planner_tie_break_keeps_equal_cost_paths_straight() {
+    // On a uniform grid every ordering of 4 straight and 2 diagonal moves costs the same; the
+    // reference's tie-break (|n − goal| + |start − n|) keeps the path next to the segment.
+    let g = CostGrid::filled(12, 6, 1.0, 0.2, 1.0).unwrap();
+    let (s, t) = (c(0, 0), c(6, 2));
+    let p = plan(&g, s, t).unwrap();
+    assert_close(p.cost, 4.0 + 2.0 * R2);
+    assert_eq!(p.cells.len(), 7);
+    for cell in &p.cells {
+        // Distance from the line through s and t: |2x − 6y| / √40.
+        let off = (2 * cell.x - 6 * cell.y).abs() as f64 / 40f64.sqrt();
+        assert!(
+            off < 1.0,
+            "{cell:?} strays {off} cells from the segment: {:?}",
+            p.cells
+        );
+    }
+    assert_eq!(plan(&g, s, t).unwrap(), p, "deterministic");
+}

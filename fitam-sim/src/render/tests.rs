@@ -1,0 +1,329 @@
+use super::*;
+use crate::world::{LandCover, World};
+
+fn flat(size: usize, class: LandCover) -> World {
+    World {
+        width: size,
+        height: size,
+        resolution: 1.0,
+        cover: vec![class; size * size],
+        object_height: vec![0; size * size],
+        elevation: None,
+    }
+}
+
+fn small() -> PanoramaConfig {
+    PanoramaConfig {
+        width: 512,
+        ..PanoramaConfig::default()
+    }
+}
+
+#[test]
+fn config_rejects_each_bad_field() {
+    let ok = PanoramaConfig::default();
+    assert_eq!(ok.validate(), Ok(()));
+    let cases: [(&str, PanoramaConfig); 11] = [
+        ("width", PanoramaConfig { width: 0, ..ok }),
+        ("height", PanoramaConfig { height: 5000, ..ok }),
+        ("camera.fov", PanoramaConfig { camera: CameraModel::Forward { fov: 3.2 }, ..ok }),
+        ("vertical_fov", PanoramaConfig { vertical_fov: 0.0, ..ok }),
+        ("vertical_fov", PanoramaConfig { vertical_fov: f32::NAN, ..ok }),
+        ("pitch", PanoramaConfig { pitch: 1.5, ..ok }),
+        ("camera_height", PanoramaConfig { camera_height: -1.0, ..ok }),
+        ("max_range", PanoramaConfig { max_range: f32::INFINITY, ..ok }),
+        ("haze_range", PanoramaConfig { haze_range: 0.0, ..ok }),
+        ("jitter", PanoramaConfig { jitter: 0.7, ..ok }),
+        ("jitter", PanoramaConfig { jitter: f32::NAN, ..ok }),
+    ];
+    for (field, cfg) in cases {
+        let err = Renderer::new(cfg).unwrap_err();
+        assert_eq!(err.field, field, "{cfg:?}");
+        assert!(err.to_string().contains(field));
+    }
+    // Haze may be switched off.
+    assert!(Renderer::new(PanoramaConfig { haze_range: f32::INFINITY, ..ok }).is_ok());
+}
+
+#[test]
+fn scene_rejects_inconsistent_worlds() {
+    let mut w = flat(16, LandCover::Grass);
+    w.object_height.pop();
+    assert!(matches!(
+        Scene::new(&w),
+        Err(SceneError::LengthMismatch { field: "object_height", expected: 256, actual: 255 })
+    ));
+    let mut w = flat(16, LandCover::Grass);
+    w.resolution = 0.0;
+    assert_eq!(Scene::new(&w).unwrap_err(), SceneError::BadResolution(0.0));
+    let mut w = flat(16, LandCover::Grass);
+    let mut e = vec![0.0; 256];
+    e[17] = f32::NAN;
+    w.elevation = Some(e);
+    assert!(matches!(Scene::new(&w), Err(SceneError::ElevationNotFinite { index: 17, .. })));
+    let w = flat(0, LandCover::Grass);
+    assert!(matches!(Scene::new(&w), Err(SceneError::Empty { .. })));
+    let style = SceneStyle { sun_elevation: 0.0, ..SceneStyle::default() };
+    assert!(matches!(
+        Scene::with_style(&flat(4, LandCover::Grass), &style),
+        Err(SceneError::BadSun { .. })
+    ));
+}
+
+#[test]
+fn poses_outside_the_world_or_not_finite_are_errors() {
+    let scene = Scene::new(&flat(32, LandCover::Grass)).unwrap();
+    let r = Renderer::new(small()).unwrap();
+    assert!(matches!(
+        r.render(&scene, Pose::new(f32::NAN, 3.0, 0.0), 0),
+        Err(RenderError::PoseNotFinite { .. })
+    ));
+    // Cell 31 spans [30.5, 31.5) m.
+    assert!(r.render(&scene, Pose::new(31.4, 0.0, 0.0), 0).is_ok());
+    assert!(matches!(
+        r.render(&scene, Pose::new(31.6, 0.0, 0.0), 0),
+        Err(RenderError::OutsideWorld { .. })
+    ));
+    assert!(matches!(
+        r.render(&scene, Pose::new(3.0, -0.6, 0.0), 0),
+        Err(RenderError::OutsideWorld { .. })
+    ));
+}
+
+#[test]
+fn same_inputs_give_identical_bytes() {
+    let world = demo::demo_world(3, 300, true);
+    let r = Renderer::new(small()).unwrap();
+    let poses = demo::demo_viewpoints(&world, 3, 1);
+    let a = Scene::new(&world).unwrap();
+    let b = Scene::new(&world).unwrap();
+    for p in poses {
+        let x = r.render(&a, p, 9).unwrap();
+        let y = Renderer::new(small()).unwrap().render(&b, p, 9).unwrap();
+        assert_eq!(x, y);
+    }
+}
+
+/// Fraction of pixels that differ, and the largest channel difference.
+fn diff(a: &Image, b: &Image) -> (f64, u8) {
+    let (n, worst) = diff_above(a, b, 0);
+    (n, worst)
+}
+
+/// Fraction of pixels with a channel differing by more than `tol`, and the largest channel
+/// difference.
+fn diff_above(a: &Image, b: &Image, tol: u8) -> (f64, u8) {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    let mut n = 0usize;
+    let mut worst = 0u8;
+    for (p, q) in a.rgb.chunks_exact(3).zip(b.rgb.chunks_exact(3)) {
+        let d = p.iter().zip(q).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
+        worst = worst.max(d);
+        if d > tol {
+            n += 1;
+        }
+    }
+    (n as f64 / (a.rgb.len() / 3) as f64, worst)
+}
+
+#[test]
+fn block_skipping_and_flat_blocks_match_the_cell_by_cell_march() {
+    for hills in [false, true] {
+        let world = demo::demo_world(11, 400, hills);
+        let scene = Scene::new(&world).unwrap();
+        let fast = Renderer::new(small()).unwrap();
+        let slow = Renderer::new(small()).unwrap().unaccelerated();
+        for p in demo::demo_viewpoints(&world, 6, 2) {
+            let a = fast.render(&scene, p, 0).unwrap();
+            let b = slow.render(&scene, p, 0).unwrap();
+            // Only rounding at cell and block boundaries may differ: which cell a boundary
+            // row samples, and on hills the terrain height (the same bilinear surface
+            // evaluated two ways), which moves a texture sample, never what is visible.
+            let (any, _) = diff(&a, &b);
+            let (large, _) = diff_above(&a, &b, 48);
+            let limit = if hills { 0.02 } else { 0.003 };
+            assert!(any < limit && large < 0.002, "hills {hills}, pose {p:?}: {any} {large}");
+        }
+    }
+}
+
+fn is_sky(p: [u8; 3]) -> bool {
+    p[2] > p[0] + 25 && p[2] > p[1] && p[2] > 150
+}
+
+#[test]
+fn sky_above_the_horizon_ground_below() {
+    let scene = Scene::new(&flat(400, LandCover::Grass)).unwrap();
+    let r = Renderer::new(small()).unwrap();
+    let img = r.render(&scene, Pose::new(200.0, 200.0, 0.7), 0).unwrap();
+    let mut sky_rows = 0;
+    let mut ground_rows = 0;
+    for y in 0..img.height {
+        let s = r.row_slope(y).unwrap();
+        for x in (0..img.width).step_by(7) {
+            let p = img.pixel(x, y);
+            if s > 0.003 {
+                assert!(is_sky(p), "row {y} (slope {s}) col {x}: {p:?}");
+            } else if s < -0.01 {
+                // Grass: green dominates, not blue.
+                assert!(p[1] > p[2] && p[1] > p[0], "row {y} col {x}: {p:?}");
+            }
+        }
+        if s > 0.003 {
+            sky_rows += 1;
+        } else if s < -0.01 {
+            ground_rows += 1;
+        }
+    }
+    assert!(sky_rows > 15 && ground_rows > 25, "{sky_rows} {ground_rows}");
+    // The sky gets bluer (darker) upwards.
+    assert!(img.pixel(0, 0)[0] < img.pixel(0, 20)[0]);
+}
+
+#[test]
+fn jitter_varies_with_the_frame_seed_only() {
+    let world = demo::demo_world(5, 200, false);
+    let scene = Scene::new(&world).unwrap();
+    let p = demo::demo_viewpoints(&world, 1, 0)[0];
+    let plain = Renderer::new(small()).unwrap();
+    assert_eq!(plain.render(&scene, p, 1).unwrap(), plain.render(&scene, p, 2).unwrap());
+    let jit = Renderer::new(PanoramaConfig { jitter: 0.05, ..small() }).unwrap();
+    let a = jit.render(&scene, p, 1).unwrap();
+    assert_eq!(a, jit.render(&scene, p, 1).unwrap());
+    assert_ne!(a, jit.render(&scene, p, 2).unwrap());
+    let (frac, worst) = diff(&a, &plain.render(&scene, p, 1).unwrap());
+    assert!(frac > 0.5 && worst <= 30, "{frac} {worst}");
+}
+
+#[test]
+fn render_into_reuses_the_buffer() {
+    let world = demo::demo_world(5, 200, false);
+    let scene = Scene::new(&world).unwrap();
+    let r = Renderer::new(small()).unwrap();
+    let mut out = Image::default();
+    let poses = demo::demo_viewpoints(&world, 3, 4);
+    r.render_into(&scene, poses[0], 0, &mut out).unwrap();
+    let ptr = out.rgb.as_ptr();
+    for &p in &poses[1..] {
+        r.render_into(&scene, p, 0, &mut out).unwrap();
+        assert_eq!(out.rgb.as_ptr(), ptr);
+        assert_eq!(out, r.render(&scene, p, 0).unwrap());
+    }
+}
+
+#[test]
+fn fast_floor_matches_floor() {
+    let mut v = -70_000.0f32;
+    while v < 70_000.0 {
+        for x in [v, v + 0.25, v + 0.5, v + 0.999] {
+            if x.fract() != 0.0 {
+                assert_eq!(shade::ifloor(x), x.floor() as i32, "{x}");
+            }
+            let f = shade::fract(x);
+            assert!((0.0..=1.0).contains(&f), "{x} {f}");
+        }
+        v += 13.37;
+    }
+    assert_eq!(to_byte(-0.2), 0);
+    assert_eq!(to_byte(0.5), 128);
+    assert_eq!(to_byte(1.7), 255);
+}
+
+#[test]
+fn trunk_hit_is_a_ray_circle_intersection() {
+    let scene = Scene::new(&flat(8, LandCover::Grass)).unwrap();
+    let frame = |u: f32, v: f32| Frame {
+        scene: &scene,
+        x: 0.0,
+        y: 0.0,
+        u,
+        v,
+        eye: 1.5,
+        t_limit: 100.0,
+        inv_res: 1.0,
+    };
+    // From (0.5, 3.5) along +x towards the trunk of cell (5, 3), centre (5.5, 3.5).
+    let f = frame(0.5, 3.5);
+    let (t, n) = trunk_hit(&f, [1.0, 0.0], 5, 3, 0.3).unwrap();
+    assert!((t - 4.7).abs() < 1e-5, "{t}");
+    assert!((n[0] + 1.0).abs() < 1e-5 && n[1].abs() < 1e-5, "{n:?}");
+    // Passing 0.4 beside a 0.3 trunk misses it.
+    let f = frame(0.5, 3.9);
+    assert!(trunk_hit(&f, [1.0, 0.0], 5, 3, 0.3).is_none());
+    assert!(trunk_hit(&f, [1.0, 0.0], 5, 3, 0.45).is_some());
+}
+
+#[test]
+fn block_tables_bound_every_cell() {
+    let world = demo::demo_world(2, 203, true);
+    let scene = Scene::new(&world).unwrap();
+    let c = scene.corners.as_ref().unwrap();
+    let w = scene.width;
+    for y in 0..scene.height {
+        for x in 0..w {
+            let bi = (y / scene::BLOCK) * scene.block_cols + x / scene::BLOCK;
+            let k = y * (w + 1) + x;
+            let hi = c[k].max(c[k + 1]).max(c[k + w + 1]).max(c[k + w + 2]);
+            let top = hi + scene.solids[y * w + x][0] as f32;
+            assert!(scene.block_top[bi] >= top);
+            let flat = scene.block_flat[bi];
+            if !flat.is_nan() {
+                assert_eq!(scene.solids[y * w + x][0], 0);
+                assert_eq!(hi, flat);
+            }
+        }
+    }
+    // Level open ground makes flat blocks, a bump or an object does not.
+    let mut world = flat(64, LandCover::Grass);
+    let mut e = vec![2.0f32; 64 * 64];
+    e[10 * 64 + 50] = 3.0;
+    world.elevation = Some(e);
+    world.cover[40 * 64 + 12] = LandCover::Rock;
+    let scene = Scene::new(&world).unwrap();
+    let cols = scene.block_cols;
+    assert_eq!(scene.block_flat[3 * cols + 3], 2.0);
+    assert!(scene.block_flat[cols + 6].is_nan()); // the bump's block (and its corners')
+    assert!(scene.block_flat[5 * cols + 1].is_nan()); // the rock's
+    assert_eq!(scene.block_top[5 * cols + 1], 3.0);
+}
+
+#[test]
+fn crowns_float_over_the_ground_around_each_tree() {
+    let mut world = flat(40, LandCover::Grass);
+    world.cover[20 * 40 + 20] = LandCover::Tree;
+    world.object_height[20 * 40 + 20] = 20;
+    let scene = Scene::new(&world).unwrap();
+    let at = |x: usize, y: usize| scene.solids[y * 40 + x];
+    let base = scene::crown_base(20.0).round() as u8;
+    assert_eq!(at(20, 20), [20, base]);
+    // Neighbours: under the cone, above the crown base; the ground keeps its class.
+    let [top, under] = at(21, 20);
+    assert!(top > under && under == base && top < 20, "{top} {under}");
+    assert_eq!(scene.cells[20 * 40 + 21].class, LandCover::Grass as u8);
+    assert_eq!(at(26, 20), [0, 0]);
+    let bare = Scene::with_style(&world, &SceneStyle { tree_crowns: false, ..SceneStyle::default() })
+        .unwrap();
+    assert_eq!(bare.solids[20 * 40 + 20], [20, 0]);
+    assert_eq!(bare.solids[20 * 40 + 21], [0, 0]);
+}
+
+#[test]
+fn images_crop_and_round_trip_through_png() {
+    let world = demo::demo_world(8, 200, false);
+    let scene = Scene::new(&world).unwrap();
+    let r = Renderer::new(PanoramaConfig { width: 256, height: 32, ..small() }).unwrap();
+    let img = r.render(&scene, demo::demo_viewpoints(&world, 1, 0)[0], 0).unwrap();
+    let crop = img.crop_columns(10..20);
+    assert_eq!((crop.width, crop.height), (10, 32));
+    assert_eq!(crop.pixel(3, 7), img.pixel(13, 7));
+    assert_eq!(img.crop_columns(250..300).width, 6);
+    let path = std::env::temp_dir().join(format!("fitam_render_unit_{}.png", std::process::id()));
+    img.save_png(&path).unwrap();
+    let back = ::image::open(&path).unwrap().to_rgb8();
+    std::fs::remove_file(&path).ok();
+    assert_eq!(back.dimensions(), (256, 32));
+    assert_eq!(back.as_raw(), &img.rgb);
+    let broken = Image { width: 4, height: 4, rgb: vec![0; 5] };
+    assert!(broken.save_png(std::env::temp_dir().join("fitam_never.png")).is_err());
+}
+
