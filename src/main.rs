@@ -1,18 +1,21 @@
 //! `fitam`: the command line that wires the crates together.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use fitam_core::FitamConfig;
+use fitam_core::{CellIndex, FitamConfig, Pose};
+use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
+use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
+use fitam_sim::world;
+use fitam_sim::worldgen::{WorldConfig, generate};
+use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Parser)]
-#[command(
-    name = "fitam",
-    version,
-    about = "Far-field image-based traversability mapping"
-)]
+#[command(name = "fitam", version, about = "Far-field image-based traversability mapping")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -20,6 +23,61 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the simulated evaluation (No FF, GT FF, Perfect Vision) and write its reports.
+    Eval {
+        /// Evaluation config (JSON); default: the embedded small evaluation.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Use the paper's scale instead: 5 km worlds, queries ≥ 1 km apart.
+        #[arg(long, conflicts_with = "config")]
+        paper_scale: bool,
+        /// Override the number of worlds.
+        #[arg(long)]
+        worlds: Option<usize>,
+        /// Override the number of queries per world.
+        #[arg(long)]
+        queries: Option<usize>,
+        /// Override the worker thread count.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Output folder.
+        #[arg(long, default_value = "out/eval")]
+        out: PathBuf,
+    },
+    /// Print the default evaluation configuration as JSON (a starting point for --config).
+    EvalConfig,
+    /// Generate a world and save it (class PNG, metadata, preview).
+    World {
+        /// Side length, metres.
+        #[arg(long, default_value_t = 1000.0)]
+        size: f32,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Terrain relief amplitude, metres (0 = flat).
+        #[arg(long, default_value_t = 0.0)]
+        relief: f32,
+        /// Output folder.
+        #[arg(long, default_value = "out/world")]
+        out: PathBuf,
+    },
+    /// Render a panorama of a saved world to PNG.
+    Render {
+        /// World folder (from `fitam world`).
+        world: PathBuf,
+        /// Camera x, metres.
+        #[arg(long)]
+        x: f32,
+        /// Camera y, metres.
+        #[arg(long)]
+        y: f32,
+        /// Yaw of the panorama's column 0, radians.
+        #[arg(long, default_value_t = 0.0)]
+        yaw: f32,
+        /// Output PNG.
+        #[arg(long, default_value = "out/panorama.png")]
+        out: PathBuf,
+    },
     /// Print the default far-field configuration (the paper's simulated setup) as JSON.
     Config,
     /// Validate a far-field configuration file (JSON) and print its derived sizes.
@@ -29,18 +87,113 @@ enum Command {
     },
 }
 
-fn load_config(path: &PathBuf) -> Result<FitamConfig> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read config file {}", path.display()))?;
-    let cfg: FitamConfig = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a valid fitam config", path.display()))?;
-    cfg.validate()
-        .with_context(|| format!("invalid config in {}", path.display()))?;
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {what} file {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not a valid {what}", path.display()))
+}
+
+fn load_config(path: &Path) -> Result<FitamConfig> {
+    let cfg: FitamConfig = read_json(path, "fitam config")?;
+    cfg.validate().with_context(|| format!("invalid config in {}", path.display()))?;
     Ok(cfg)
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} ({elapsed}, eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
+    if cfg.worlds == 0 || cfg.queries.count == 0 {
+        bail!("evaluation needs at least one world and one query (worlds = {}, queries = {})", cfg.worlds, cfg.queries.count);
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
+    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
+    let t0 = Instant::now();
+    eprintln!(
+        "generating {} worlds of {}×{} cells and {} queries each ({} threads)…",
+        cfg.worlds, cfg.world.width, cfg.world.height, cfg.queries.count, cfg.threads
+    );
+    let worlds = eval::prepare_worlds(&cfg)?;
+    let policies = vec![Policy::NoFarField, Policy::FarField(Arc::new(GroundTruthFarField)), Policy::PerfectVision];
+    let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
+    let pb = bar(total as u64, "trials");
+    let t1 = Instant::now();
+    let (records, outcomes) = eval::run_trials(&cfg, &worlds, &policies, &|| pb.inc(1))?;
+    pb.finish();
+    let trial_secs = t1.elapsed().as_secs_f64();
+    let summaries = eval::summarize(&records, BASELINE);
+    eval::write_results(out, &records, &summaries)?;
+    let names: Vec<String> = policies.iter().map(Policy::name).collect();
+    eval::plot::scatter_png(&out.join("scatter.png"), &records, &names, BASELINE).map_err(anyhow::Error::msg)?;
+    // The map of the first trial with every policy's path.
+    let paths: Vec<(String, Vec<CellIndex>)> =
+        records.iter().zip(&outcomes).filter(|(r, _)| r.world == 0 && r.query == 0).map(|(r, o)| (r.policy.clone(), o.path.clone())).collect();
+    let q = worlds[0].queries[0].query;
+    eval::plot::paths_png(&out.join("paths.png"), &worlds[0].world, &paths, q.start, q.goal).map_err(anyhow::Error::msg)?;
+    println!("{}", eval::markdown_table(&summaries, BASELINE));
+    println!(
+        "{} trials in {:.1} s ({:.1} trials/min on {} threads; {:.1} s total with world generation)",
+        records.len(),
+        trial_secs,
+        records.len() as f64 / trial_secs * 60.0,
+        cfg.threads,
+        t0.elapsed().as_secs_f64()
+    );
+    println!("results in {}: trials.jsonl, trials.csv, summary.json, table.md, scatter.png, paths.png", out.display());
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Eval { config, paper_scale, worlds, queries, threads, out } => {
+            let mut cfg = match (config, paper_scale) {
+                (Some(path), _) => read_json(&path, "evaluation config")?,
+                (None, true) => EvalConfig::paper_scale(),
+                (None, false) => EvalConfig::default(),
+            };
+            if let Some(w) = worlds {
+                cfg.worlds = w;
+            }
+            if let Some(q) = queries {
+                cfg.queries.count = q;
+            }
+            if let Some(t) = threads {
+                cfg.threads = t;
+            }
+            run_eval(cfg, &out)?;
+        }
+        Command::EvalConfig => println!("{}", serde_json::to_string_pretty(&EvalConfig::default())?),
+        Command::World { size, seed, relief, out } => {
+            let cfg = WorldConfig::square(size, seed).with_relief(relief);
+            let t = Instant::now();
+            let w = generate(&cfg)?;
+            world::save_with_config(&w, Some(&cfg), &out)?;
+            world::preview_png(&w, out.join("preview.png"))?;
+            println!("{}", w.summary());
+            println!("generated in {:.2} s, saved to {}", t.elapsed().as_secs_f64(), out.display());
+        }
+        Command::Render { world: dir, x, y, yaw, out } => {
+            let w = world::load(&dir)?;
+            let (wx, wy) = (w.width as f32 * w.resolution, w.height as f32 * w.resolution);
+            if !(0.0..wx).contains(&x) || !(0.0..wy).contains(&y) {
+                bail!("camera ({x}, {y}) m lies outside the world (0..{wx} × 0..{wy} m)");
+            }
+            let scene = Scene::new(&w)?;
+            let renderer = Renderer::new(PanoramaConfig::default())?;
+            let img = renderer.render(&scene, Pose::new(x, y, yaw), 0)?;
+            if let Some(parent) = out.parent() {
+                std::fs::create_dir_all(parent)?;
+            }
+            img.save_png(&out)?;
+            println!("wrote {} ({}×{})", out.display(), img.width, img.height);
+        }
         Command::Config => println!("{}", serde_json::to_string_pretty(&FitamConfig::default())?),
         Command::CheckConfig { path } => {
             let cfg = load_config(&path)?;

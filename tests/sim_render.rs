@@ -5,7 +5,7 @@ use std::f32::consts::{PI, TAU};
 
 use fitam_core::config::{CameraModel, PolarConfig};
 use fitam_core::{CellIndex, PolarGeometry, Pose, SliceLayout};
-use fitam_sim::render::{demo, Image, PanoramaConfig, Renderer, Scene, SceneStyle};
+use fitam_sim::render::{Image, PanoramaConfig, Renderer, Scene, SceneStyle, demo};
 use fitam_sim::world::{LandCover, World};
 
 fn flat_world(size: usize, class: LandCover) -> World {
@@ -20,7 +20,13 @@ fn flat_world(size: usize, class: LandCover) -> World {
 }
 
 /// Puts `class` of height `h` on the cells x0..x1 × y0..y1.
-fn fill(world: &mut World, x: std::ops::Range<usize>, y: std::ops::Range<usize>, class: LandCover, h: u8) {
+fn fill(
+    world: &mut World,
+    x: std::ops::Range<usize>,
+    y: std::ops::Range<usize>,
+    class: LandCover,
+    h: u8,
+) {
     for yy in y {
         for xx in x.clone() {
             let i = yy * world.width + xx;
@@ -62,6 +68,11 @@ fn row_at(r: &Renderer, s: f32) -> u32 {
         .unwrap()
 }
 
+/// Rows seeing flat ground from `near` to `far` metres away (camera 1.5 m high).
+fn band(r: &Renderer, near: f32, far: f32) -> std::ops::RangeInclusive<u32> {
+    row_at(r, -1.5 / far)..=row_at(r, -1.5 / near)
+}
+
 fn is_sky(p: [u8; 3]) -> bool {
     p[2] > p[0] + 25 && p[2] > p[1] && p[2] > 150
 }
@@ -88,7 +99,10 @@ fn same_inputs_render_identical_bytes() {
     };
     for config in [PanoramaConfig::default(), forward] {
         let (a, b) = (Scene::new(&world).unwrap(), Scene::new(&world).unwrap());
-        let (ra, rb) = (Renderer::new(config).unwrap(), Renderer::new(config).unwrap());
+        let (ra, rb) = (
+            Renderer::new(config).unwrap(),
+            Renderer::new(config).unwrap(),
+        );
         for (k, &p) in poses.iter().enumerate() {
             let x = ra.render(&a, p, k as u64).unwrap();
             let y = rb.render(&b, p, k as u64).unwrap();
@@ -108,16 +122,31 @@ fn a_building_straight_ahead_hides_the_water_behind_it() {
     let (r, img) = render(&world, PanoramaConfig::default(), pose);
     let (_, bare) = render(&without, PanoramaConfig::default(), pose);
     let foot = row_at(&r, -1.5 / 30.0);
-    let water_rows = row_at(&r, -1.5 / 40.0)..=row_at(&r, -1.5 / 70.0);
-    let count = |img: &Image, c: u32| water_rows.clone().filter(|&y| is_water(img.pixel(c, y))).count();
+    let water_rows = band(&r, 40.0, 70.0);
+    let count = |img: &Image, c: u32| {
+        water_rows
+            .clone()
+            .filter(|&y| is_water(img.pixel(c, y)))
+            .count()
+    };
     // Columns looking at the building (±3 m at 30 m is ±5.7°).
     for deg in [-4.0f32, -2.0, 0.0, 2.0, 4.0] {
         let c = column_at(&r, pose.yaw, deg.to_radians());
-        assert!(count(&bare, c) >= 3, "without the building water shows at {deg}°");
-        assert_eq!(count(&img, c), 0, "water seen through the building at {deg}°");
+        assert!(
+            count(&bare, c) >= 3,
+            "without the building water shows at {deg}°"
+        );
+        assert_eq!(
+            count(&img, c),
+            0,
+            "water seen through the building at {deg}°"
+        );
         for y in 0..foot {
             let p = img.pixel(c, y);
-            assert!(!is_sky(p) && !is_water(p), "{deg}° row {y}: {p:?} is not building");
+            assert!(
+                !is_sky(p) && !is_water(p),
+                "{deg}° row {y}: {p:?} is not building"
+            );
         }
     }
     // Beside it the water shows.
@@ -148,7 +177,10 @@ fn sky_above_the_horizon_and_ground_below_for_both_cameras() {
                     assert!(is_sky(p), "row {y} col {x}: {p:?} should be sky");
                 } else if s < -0.012 {
                     // Fields: yellow to green, never blue.
-                    assert!(p[0] > p[2] + 20 && p[1] > p[2] + 20, "row {y} col {x}: {p:?}");
+                    assert!(
+                        p[0] > p[2] + 20 && p[1] > p[2] + 20,
+                        "row {y} col {x}: {p:?}"
+                    );
                 }
             }
         }
@@ -163,18 +195,31 @@ fn a_tall_tree_occludes_the_building_behind_it() {
     fill(&mut world, 60..61, 100..101, LandCover::Tree, 20); // 10 m ahead
     let pose = Pose::new(50.0, 100.0, PI);
     for crowns in [true, false] {
-        let style = SceneStyle { tree_crowns: crowns, ..SceneStyle::default() };
+        let style = SceneStyle {
+            tree_crowns: crowns,
+            ..SceneStyle::default()
+        };
         let r = Renderer::new(PanoramaConfig::default()).unwrap();
-        let img = r.render(&Scene::with_style(&world, &style).unwrap(), pose, 0).unwrap();
-        let bare = r.render(&Scene::with_style(&without, &style).unwrap(), pose, 0).unwrap();
+        let img = r
+            .render(&Scene::with_style(&world, &style).unwrap(), pose, 0)
+            .unwrap();
+        let bare = r
+            .render(&Scene::with_style(&without, &style).unwrap(), pose, 0)
+            .unwrap();
         let horizon = row_at(&r, 0.0);
         // The trunk (≥ 0.36 m radius at 10 m) covers ±2°; every row of those columns is tree.
         for deg in [-1.0f32, 0.0, 1.0] {
             let c = column_at(&r, pose.yaw, deg.to_radians());
-            assert!(!is_tree(bare.pixel(c, horizon - 3)), "the building shows without the tree");
+            assert!(
+                !is_tree(bare.pixel(c, horizon - 3)),
+                "the building shows without the tree"
+            );
             for y in 0..img.height {
                 let p = img.pixel(c, y);
-                assert!(is_tree(p), "crowns {crowns}, {deg}° row {y}: {p:?} is not tree");
+                assert!(
+                    is_tree(p),
+                    "crowns {crowns}, {deg}° row {y}: {p:?} is not tree"
+                );
             }
         }
         // Beside the tree the building still shows.
@@ -192,16 +237,28 @@ fn one_column_of_yaw_shifts_the_panorama_by_one_column() {
     for pose in demo::demo_viewpoints(&world, 3, 8) {
         let a = r.render(&scene, pose, 0).unwrap();
         // Column c of the turned frame looks where column c + 1 looked.
-        let turned = Pose { yaw: pose.yaw - TAU / w as f32, ..pose };
+        let turned = Pose {
+            yaw: pose.yaw - TAU / w as f32,
+            ..pose
+        };
         let b = r.render(&scene, turned, 0).unwrap();
         let same = |shift: usize| {
             (0..w)
-                .filter(|&c| (0..a.height).all(|y| b.pixel(c as u32, y) == a.pixel(((c + shift) % w) as u32, y)))
+                .filter(|&c| {
+                    (0..a.height)
+                        .all(|y| b.pixel(c as u32, y) == a.pixel(((c + shift) % w) as u32, y))
+                })
                 .count()
         };
         let (shifted, unshifted) = (same(1), same(0));
-        assert!(shifted * 100 >= 99 * w, "{pose:?}: only {shifted} of {w} columns shifted");
-        assert!(unshifted * 2 < w, "{pose:?}: {unshifted} columns unchanged without the shift");
+        assert!(
+            shifted * 100 >= 99 * w,
+            "{pose:?}: only {shifted} of {w} columns shifted"
+        );
+        assert!(
+            unshifted * 2 < w,
+            "{pose:?}: {unshifted} columns unchanged without the shift"
+        );
     }
 }
 
@@ -224,7 +281,10 @@ fn column_yaws_follow_fitam_core_slice_layout() {
             for c in 0..width {
                 let yaw = r.column_yaw(camera_yaw, c).unwrap();
                 let expected = layout.left_yaw(camera_yaw) - layout.column_offset(c);
-                assert!((yaw - expected).abs() < 2e-5, "column {c}: {yaw} vs {expected}");
+                assert!(
+                    (yaw - expected).abs() < 2e-5,
+                    "column {c}: {yaw} vs {expected}"
+                );
                 // Columns run clockwise from the left edge into slices of Δθ.
                 let offset = (r.left_yaw(camera_yaw) - yaw).rem_euclid(TAU);
                 let slice = ((offset / polar.slice_width) as usize).min(layout.slice_count() - 1);
@@ -240,31 +300,56 @@ fn column_yaws_follow_fitam_core_slice_layout() {
 
 /// Fills the cells of polar bin (slice, bin) around `pose` with water and checks the water
 /// shows in that slice's columns and nowhere else.
-fn check_swath_lands_in_its_slice(polar: &PolarConfig, config: PanoramaConfig, pose: Pose, slice: usize, bin: usize) {
+fn check_swath_lands_in_its_slice(
+    polar: &PolarConfig,
+    config: PanoramaConfig,
+    pose: Pose,
+    slice: usize,
+    bin: usize,
+) {
     let mut world = flat_world(300, LandCover::Grass);
     let geometry = PolarGeometry::new(polar, 1.0).unwrap();
     let layout = SliceLayout::new(polar, config.width).unwrap();
     let origin = CellIndex::new(pose.x as i32, pose.y as i32);
-    let swath = geometry.swath(origin, layout.left_yaw(pose.yaw), slice, bin).unwrap();
+    let swath = geometry
+        .swath(origin, layout.left_yaw(pose.yaw), slice, bin)
+        .unwrap();
     for cell in swath.cells() {
         world.cover[cell.y as usize * 300 + cell.x as usize] = LandCover::Water;
     }
     let (r, img) = render(&world, config, pose);
-    let rows = row_at(&r, -1.5 / polar.range_edges[bin])..=row_at(&r, -1.5 / polar.range_edges[bin + 1]);
+    let rows = band(&r, polar.range_edges[bin], polar.range_edges[bin + 1]);
     let wet: Vec<u32> = (0..img.width)
         .filter(|&c| rows.clone().any(|y| is_water(img.pixel(c, y))))
         .collect();
     let cols = layout.slice_columns(slice).unwrap();
-    // Cells whose centres lie inside the wedge stick out of it by up to half a cell.
-    let margin = 6;
+    // Cells whose centres lie inside the wedge stick out of it by up to half a diagonal
+    // (0.71 m) at the bin's inner edge: that angle in this slice's columns, plus one.
+    let per_column = polar.slice_width / cols.len() as f32;
+    let margin = ((0.71 / polar.range_edges[bin]) / per_column).ceil() as i64 + 1;
+    let w = config.width as i64;
     for &c in &wet {
+        // Distance to the slice's columns (around the seam for a panorama).
+        let gap = |c: i64| {
+            (cols.start as i64 - c)
+                .max(c - (cols.end as i64 - 1))
+                .max(0)
+        };
+        let gap = match config.camera {
+            CameraModel::Panorama => gap(c as i64).min(gap(c as i64 - w)).min(gap(c as i64 + w)),
+            CameraModel::Forward { .. } => gap(c as i64),
+        };
         assert!(
-            c + margin >= cols.start && c < cols.end + margin,
+            gap <= margin,
             "water in column {c}, slice {slice} has columns {cols:?}"
         );
     }
     let inside = cols.clone().filter(|c| wet.contains(c)).count();
-    assert!(inside * 10 >= cols.len() * 9, "water in {inside} of the slice's {} columns", cols.len());
+    assert!(
+        inside * 10 >= cols.len() * 9,
+        "water in {inside} of the slice's {} columns",
+        cols.len()
+    );
 }
 
 #[test]
@@ -277,7 +362,11 @@ fn a_polar_bin_filled_with_water_appears_in_its_slice() {
     let mut forward = PolarConfig::default();
     forward.slice_width = PI / 16.0;
     forward.camera = CameraModel::Forward { fov: 1.5 };
-    let config = PanoramaConfig { camera: forward.camera, width: 960, ..PanoramaConfig::default() };
+    let config = PanoramaConfig {
+        camera: forward.camera,
+        width: 960,
+        ..PanoramaConfig::default()
+    };
     for (yaw, slice, bin) in [(0.3f32, 1usize, 1usize), (2.0, 6, 2)] {
         check_swath_lands_in_its_slice(&forward, config, Pose::new(150.0, 150.0, yaw), slice, bin);
     }
@@ -309,7 +398,7 @@ fn ground_classes_have_distinct_mean_colours_in_their_slices() {
     let (r, img) = render(&world, PanoramaConfig::default(), Pose::new(cx, cy, 0.0));
     let layout = SliceLayout::new(&polar, img.width).unwrap();
     // Mean colour of the 25–100 m ground band, away from the slice edges.
-    let rows = row_at(&r, -1.5 / 25.0)..=row_at(&r, -1.5 / 100.0);
+    let rows = band(&r, 25.0, 100.0);
     let mean = |slice: usize| -> [f32; 3] {
         let cols = layout.slice_columns(slice).unwrap();
         let mut sum = [0.0f32; 3];
@@ -326,7 +415,8 @@ fn ground_classes_have_distinct_mean_colours_in_their_slices() {
         sum.map(|v| v / n)
     };
     let means: Vec<[f32; 3]> = (0..32).map(mean).collect();
-    let dist = |a: [f32; 3], b: [f32; 3]| ((0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f32>()).sqrt();
+    let dist =
+        |a: [f32; 3], b: [f32; 3]| ((0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f32>()).sqrt();
     for i in 0..32 {
         for j in 0..32 {
             if i % 8 != j % 8 {
@@ -366,17 +456,30 @@ fn a_hill_in_front_raises_the_horizon_and_hides_what_is_behind_it() {
     let (_, flat_bare) = render(&no_building(&world), config, pose);
     let (_, hill_img) = render(&hilly, config, pose);
     let (_, hill_bare) = render(&no_building(&hilly), config, pose);
-    let first_non_sky = |img: &Image, c: u32| (0..img.height).find(|&y| !is_sky(img.pixel(c, y))).unwrap();
+    let first_non_sky =
+        |img: &Image, c: u32| (0..img.height).find(|&y| !is_sky(img.pixel(c, y))).unwrap();
     let east = column_at(&r, pose.yaw, 0.0);
     let west = column_at(&r, pose.yaw, PI);
     // On flat ground the building shows above the horizon; behind the hill it does not.
-    assert_ne!(flat_img.crop_columns(east - 3..east + 4), flat_bare.crop_columns(east - 3..east + 4));
-    assert_eq!(hill_img.crop_columns(east - 3..east + 4), hill_bare.crop_columns(east - 3..east + 4));
+    assert_ne!(
+        flat_img.crop_columns(east - 3..east + 4),
+        flat_bare.crop_columns(east - 3..east + 4)
+    );
+    assert_eq!(
+        hill_img.crop_columns(east - 3..east + 4),
+        hill_bare.crop_columns(east - 3..east + 4)
+    );
     // The hill's crest (6 m at 100 m: slope 0.045) stands well above the flat horizon.
     let crest = first_non_sky(&hill_bare, east);
-    assert!(crest + 10 <= first_non_sky(&hill_bare, west), "crest row {crest}");
+    assert!(
+        crest + 10 <= first_non_sky(&hill_bare, west),
+        "crest row {crest}"
+    );
     assert!(crest <= row_at(&r, 0.04), "crest row {crest}");
-    assert_eq!(first_non_sky(&flat_bare, west), first_non_sky(&hill_bare, west));
+    assert_eq!(
+        first_non_sky(&flat_bare, west),
+        first_non_sky(&hill_bare, west)
+    );
 }
 
 #[test]
@@ -401,16 +504,27 @@ fn crowns_leave_the_view_under_them_open() {
     let c = column_at(&r, pose.yaw, 0.0);
     // Under the crowns, at eye level: the building (slopes −0.02 … 0.035 at 70 m).
     let eye_rows = row_at(&r, 0.03)..=row_at(&r, -0.015);
-    let differ = eye_rows.clone().filter(|&y| img.pixel(c, y) != bare.pixel(c, y)).count();
-    assert!(differ * 10 >= eye_rows.count() * 9, "building hidden under the crowns: {differ}");
+    let differ = eye_rows
+        .clone()
+        .filter(|&y| img.pixel(c, y) != bare.pixel(c, y))
+        .count();
+    assert!(
+        differ * 10 >= eye_rows.count() * 9,
+        "building hidden under the crowns: {differ}"
+    );
     // Overhead: foliage (the crown underside between 20 m and 41 m ahead).
     for y in row_at(&r, 0.3)..=row_at(&r, 0.15) {
         let p = img.pixel(c, y);
         assert!(is_tree(p) && !is_sky(p), "row {y}: {p:?}");
     }
     // Without crowns that is sky.
-    let style = SceneStyle { tree_crowns: false, ..SceneStyle::default() };
-    let poles = r.render(&Scene::with_style(&world, &style).unwrap(), pose, 0).unwrap();
+    let style = SceneStyle {
+        tree_crowns: false,
+        ..SceneStyle::default()
+    };
+    let poles = r
+        .render(&Scene::with_style(&world, &style).unwrap(), pose, 0)
+        .unwrap();
     assert!(is_sky(poles.pixel(c, row_at(&r, 0.2))));
 }
 

@@ -161,7 +161,10 @@ impl Renderer {
         let row_t: Vec<f32> = (0..h)
             .map(|r| t_centre + (h as f32 / 2.0 - r as f32 - 0.5) * dt)
             .collect();
-        let row_inv_t = row_t.iter().map(|&t| if t != 0.0 { 1.0 / t } else { 0.0 }).collect();
+        let row_inv_t = row_t
+            .iter()
+            .map(|&t| if t != 0.0 { 1.0 / t } else { 0.0 })
+            .collect();
         let col_inv_k = col_k.iter().map(|&k| 1.0 / k).collect();
         let sky_rows = row_t.iter().map(|&t| shade::sky(t).map(to_byte)).collect();
         let haze_span = 4.0 * config.max_range;
@@ -404,7 +407,7 @@ impl Renderer {
             let z_out = surface(t_out);
             let num = z_out - f.eye;
             if num >= col.next() * t_out * res {
-                let cell = scene.cells[(iy * sw + ix) as usize];
+                let cell = scene.cells[scene.tile_index(ix as usize, iy as usize)];
                 col.paint_ground(cell, num, 0.0, t_out * res);
                 if col.done() {
                     return;
@@ -446,7 +449,11 @@ impl Renderer {
             let num = scene.block_top[bi] - f.eye;
             let reach = if num >= 0.0 { t_in } else { t_b };
             let visible = !self.accelerate || num >= next * reach * res;
-            let flat = if self.accelerate { scene.block_flat[bi] - f.eye } else { f32::NAN };
+            let flat = if self.accelerate {
+                scene.block_flat[bi] - f.eye
+            } else {
+                f32::NAN
+            };
             if visible && flat < 0.0 {
                 // Flat open ground (a NaN height fails the test): where each row's ray meets
                 // the plane gives its cell directly.
@@ -489,7 +496,7 @@ impl Renderer {
             // the world before it leaves the block (give or take a cell of rounding).
             let interior = bx0 >= b && by0 >= b && bx0 + 2 * b <= sw && by0 + 2 * b <= sh;
             loop {
-                let i = (iy * sw + ix) as usize;
+                let i = scene.tile_index(ix as usize, iy as usize);
                 let [height, crown] = scene.solids[i];
                 let x_cross = t_max_x < t_max_y;
                 let t_out = if x_cross { t_max_x } else { t_max_y };
@@ -725,7 +732,7 @@ impl Column<'_, '_> {
                 let (wx, wy) = (self.f.x + d * self.dir[0], self.f.y + d * self.dir[1]);
                 let cx = imin(imax(shade::ifloor(wx * inv_res + 0.5), block[0]), hi[0]);
                 let cy = imin(imax(shade::ifloor(wy * inv_res + 0.5), block[1]), hi[1]);
-                let cell = scene.cells[cy as usize * scene.width + cx as usize];
+                let cell = scene.cells[scene.tile_index(cx as usize, cy as usize)];
                 self.ground(r, cell, d, foot_k);
             }
             self.cov.bottom = r;
@@ -760,7 +767,15 @@ impl Column<'_, '_> {
     /// Rows the vertical side of an object standing on ground at `z_foot` covers, `d` away,
     /// `along` metres along the side, lit by `light`.
     #[inline(always)]
-    fn paint_side(&mut self, cell: CellStyle, height: u8, z_foot: f32, along: f32, light: f32, d: f32) {
+    fn paint_side(
+        &mut self,
+        cell: CellStyle,
+        height: u8,
+        z_foot: f32,
+        along: f32,
+        light: f32,
+        d: f32,
+    ) {
         let f = self.f;
         let h = height as f32;
         let num = z_foot + h - f.eye;
@@ -801,7 +816,11 @@ impl Column<'_, '_> {
         let base = cell.colour();
         let salt = f.scene.salt;
         if num >= self.next() * d_in {
-            let along = if face < 2 { f.y + d_in * self.dir[1] } else { f.x + d_in * self.dir[0] };
+            let along = if face < 2 {
+                f.y + d_in * self.dir[1]
+            } else {
+                f.x + d_in * self.dir[0]
+            };
             self.paint_side(cell, height, z_foot, along, f.scene.face_light[face], d_in);
         }
         if num < 0.0 {
@@ -812,7 +831,11 @@ impl Column<'_, '_> {
                     break;
                 }
                 if !self.cov.covered(r) {
-                    let d = if s < 0.0 { self.hit(r, num).max_min(d_in, d_out) } else { d_out };
+                    let d = if s < 0.0 {
+                        self.hit(r, num).max_min(d_in, d_out)
+                    } else {
+                        d_out
+                    };
                     let (wx, wy) = (f.x + d * self.dir[0], f.y + d * self.dir[1]);
                     let col = shade::top_pixel(cell.class, base, wx, wy, salt);
                     self.put(r, col, d);
@@ -828,22 +851,18 @@ impl Column<'_, '_> {
     /// the eye, its top when below.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn paint_crown(
-        &mut self,
-        tint: u8,
-        top: f32,
-        under: f32,
-        face: usize,
-        d_in: f32,
-        d_out: f32,
-    ) {
+    fn paint_crown(&mut self, tint: u8, top: f32, under: f32, face: usize, d_in: f32, d_out: f32) {
         let f = self.f;
         let salt = f.scene.salt;
         // Slope interval the slab spans, and that of its side.
         let (inv_in, inv_out) = (1.0 / d_in, 1.0 / d_out);
         let side_lo = under * inv_in;
         let side_hi = top * inv_in;
-        let lo = if under > 0.0 { under * inv_out } else { side_lo };
+        let lo = if under > 0.0 {
+            under * inv_out
+        } else {
+            side_lo
+        };
         let hi = if top > 0.0 { side_hi } else { top * inv_out };
         // Rows are evenly spaced in slope / k: row r's axis slope is row_t[0] − r · dt.
         let (t0, inv_dt) = (self.r.row_t[0], 1.0 / self.r.row_dt);
@@ -862,7 +881,11 @@ impl Column<'_, '_> {
             let lo = if w == w_first { r_first & 63 } else { 0 };
             let hi = if w == w_last { r_last & 63 } else { 63 };
             let range = (u64::MAX << lo) & (u64::MAX >> (63 - hi));
-            if cov.floating { range & !cov.mask[w] } else { range }
+            if cov.floating {
+                range & !cov.mask[w]
+            } else {
+                range
+            }
         };
         if (w_first..w_last + 1).all(|w| free_in(&self.cov, w) == 0) {
             return;
@@ -870,7 +893,11 @@ impl Column<'_, '_> {
         let base = shade::crown_colour(tint);
         let h = top - under;
         let inv_h = 1.0 / h.max(0.5);
-        let along = if face < 2 { f.y + d_in * self.dir[1] } else { f.x + d_in * self.dir[0] };
+        let along = if face < 2 {
+            f.y + d_in * self.dir[1]
+        } else {
+            f.x + d_in * self.dir[0]
+        };
         let light = f.scene.face_light[face];
         for w in w_first..w_last + 1 {
             let mut free = free_in(&self.cov, w);

@@ -10,9 +10,9 @@ use image::{Rgb, RgbImage};
 use super::TrialRecord;
 use crate::world::{World, preview_image};
 
-/// Colours of the methods, in the order they are listed (No FF first).
+/// Colours of the methods, in the order they are listed: No FF magenta, then red, blue, green, …
 pub const PALETTE: [[u8; 3]; 6] =
-    [[90, 90, 90], [214, 39, 40], [31, 119, 180], [44, 160, 44], [255, 127, 14], [148, 103, 189]];
+    [[230, 0, 230], [214, 39, 40], [31, 119, 180], [44, 160, 44], [255, 127, 14], [148, 103, 189]];
 
 /// 3 × 5 pixel digits, '.', '-', 'e', for tick labels; each row is 3 bits, MSB left.
 fn glyph(c: char) -> Option<[u8; 5]> {

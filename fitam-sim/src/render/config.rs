@@ -37,14 +37,14 @@ pub struct PanoramaConfig {
 }
 
 impl Default for PanoramaConfig {
-    /// 1536 × 64 panorama, 10° vertical FOV centred 1° below the horizon, camera 1.5 m high,
+    /// 1024 × 64 panorama, 10° vertical FOV centred 1° below the horizon, camera 1.5 m high,
     /// 400 m rays, 700 m haze, no jitter. With the default 32 slices of 11.25° each slice is
-    /// 48 × 64 px; the 25–100 m ground band (0.86°–3.43° below the horizon) covers rows 31–47,
-    /// the horizon is row 25.6, the bottom row sees the ground 14 m away.
+    /// 32 × 64 px; the 25–100 m ground band (0.86°–3.43° below the horizon) covers rows 31–47,
+    /// the horizon lies 25.6 rows below the top edge, the bottom row sees the ground 14 m away.
     fn default() -> Self {
         Self {
             camera: CameraModel::Panorama,
-            width: 1536,
+            width: 1024,
             height: 64,
             vertical_fov: 10f32.to_radians(),
             pitch: -1f32.to_radians(),

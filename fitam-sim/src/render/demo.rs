@@ -80,7 +80,11 @@ pub fn demo_world(seed: u64, size: usize, hills: bool) -> World {
         } else {
             (rng.random_range(0.15..0.85) * size as f32, 0.0f32)
         };
-        let mut heading: f32 = if horizontal { 0.0 } else { core::f32::consts::FRAC_PI_2 };
+        let mut heading: f32 = if horizontal {
+            0.0
+        } else {
+            core::f32::consts::FRAC_PI_2
+        };
         let base = heading;
         while p.0 >= 0.0 && p.1 >= 0.0 && p.0 < size as f32 && p.1 < size as f32 {
             heading = (heading + rng.random_range(-0.35f32..0.35)).clamp(base - 0.6, base + 0.6);
@@ -93,7 +97,10 @@ pub fn demo_world(seed: u64, size: usize, hills: bool) -> World {
                 let reach = rad.ceil() as i32;
                 for oy in -reach..=reach {
                     for ox in -reach..=reach {
-                        let (x, y) = ((cx + ox as f32).round() as i64, (cy + oy as f32).round() as i64);
+                        let (x, y) = (
+                            (cx + ox as f32).round() as i64,
+                            (cy + oy as f32).round() as i64,
+                        );
                         if x < 0 || y < 0 || x >= size as i64 || y >= size as i64 {
                             continue;
                         }
@@ -115,12 +122,16 @@ pub fn demo_world(seed: u64, size: usize, hills: bool) -> World {
             let t = rng.random_range(0.0f32..60.0);
             let off = rng.random_range(10.0f32..22.0) * side;
             let (cx, cy) = (px + t * dx - off * dy, py + t * dy + off * dx);
-            let (bw, bh) = (rng.random_range(8..20) as i64, rng.random_range(8..14) as i64);
+            let (bw, bh) = (
+                rng.random_range(8..20) as i64,
+                rng.random_range(8..14) as i64,
+            );
             let height = rng.random_range(5..=15u8);
             let (x0, y0) = (cx as i64 - bw / 2, cy as i64 - bh / 2);
             let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < size as i64 && y < size as i64;
             let free = (y0..y0 + bh).all(|y| {
-                (x0..x0 + bw).all(|x| inside(x, y) && grass_like(cover[y as usize * size + x as usize]))
+                (x0..x0 + bw)
+                    .all(|x| inside(x, y) && grass_like(cover[y as usize * size + x as usize]))
             });
             if !free {
                 continue;

@@ -3,6 +3,7 @@
 
 use super::shade::{self, CENTRE, EDGE_E, EDGE_N, EDGE_S, EDGE_W, ROW_DIR_SHIFT};
 use crate::world::{LandCover, World};
+use rayon::prelude::*;
 
 /// Scene-wide appearance: the sun, tree crowns and the texture seed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -227,7 +228,9 @@ impl Scene {
         const AMBIENT: f32 = 0.45;
         const DIFFUSE: f32 = 0.75;
         let flat = AMBIENT + DIFFUSE * sun[2];
-        let light = |n: [f32; 3]| (AMBIENT + DIFFUSE * (n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]).max(0.0)) / flat;
+        let light = |n: [f32; 3]| {
+            (AMBIENT + DIFFUSE * (n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]).max(0.0)) / flat
+        };
         let face_light = [
             light([-1.0, 0.0, 0.0]),
             light([1.0, 0.0, 0.0]),
@@ -236,11 +239,11 @@ impl Scene {
         ];
 
         let road_dist = road_distance(world);
-        let building_colour = building_colours(world, salt);
 
+        // Each cell's style is a pure function of the world: rows in parallel, same result.
         let mut cells = vec![CellStyle::default(); n];
-        for y in 0..h {
-            for x in 0..w {
+        cells.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, out) in row.iter_mut().enumerate() {
                 let i = y * w + x;
                 let class = world.cover[i];
                 let id = class as u8;
@@ -265,9 +268,12 @@ impl Scene {
                                 && (ny as usize) < h
                                 && world.cover[ny as usize * w + nx as usize] != LandCover::Road
                         };
-                        for (bit, dx, dy) in
-                            [(EDGE_W, -1, 0), (EDGE_E, 1, 0), (EDGE_S, 0, -1), (EDGE_N, 0, 1)]
-                        {
+                        for (bit, dx, dy) in [
+                            (EDGE_W, -1, 0),
+                            (EDGE_E, 1, 0),
+                            (EDGE_S, 0, -1),
+                            (EDGE_N, 0, 1),
+                        ] {
                             if other(dx, dy) {
                                 flags |= bit;
                             }
@@ -281,7 +287,11 @@ impl Scene {
                                 0
                             }
                         };
-                        if d >= 2 && [(-1, 0), (1, 0), (0, -1), (0, 1)].iter().all(|&(a, b)| at(a, b) <= d) {
+                        if d >= 2
+                            && [(-1, 0), (1, 0), (0, -1), (0, 1)]
+                                .iter()
+                                .all(|&(a, b)| at(a, b) <= d)
+                        {
                             flags |= CENTRE;
                         }
                     }
@@ -293,7 +303,6 @@ impl Scene {
                         );
                         flags |= ((parcel % 4) as u8) << ROW_DIR_SHIFT;
                     }
-                    LandCover::Building => colour = building_colour[i],
                     _ => {}
                 }
                 if height == 0 {
@@ -307,14 +316,15 @@ impl Scene {
                         colour = shade::scale(colour, light([-gx / norm, -gy / norm, 1.0 / norm]));
                     }
                 }
-                cells[i] = CellStyle {
+                *out = CellStyle {
                     rgb: to_u8(colour),
                     class: id,
                     height,
                     flags,
                 };
             }
-        }
+        });
+        colour_buildings(world, &mut cells, salt);
         let mut heights: Vec<u8> = cells.iter().map(|c| c.height).collect();
         let mut crowns = vec![Crown::default(); n];
         if style.tree_crowns {
@@ -327,7 +337,12 @@ impl Scene {
             for j in 0..ch {
                 for i in 0..cw {
                     let (mut sum, mut k) = (0.0, 0.0);
-                    for (cx, cy) in [(i.wrapping_sub(1), j.wrapping_sub(1)), (i, j.wrapping_sub(1)), (i.wrapping_sub(1), j), (i, j)] {
+                    for (cx, cy) in [
+                        (i.wrapping_sub(1), j.wrapping_sub(1)),
+                        (i, j.wrapping_sub(1)),
+                        (i.wrapping_sub(1), j),
+                        (i, j),
+                    ] {
                         if cx < w && cy < h {
                             sum += e[cy * w + cx];
                             k += 1.0;
@@ -351,7 +366,10 @@ impl Scene {
                     Some(c) => {
                         let k = y * (w + 1) + x;
                         let q = [c[k], c[k + 1], c[k + w + 1], c[k + w + 2]];
-                        (q.iter().copied().fold(f32::INFINITY, f32::min), q.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+                        (
+                            q.iter().copied().fold(f32::INFINITY, f32::min),
+                            q.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+                        )
                     }
                     None => (0.0, 0.0),
                 };
@@ -367,8 +385,15 @@ impl Scene {
             }
         }
 
-        let solids = heights.iter().zip(&crowns).map(|(&h, c)| [h, c.base]).collect();
-        let tints = crowns.iter().map(|c| c.tint).collect();
+        let solids: Vec<[u8; 2]> = heights
+            .iter()
+            .zip(&crowns)
+            .map(|(&h, c)| [h, c.base])
+            .collect();
+        let tints: Vec<u8> = crowns.iter().map(|c| c.tint).collect();
+        let cells = tiled(&cells, w, h);
+        let solids = tiled(&solids, w, h);
+        let tints = tiled(&tints, w, h);
         Ok(Self {
             width: w,
             height: h,
@@ -385,6 +410,15 @@ impl Scene {
             block_cols,
             salt,
         })
+    }
+
+    /// Storage index of cell (x, y) in `cells`, `solids` and `tints`, which are kept in
+    /// [`BLOCK`]² tiles (row-major tiles of row-major cells) so that a ray's next cells, and the
+    /// neighbouring columns' rays, mostly hit cache lines already loaded.
+    #[inline(always)]
+    pub(crate) fn tile_index(&self, x: usize, y: usize) -> usize {
+        let tile = (y >> BLOCK_SHIFT) * self.block_cols + (x >> BLOCK_SHIFT);
+        (tile << (2 * BLOCK_SHIFT)) | ((y & (BLOCK - 1)) << BLOCK_SHIFT) | (x & (BLOCK - 1))
     }
 
     /// World width, cells.
@@ -426,6 +460,24 @@ impl Scene {
         let hi = cc + (d - cc) * fu;
         lo + (hi - lo) * fv
     }
+}
+
+/// A row-major `w × h` grid rearranged into [`BLOCK`]² tiles (see [`Scene::tile_index`]); the
+/// padding of partial tiles holds defaults.
+fn tiled<T: Copy + Default>(v: &[T], w: usize, h: usize) -> Vec<T> {
+    let cols = w.div_ceil(BLOCK);
+    let rows = h.div_ceil(BLOCK);
+    let mut out = vec![T::default(); cols * rows * BLOCK * BLOCK];
+    for y in 0..h {
+        for x in 0..w {
+            let tile = (y >> BLOCK_SHIFT) * cols + (x >> BLOCK_SHIFT);
+            let i = (tile << (2 * BLOCK_SHIFT))
+                | ((y & (BLOCK - 1)) << BLOCK_SHIFT)
+                | (x & (BLOCK - 1));
+            out[i] = v[y * w + x];
+        }
+    }
+    out
 }
 
 /// City-block distance of each road cell to the nearest non-road cell (capped at 255; 0 off
@@ -476,21 +528,20 @@ fn road_distance(world: &World) -> Vec<u8> {
 }
 
 /// One wall colour per 4-connected building, from the hash of its first cell.
-fn building_colours(world: &World, salt: u32) -> Vec<[f32; 3]> {
+fn colour_buildings(world: &World, cells: &mut [CellStyle], salt: u32) {
     let (w, h) = (world.width, world.height);
     let n = w * h;
-    let mut out = vec![[0.0; 3]; n];
     let mut seen = vec![false; n];
     let mut stack = Vec::new();
     for start in 0..n {
         if seen[start] || world.cover[start] != LandCover::Building {
             continue;
         }
-        let colour = shade::wall_colour(shade::hash2(start as i32, 0x0b1d, salt));
+        let colour = to_u8(shade::wall_colour(shade::hash2(start as i32, 0x0b1d, salt)));
         seen[start] = true;
         stack.push(start);
         while let Some(i) = stack.pop() {
-            out[i] = colour;
+            cells[i].rgb = colour;
             let (x, y) = (i % w, i / w);
             let mut visit = |j: usize| {
                 if !seen[j] && world.cover[j] == LandCover::Building {
@@ -512,7 +563,6 @@ fn building_colours(world: &World, salt: u32) -> Vec<[f32; 3]> {
             }
         }
     }
-    out
 }
 
 /// Lowest point of the crown of a tree `height` metres tall, metres.
@@ -532,7 +582,13 @@ fn crown_radius(height: f32) -> f32 {
 
 /// Puts a cone-shaped crown around every tree: each open cell within the crown radius gets a
 /// floating slab from the crown base up to the cone, and its ground is shaded.
-fn stamp_crowns(world: &World, cells: &mut [CellStyle], heights: &mut [u8], crowns: &mut [Crown], salt: u32) {
+fn stamp_crowns(
+    world: &World,
+    cells: &mut [CellStyle],
+    heights: &mut [u8],
+    crowns: &mut [Crown],
+    salt: u32,
+) {
     let (w, h) = (world.width as isize, world.height as isize);
     let res = world.resolution;
     for y in 0..h {
@@ -548,7 +604,10 @@ fn stamp_crowns(world: &World, cells: &mut [CellStyle], heights: &mut [u8], crow
             let tint = (shade::hash2(x as i32, y as i32, salt ^ 0xc0de) >> 24) as u8;
             if ht - base >= 1.0 {
                 // The tree's own cell: a round trunk (see `trunk_radius`) under the crown.
-                crowns[i] = Crown { base: (base + 0.5) as u8, tint };
+                crowns[i] = Crown {
+                    base: (base + 0.5) as u8,
+                    tint,
+                };
             }
             for dy in -reach..=reach {
                 for dx in -reach..=reach {

@@ -247,8 +247,7 @@ pub(crate) fn ground_pixel(
         }
         WATER => {
             // Ripples stretched across the view, and more sky reflected at grazing angles.
-            let ripple =
-                unit(hash2(ifloor(x * 1.5), ifloor(y * 6.0), salt)) - 0.5;
+            let ripple = unit(hash2(ifloor(x * 1.5), ifloor(y * 6.0), salt)) - 0.5;
             let c = scale(base, 1.0 + 0.25 * ripple * fade);
             mix(c, SKY_HORIZON, (0.2 + d * (1.0 / 250.0)).min(0.75))
         }
@@ -279,7 +278,9 @@ pub(crate) fn side_pixel(
             let (sf, bf) = (fract(storey), fract(bay));
             let c = if rel_z > height - 0.4 {
                 scale(base, 0.75)
-            } else if rel_z < height - 0.8 && (0.35..0.75).contains(&sf) && (0.25..0.75).contains(&bf)
+            } else if rel_z < height - 0.8
+                && (0.35..0.75).contains(&sf)
+                && (0.25..0.75).contains(&bf)
             {
                 let glint = unit(hash2(ifloor(bay), ifloor(storey), salt));
                 mix(WINDOW, SKY_HORIZON, 0.1 + 0.25 * glint)
@@ -298,7 +299,11 @@ pub(crate) fn side_pixel(
             ));
             let soft = 0.5 + 0.5 * light;
             if class == TREE && rel_z < super::scene::crown_base(height) {
-                let bark = unit(hash2(ifloor(along * 6.0), ifloor(rel_z * 2.0), salt ^ 0xba4c));
+                let bark = unit(hash2(
+                    ifloor(along * 6.0),
+                    ifloor(rel_z * 2.0),
+                    salt ^ 0xba4c,
+                ));
                 scale(TRUNK, soft * (0.8 + 0.4 * bark))
             } else {
                 // rel_z ≤ height, so the depth factor stays in [0.55, 1].
@@ -324,7 +329,11 @@ pub(crate) fn side_pixel(
 /// Foliage colour of a crown with the given tint.
 #[inline(always)]
 pub(crate) fn crown_colour(tint: u8) -> [f32; 3] {
-    mix([0.13, 0.29, 0.10], [0.27, 0.38, 0.13], tint as f32 * (1.0 / 255.0))
+    mix(
+        [0.13, 0.29, 0.10],
+        [0.27, 0.38, 0.13],
+        tint as f32 * (1.0 / 255.0),
+    )
 }
 
 /// Pixel on the underside of a crown at world point (x, y): shadowed foliage.

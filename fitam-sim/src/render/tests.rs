@@ -26,15 +26,57 @@ fn config_rejects_each_bad_field() {
     let cases: [(&str, PanoramaConfig); 11] = [
         ("width", PanoramaConfig { width: 0, ..ok }),
         ("height", PanoramaConfig { height: 5000, ..ok }),
-        ("camera.fov", PanoramaConfig { camera: CameraModel::Forward { fov: 3.2 }, ..ok }),
-        ("vertical_fov", PanoramaConfig { vertical_fov: 0.0, ..ok }),
-        ("vertical_fov", PanoramaConfig { vertical_fov: f32::NAN, ..ok }),
+        (
+            "camera.fov",
+            PanoramaConfig {
+                camera: CameraModel::Forward { fov: 3.2 },
+                ..ok
+            },
+        ),
+        (
+            "vertical_fov",
+            PanoramaConfig {
+                vertical_fov: 0.0,
+                ..ok
+            },
+        ),
+        (
+            "vertical_fov",
+            PanoramaConfig {
+                vertical_fov: f32::NAN,
+                ..ok
+            },
+        ),
         ("pitch", PanoramaConfig { pitch: 1.5, ..ok }),
-        ("camera_height", PanoramaConfig { camera_height: -1.0, ..ok }),
-        ("max_range", PanoramaConfig { max_range: f32::INFINITY, ..ok }),
-        ("haze_range", PanoramaConfig { haze_range: 0.0, ..ok }),
+        (
+            "camera_height",
+            PanoramaConfig {
+                camera_height: -1.0,
+                ..ok
+            },
+        ),
+        (
+            "max_range",
+            PanoramaConfig {
+                max_range: f32::INFINITY,
+                ..ok
+            },
+        ),
+        (
+            "haze_range",
+            PanoramaConfig {
+                haze_range: 0.0,
+                ..ok
+            },
+        ),
         ("jitter", PanoramaConfig { jitter: 0.7, ..ok }),
-        ("jitter", PanoramaConfig { jitter: f32::NAN, ..ok }),
+        (
+            "jitter",
+            PanoramaConfig {
+                jitter: f32::NAN,
+                ..ok
+            },
+        ),
     ];
     for (field, cfg) in cases {
         let err = Renderer::new(cfg).unwrap_err();
@@ -42,7 +84,13 @@ fn config_rejects_each_bad_field() {
         assert!(err.to_string().contains(field));
     }
     // Haze may be switched off.
-    assert!(Renderer::new(PanoramaConfig { haze_range: f32::INFINITY, ..ok }).is_ok());
+    assert!(
+        Renderer::new(PanoramaConfig {
+            haze_range: f32::INFINITY,
+            ..ok
+        })
+        .is_ok()
+    );
 }
 
 #[test]
@@ -51,7 +99,11 @@ fn scene_rejects_inconsistent_worlds() {
     w.object_height.pop();
     assert!(matches!(
         Scene::new(&w),
-        Err(SceneError::LengthMismatch { field: "object_height", expected: 256, actual: 255 })
+        Err(SceneError::LengthMismatch {
+            field: "object_height",
+            expected: 256,
+            actual: 255
+        })
     ));
     let mut w = flat(16, LandCover::Grass);
     w.resolution = 0.0;
@@ -60,10 +112,16 @@ fn scene_rejects_inconsistent_worlds() {
     let mut e = vec![0.0; 256];
     e[17] = f32::NAN;
     w.elevation = Some(e);
-    assert!(matches!(Scene::new(&w), Err(SceneError::ElevationNotFinite { index: 17, .. })));
+    assert!(matches!(
+        Scene::new(&w),
+        Err(SceneError::ElevationNotFinite { index: 17, .. })
+    ));
     let w = flat(0, LandCover::Grass);
     assert!(matches!(Scene::new(&w), Err(SceneError::Empty { .. })));
-    let style = SceneStyle { sun_elevation: 0.0, ..SceneStyle::default() };
+    let style = SceneStyle {
+        sun_elevation: 0.0,
+        ..SceneStyle::default()
+    };
     assert!(matches!(
         Scene::with_style(&flat(4, LandCover::Grass), &style),
         Err(SceneError::BadSun { .. })
@@ -142,7 +200,10 @@ fn block_skipping_and_flat_blocks_match_the_cell_by_cell_march() {
             let (any, _) = diff(&a, &b);
             let (large, _) = diff_above(&a, &b, 48);
             let limit = if hills { 0.02 } else { 0.003 };
-            assert!(any < limit && large < 0.002, "hills {hills}, pose {p:?}: {any} {large}");
+            assert!(
+                any < limit && large < 0.002,
+                "hills {hills}, pose {p:?}: {any} {large}"
+            );
         }
     }
 }
@@ -175,7 +236,10 @@ fn sky_above_the_horizon_ground_below() {
             ground_rows += 1;
         }
     }
-    assert!(sky_rows > 15 && ground_rows > 25, "{sky_rows} {ground_rows}");
+    assert!(
+        sky_rows > 15 && ground_rows > 25,
+        "{sky_rows} {ground_rows}"
+    );
     // The sky gets bluer (darker) upwards.
     assert!(img.pixel(0, 0)[0] < img.pixel(0, 20)[0]);
 }
@@ -186,8 +250,15 @@ fn jitter_varies_with_the_frame_seed_only() {
     let scene = Scene::new(&world).unwrap();
     let p = demo::demo_viewpoints(&world, 1, 0)[0];
     let plain = Renderer::new(small()).unwrap();
-    assert_eq!(plain.render(&scene, p, 1).unwrap(), plain.render(&scene, p, 2).unwrap());
-    let jit = Renderer::new(PanoramaConfig { jitter: 0.05, ..small() }).unwrap();
+    assert_eq!(
+        plain.render(&scene, p, 1).unwrap(),
+        plain.render(&scene, p, 2).unwrap()
+    );
+    let jit = Renderer::new(PanoramaConfig {
+        jitter: 0.05,
+        ..small()
+    })
+    .unwrap();
     let a = jit.render(&scene, p, 1).unwrap();
     assert_eq!(a, jit.render(&scene, p, 1).unwrap());
     assert_ne!(a, jit.render(&scene, p, 2).unwrap());
@@ -264,11 +335,11 @@ fn block_tables_bound_every_cell() {
             let bi = (y / scene::BLOCK) * scene.block_cols + x / scene::BLOCK;
             let k = y * (w + 1) + x;
             let hi = c[k].max(c[k + 1]).max(c[k + w + 1]).max(c[k + w + 2]);
-            let top = hi + scene.solids[y * w + x][0] as f32;
+            let top = hi + scene.solids[scene.tile_index(x, y)][0] as f32;
             assert!(scene.block_top[bi] >= top);
             let flat = scene.block_flat[bi];
             if !flat.is_nan() {
-                assert_eq!(scene.solids[y * w + x][0], 0);
+                assert_eq!(scene.solids[scene.tile_index(x, y)][0], 0);
                 assert_eq!(hi, flat);
             }
         }
@@ -293,26 +364,42 @@ fn crowns_float_over_the_ground_around_each_tree() {
     world.cover[20 * 40 + 20] = LandCover::Tree;
     world.object_height[20 * 40 + 20] = 20;
     let scene = Scene::new(&world).unwrap();
-    let at = |x: usize, y: usize| scene.solids[y * 40 + x];
+    let at = |x: usize, y: usize| scene.solids[scene.tile_index(x, y)];
     let base = scene::crown_base(20.0).round() as u8;
     assert_eq!(at(20, 20), [20, base]);
     // Neighbours: under the cone, above the crown base; the ground keeps its class.
     let [top, under] = at(21, 20);
     assert!(top > under && under == base && top < 20, "{top} {under}");
-    assert_eq!(scene.cells[20 * 40 + 21].class, LandCover::Grass as u8);
+    assert_eq!(
+        scene.cells[scene.tile_index(21, 20)].class,
+        LandCover::Grass as u8
+    );
     assert_eq!(at(26, 20), [0, 0]);
-    let bare = Scene::with_style(&world, &SceneStyle { tree_crowns: false, ..SceneStyle::default() })
-        .unwrap();
-    assert_eq!(bare.solids[20 * 40 + 20], [20, 0]);
-    assert_eq!(bare.solids[20 * 40 + 21], [0, 0]);
+    let bare = Scene::with_style(
+        &world,
+        &SceneStyle {
+            tree_crowns: false,
+            ..SceneStyle::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(bare.solids[bare.tile_index(20, 20)], [20, 0]);
+    assert_eq!(bare.solids[bare.tile_index(21, 20)], [0, 0]);
 }
 
 #[test]
 fn images_crop_and_round_trip_through_png() {
     let world = demo::demo_world(8, 200, false);
     let scene = Scene::new(&world).unwrap();
-    let r = Renderer::new(PanoramaConfig { width: 256, height: 32, ..small() }).unwrap();
-    let img = r.render(&scene, demo::demo_viewpoints(&world, 1, 0)[0], 0).unwrap();
+    let r = Renderer::new(PanoramaConfig {
+        width: 256,
+        height: 32,
+        ..small()
+    })
+    .unwrap();
+    let img = r
+        .render(&scene, demo::demo_viewpoints(&world, 1, 0)[0], 0)
+        .unwrap();
     let crop = img.crop_columns(10..20);
     assert_eq!((crop.width, crop.height), (10, 32));
     assert_eq!(crop.pixel(3, 7), img.pixel(13, 7));
@@ -323,7 +410,14 @@ fn images_crop_and_round_trip_through_png() {
     std::fs::remove_file(&path).ok();
     assert_eq!(back.dimensions(), (256, 32));
     assert_eq!(back.as_raw(), &img.rgb);
-    let broken = Image { width: 4, height: 4, rgb: vec![0; 5] };
-    assert!(broken.save_png(std::env::temp_dir().join("fitam_never.png")).is_err());
+    let broken = Image {
+        width: 4,
+        height: 4,
+        rgb: vec![0; 5],
+    };
+    assert!(
+        broken
+            .save_png(std::env::temp_dir().join("fitam_never.png"))
+            .is_err()
+    );
 }
-
