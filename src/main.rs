@@ -15,7 +15,11 @@ use fitam_sim::worldgen::{WorldConfig, generate};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Parser)]
-#[command(name = "fitam", version, about = "Far-field image-based traversability mapping")]
+#[command(
+    name = "fitam",
+    version,
+    about = "Far-field image-based traversability mapping"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -88,13 +92,15 @@ enum Command {
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {what} file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read {what} file {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{} is not a valid {what}", path.display()))
 }
 
 fn load_config(path: &Path) -> Result<FitamConfig> {
     let cfg: FitamConfig = read_json(path, "fitam config")?;
-    cfg.validate().with_context(|| format!("invalid config in {}", path.display()))?;
+    cfg.validate()
+        .with_context(|| format!("invalid config in {}", path.display()))?;
     Ok(cfg)
 }
 
@@ -111,9 +117,14 @@ fn bar(len: u64, what: &str) -> ProgressBar {
 
 fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
     if cfg.worlds == 0 || cfg.queries.count == 0 {
-        bail!("evaluation needs at least one world and one query (worlds = {}, queries = {})", cfg.worlds, cfg.queries.count);
+        bail!(
+            "evaluation needs at least one world and one query (worlds = {}, queries = {})",
+            cfg.worlds,
+            cfg.queries.count
+        );
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("cannot create output folder {}", out.display()))?;
     std::fs::write(out.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
     let t0 = Instant::now();
     eprintln!(
@@ -121,7 +132,11 @@ fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
         cfg.worlds, cfg.world.width, cfg.world.height, cfg.queries.count, cfg.threads
     );
     let worlds = eval::prepare_worlds(&cfg)?;
-    let policies = vec![Policy::NoFarField, Policy::FarField(Arc::new(GroundTruthFarField)), Policy::PerfectVision];
+    let policies = vec![
+        Policy::NoFarField,
+        Policy::FarField(Arc::new(GroundTruthFarField)),
+        Policy::PerfectVision,
+    ];
     let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
     let pb = bar(total as u64, "trials");
     let t1 = Instant::now();
@@ -131,12 +146,24 @@ fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
     let summaries = eval::summarize(&records, BASELINE);
     eval::write_results(out, &records, &summaries)?;
     let names: Vec<String> = policies.iter().map(Policy::name).collect();
-    eval::plot::scatter_png(&out.join("scatter.png"), &records, &names, BASELINE).map_err(anyhow::Error::msg)?;
+    eval::plot::scatter_png(&out.join("scatter.png"), &records, &names, BASELINE)
+        .map_err(anyhow::Error::msg)?;
     // The map of the first trial with every policy's path.
-    let paths: Vec<(String, Vec<CellIndex>)> =
-        records.iter().zip(&outcomes).filter(|(r, _)| r.world == 0 && r.query == 0).map(|(r, o)| (r.policy.clone(), o.path.clone())).collect();
+    let paths: Vec<(String, Vec<CellIndex>)> = records
+        .iter()
+        .zip(&outcomes)
+        .filter(|(r, _)| r.world == 0 && r.query == 0)
+        .map(|(r, o)| (r.policy.clone(), o.path.clone()))
+        .collect();
     let q = worlds[0].queries[0].query;
-    eval::plot::paths_png(&out.join("paths.png"), &worlds[0].world, &paths, q.start, q.goal).map_err(anyhow::Error::msg)?;
+    eval::plot::paths_png(
+        &out.join("paths.png"),
+        &worlds[0].world,
+        &paths,
+        q.start,
+        q.goal,
+    )
+    .map_err(anyhow::Error::msg)?;
     println!("{}", eval::markdown_table(&summaries, BASELINE));
     println!(
         "{} trials in {:.1} s ({:.1} trials/min on {} threads; {:.1} s total with world generation)",
@@ -146,13 +173,23 @@ fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
         cfg.threads,
         t0.elapsed().as_secs_f64()
     );
-    println!("results in {}: trials.jsonl, trials.csv, summary.json, table.md, scatter.png, paths.png", out.display());
+    println!(
+        "results in {}: trials.jsonl, trials.csv, summary.json, table.md, scatter.png, paths.png",
+        out.display()
+    );
     Ok(())
 }
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Eval { config, paper_scale, worlds, queries, threads, out } => {
+        Command::Eval {
+            config,
+            paper_scale,
+            worlds,
+            queries,
+            threads,
+            out,
+        } => {
             let mut cfg = match (config, paper_scale) {
                 (Some(path), _) => read_json(&path, "evaluation config")?,
                 (None, true) => EvalConfig::paper_scale(),
@@ -169,19 +206,39 @@ fn run(cli: Cli) -> Result<()> {
             }
             run_eval(cfg, &out)?;
         }
-        Command::EvalConfig => println!("{}", serde_json::to_string_pretty(&EvalConfig::default())?),
-        Command::World { size, seed, relief, out } => {
+        Command::EvalConfig => {
+            println!("{}", serde_json::to_string_pretty(&EvalConfig::default())?)
+        }
+        Command::World {
+            size,
+            seed,
+            relief,
+            out,
+        } => {
             let cfg = WorldConfig::square(size, seed).with_relief(relief);
             let t = Instant::now();
             let w = generate(&cfg)?;
             world::save_with_config(&w, Some(&cfg), &out)?;
             world::preview_png(&w, out.join("preview.png"))?;
             println!("{}", w.summary());
-            println!("generated in {:.2} s, saved to {}", t.elapsed().as_secs_f64(), out.display());
+            println!(
+                "generated in {:.2} s, saved to {}",
+                t.elapsed().as_secs_f64(),
+                out.display()
+            );
         }
-        Command::Render { world: dir, x, y, yaw, out } => {
+        Command::Render {
+            world: dir,
+            x,
+            y,
+            yaw,
+            out,
+        } => {
             let w = world::load(&dir)?;
-            let (wx, wy) = (w.width as f32 * w.resolution, w.height as f32 * w.resolution);
+            let (wx, wy) = (
+                w.width as f32 * w.resolution,
+                w.height as f32 * w.resolution,
+            );
             if !(0.0..wx).contains(&x) || !(0.0..wy).contains(&y) {
                 bail!("camera ({x}, {y}) m lies outside the world (0..{wx} × 0..{wy} m)");
             }

@@ -265,9 +265,11 @@ fn one_column_of_yaw_shifts_the_panorama_by_one_column() {
 #[test]
 fn column_yaws_follow_fitam_core_slice_layout() {
     let panorama = PolarConfig::default();
-    let mut forward = PolarConfig::default();
-    forward.slice_width = PI / 20.0;
-    forward.camera = CameraModel::Forward { fov: 1.5 };
+    let forward = PolarConfig {
+        slice_width: PI / 20.0,
+        camera: CameraModel::Forward { fov: 1.5 },
+        ..PolarConfig::default()
+    };
     for (polar, width) in [(panorama, 1536u32), (forward, 1440)] {
         let r = Renderer::new(PanoramaConfig {
             camera: polar.camera,
@@ -359,9 +361,11 @@ fn a_polar_bin_filled_with_water_appears_in_its_slice() {
     for (yaw, slice, bin) in [(0.3f32, 5usize, 1usize), (-2.0, 17, 0), (2.5, 31, 2)] {
         check_swath_lands_in_its_slice(&polar, config, Pose::new(150.0, 150.0, yaw), slice, bin);
     }
-    let mut forward = PolarConfig::default();
-    forward.slice_width = PI / 16.0;
-    forward.camera = CameraModel::Forward { fov: 1.5 };
+    let forward = PolarConfig {
+        slice_width: PI / 16.0,
+        camera: CameraModel::Forward { fov: 1.5 },
+        ..PolarConfig::default()
+    };
     let config = PanoramaConfig {
         camera: forward.camera,
         width: 960,

@@ -1,24 +1,48 @@
 //! A fast, deterministic CPU renderer of panoramas (and forward pinhole frames) of a land-cover
 //! [`World`](crate::world::World).
 //!
+//! ```no_run
+//! use fitam_sim::core::Pose;
+//! use fitam_sim::render::{PanoramaConfig, Renderer, Scene, demo};
+//!
+//! let world = demo::demo_world(7, 1000, false);
+//! let scene = Scene::new(&world)?; // once per world
+//! let renderer = Renderer::new(PanoramaConfig::default())?; // once per camera
+//! let mut frame = Default::default();
+//! renderer.render_into(&scene, Pose::new(500.0, 500.0, 0.0), 0, &mut frame)?; // per frame
+//! frame.save_png("/tmp/panorama.png")?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! # Technique
 //! A height-field ("voxel space") ray caster: every image column is one horizontal ray from
 //! the camera, marched cell by cell through the grid (exact 2-D DDA, so a one-cell tree or
-//! wall is never skipped) up to [`PanoramaConfig::max_range`]. Each cell is a vertical solid
-//! (ground, or an object extruded from it); what a cell adds to the column is found front to
-//! back with a per-column y-buffer, so near objects, buildings and hills hide what lies behind
-//! them. Ground on a hilly world is the bilinear surface through the cell corners; the camera
-//! stands [`PanoramaConfig::camera_height`] above that surface.
+//! wall is never skipped) up to [`PanoramaConfig::max_range`]. Each cell is ground, optionally
+//! with a solid on it: an object extruded from the ground (building, rock, bush, fallen tree,
+//! a tree's round trunk) or a tree crown, a slab floating from the crown base up to a cone, so
+//! that one sees under the canopy at eye level. What a cell adds to the column is found front
+//! to back: rows fill from the bottom (ground and objects) with a per-column y-buffer plus a
+//! bit mask for rows filled by crowns above it, so near objects, buildings and hills hide what
+//! lies behind them. Ground on a hilly world is the bilinear surface through the cell corners;
+//! the camera stands [`PanoramaConfig::camera_height`] above that surface. Past the last
+//! sample the column shows hazy distant land below the horizon and sky above.
+//!
+//! Speed: 8 × 8-cell blocks whose highest point cannot reach the lowest unfilled row are
+//! skipped whole, flat blocks without objects are painted row by row without stepping, the
+//! per-cell data a ray reads are packed and stored in 8 × 8 tiles so neighbouring rays share
+//! cache lines, and nothing allocates per frame. `benches/render_panorama.rs` measures the
+//! default panorama on a 1 km demo world (single thread).
 //!
 //! # Appearance
 //! Each class has a base colour with low-frequency variation (field parcels, grass patches,
 //! forest mottling) baked into the [`Scene`] once per world, and per-pixel texture computed at
-//! the exact world point a pixel sees: fine grain fading with distance, crop rows, road edge
-//! lines and centre dashes, building windows and storeys, foliage clumps, water ripples with
-//! sky reflection. Ground is lit by a fixed sun through the terrain normal, object faces by
-//! their orientation; everything is hazed towards the horizon sky colour with distance. All of
-//! it is a pure function of world, pose, configuration and (only with `jitter > 0`) the frame
-//! seed.
+//! the exact world point a pixel sees: fine grain fading with distance, crop rows (faded where
+//! a pixel spans them), road edge lines and centre dashes, building windows and storeys,
+//! foliage clumps, bark, water ripples with sky reflection. Ground is lit by a fixed sun
+//! through the terrain normal, object faces by their orientation, trunks by their round
+//! normal; everything is hazed towards the horizon sky colour with distance. All of it is a
+//! pure function of world, [`SceneStyle`], pose, configuration and (only with `jitter > 0`)
+//! the frame seed.
 //!
 //! # Geometry
 //! Column `c`'s centre looks along `left_yaw − offset(c)` with fitam-core's
@@ -279,7 +303,7 @@ impl Renderer {
                 (lc * rot[0] + ls * rot[1]) as f32,
                 (ls * rot[0] - lc * rot[1]) as f32,
             ];
-            if scene.corners.is_some() {
+            if scene.terrain.is_some() {
                 self.column::<true>(&frame, c, dir, &mut out.rgb);
             } else {
                 self.column::<false>(&frame, c, dir, &mut out.rgb);
@@ -353,25 +377,25 @@ impl Renderer {
                 0.0
             }
         };
-        // Terrain where the ray leaves cell (ix, iy) at distance t through an x face (or a y
-        // face): linear along that edge, between two of the cell's corners.
-        let corners: &[f32] = scene.corners.as_deref().unwrap_or(&[]);
-        let cw = scene.width + 1;
-        let (edge_x, edge_y) = ((step_x > 0) as usize, (step_y > 0) as usize);
-        let edge_z = |ix: i32, iy: i32, x_cross: bool, t: f32| -> f32 {
+        // Terrain where the ray leaves cell (ix, iy), stored at `i`, at distance t through an
+        // x face (or a y face): linear along that edge, between two of the cell's corners.
+        let (quads, base, step): (&[[u16; 4]], f32, f32) = match &scene.terrain {
+            Some(t) if ELEV => (&t.quads, t.base, t.step),
+            _ => (&[], 0.0, 0.0),
+        };
+        let (edge_x, edge_y) = ((step_x > 0) as usize, 2 * (step_y > 0) as usize);
+        let edge_z = |i: usize, ix: i32, iy: i32, x_cross: bool, t: f32| -> f32 {
             if !ELEV {
                 return 0.0;
             }
-            let (ix, iy) = (ix as usize, iy as usize);
-            if x_cross {
-                let k = iy * cw + ix + edge_x;
-                let fv = fmin(fmax(f.v + t * dy - iy as f32, 0.0), 1.0);
-                corners[k] + (corners[k + cw] - corners[k]) * fv
+            let q = &quads[i];
+            let (a, b, frac) = if x_cross {
+                (q[edge_x], q[edge_x + 2], f.v + t * dy - iy as f32)
             } else {
-                let k = (iy + edge_y) * cw + ix;
-                let fu = fmin(fmax(f.u + t * dx - ix as f32, 0.0), 1.0);
-                corners[k] + (corners[k + 1] - corners[k]) * fu
-            }
+                (q[edge_y], q[edge_y + 1], f.u + t * dx - ix as f32)
+            };
+            let (a, b) = (a as f32, b as f32);
+            base + step * (a + (b - a) * fmin(fmax(frac, 0.0), 1.0))
         };
         let mut words = [0u64; MAX_HEIGHT / 64];
         let mut col = Column {
@@ -500,7 +524,7 @@ impl Renderer {
                 let [height, crown] = scene.solids[i];
                 let x_cross = t_max_x < t_max_y;
                 let t_out = if x_cross { t_max_x } else { t_max_y };
-                let z_out = edge_z(ix, iy, x_cross, t_out);
+                let z_out = edge_z(i, ix, iy, x_cross, t_out);
                 let d_in = t_in * res;
                 let d_out = t_out * res;
                 if height == 0 {
@@ -555,20 +579,19 @@ impl Renderer {
                             }
                             next = col.next();
                         }
-                        if let Some((_, normal)) = trunk {
-                            if top >= next * d_ground {
-                                let light = scene.ambient
-                                    + (normal[0] * scene.sun_side[0]
-                                        + normal[1] * scene.sun_side[1])
-                                        .max(0.0);
-                                let along = (normal[1].atan2(normal[0]) + core::f32::consts::PI)
-                                    * scene::trunk_radius(height as f32);
-                                col.paint_side(cell, height, z_in, along, light, d_ground);
-                                if col.done() {
-                                    return;
-                                }
-                                next = col.next();
+                        if let Some((_, normal)) = trunk
+                            && top >= next * d_ground
+                        {
+                            let light = scene.ambient
+                                + (normal[0] * scene.sun_side[0] + normal[1] * scene.sun_side[1])
+                                    .max(0.0);
+                            let along = (normal[1].atan2(normal[0]) + core::f32::consts::PI)
+                                * scene::trunk_radius(height as f32);
+                            col.paint_side(cell, height, z_in, along, light, d_ground);
+                            if col.done() {
+                                return;
                             }
+                            next = col.next();
                         }
                     }
                 }

@@ -43,7 +43,11 @@ pub trait FarFieldPredictor: Send + Sync {
     fn name(&self) -> &str;
 
     /// Fills `out` (cleared first) with K · B entries, slice-major.
-    fn predict(&self, ctx: &FrameContext<'_>, out: &mut Vec<Option<Measurement>>) -> Result<(), PredictError>;
+    fn predict(
+        &self,
+        ctx: &FrameContext<'_>,
+        out: &mut Vec<Option<Measurement>>,
+    ) -> Result<(), PredictError>;
 }
 
 /// The true map as a fully observed local costmap.
@@ -65,14 +69,27 @@ impl FarFieldPredictor for GroundTruthFarField {
         "GT FF"
     }
 
-    fn predict(&self, ctx: &FrameContext<'_>, out: &mut Vec<Option<Measurement>>) -> Result<(), PredictError> {
+    fn predict(
+        &self,
+        ctx: &FrameContext<'_>,
+        out: &mut Vec<Option<Measurement>>,
+    ) -> Result<(), PredictError> {
         out.clear();
-        let err = |reason: String| PredictError { predictor: self.name().into(), reason };
+        let err = |reason: String| PredictError {
+            predictor: self.name().into(),
+            reason,
+        };
         let classes = &ctx.config.classes;
         for slice in 0..ctx.geometry.slice_count() {
-            let wedge = ctx.geometry.slice_wedge(ctx.left_yaw, slice).map_err(|e| err(e.to_string()))?;
+            let wedge = ctx
+                .geometry
+                .slice_wedge(ctx.left_yaw, slice)
+                .map_err(|e| err(e.to_string()))?;
             for bin in 0..ctx.geometry.bin_count() {
-                let swath = ctx.geometry.swath_in_wedge(ctx.robot, wedge, bin).map_err(|e| err(e.to_string()))?;
+                let swath = ctx
+                    .geometry
+                    .swath_in_wedge(ctx.robot, wedge, bin)
+                    .map_err(|e| err(e.to_string()))?;
                 let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)
                     .map_err(|e| err(e.to_string()))?;
                 let m = match label {

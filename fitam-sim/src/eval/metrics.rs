@@ -28,11 +28,21 @@ impl Estimate {
     pub fn of(xs: &[f64]) -> Self {
         let n = xs.len() as f64;
         if xs.is_empty() {
-            return Self { mean: f64::NAN, ci95: f64::NAN };
+            return Self {
+                mean: f64::NAN,
+                ci95: f64::NAN,
+            };
         }
         let mean = xs.iter().sum::<f64>() / n;
-        let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-        Self { mean, ci95: 1.96 * (var / n).sqrt() }
+        let var = if xs.len() > 1 {
+            xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Self {
+            mean,
+            ci95: 1.96 * (var / n).sqrt(),
+        }
     }
 }
 
@@ -63,13 +73,19 @@ pub fn summarize(records: &[TrialRecord], baseline: &str) -> Vec<MethodSummary> 
             methods.push(r.policy.clone());
         }
     }
-    let base: std::collections::HashMap<(usize, usize), &TrialRecord> =
-        records.iter().filter(|r| r.policy == baseline).map(|r| ((r.world, r.query), r)).collect();
+    let base: std::collections::HashMap<(usize, usize), &TrialRecord> = records
+        .iter()
+        .filter(|r| r.policy == baseline)
+        .map(|r| ((r.world, r.query), r))
+        .collect();
     methods
         .iter()
         .map(|m| {
             let mine: Vec<&TrialRecord> = records.iter().filter(|r| &r.policy == m).collect();
-            let failed: Vec<f64> = mine.iter().map(|r| if r.reached_goal { 0.0 } else { 100.0 }).collect();
+            let failed: Vec<f64> = mine
+                .iter()
+                .map(|r| if r.reached_goal { 0.0 } else { 100.0 })
+                .collect();
             let (mut improved, mut diff) = (Vec::new(), Vec::new());
             for r in &mine {
                 if let Some(b) = base.get(&(r.world, r.query))
@@ -81,7 +97,11 @@ pub fn summarize(records: &[TrialRecord], baseline: &str) -> Vec<MethodSummary> 
                     diff.push(100.0 * (b.cost_s - r.cost_s) / b.cost_s);
                 }
             }
-            let ok: Vec<f64> = mine.iter().filter(|r| r.reached_goal).map(|r| r.cost_s).collect();
+            let ok: Vec<f64> = mine
+                .iter()
+                .filter(|r| r.reached_goal)
+                .map(|r| r.cost_s)
+                .collect();
             MethodSummary {
                 method: m.clone(),
                 trials: mine.len(),
@@ -89,7 +109,11 @@ pub fn summarize(records: &[TrialRecord], baseline: &str) -> Vec<MethodSummary> 
                 improved_pct: Estimate::of(&improved),
                 avg_diff_pct: Estimate::of(&diff),
                 failed_pct: Estimate::of(&failed),
-                mean_cost_s: if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / ok.len() as f64 },
+                mean_cost_s: if ok.is_empty() {
+                    f64::NAN
+                } else {
+                    ok.iter().sum::<f64>() / ok.len() as f64
+                },
             }
         })
         .collect()
@@ -98,9 +122,17 @@ pub fn summarize(records: &[TrialRecord], baseline: &str) -> Vec<MethodSummary> 
 /// The Table-I-style Markdown table.
 pub fn markdown_table(summaries: &[MethodSummary], baseline: &str) -> String {
     let mut s = String::new();
-    s.push_str("| Method | Trials | % Trials Imp ↑ | Avg. % Diff ↑ | % Failed ↓ | Mean cost (s) |\n");
+    s.push_str(
+        "| Method | Trials | % Trials Imp ↑ | Avg. % Diff ↑ | % Failed ↓ | Mean cost (s) |\n",
+    );
     s.push_str("|---|---:|---:|---:|---:|---:|\n");
-    let fmt = |e: &Estimate| if e.mean.is_nan() { "–".to_string() } else { format!("{:.1} ± {:.1}", e.mean, e.ci95) };
+    let fmt = |e: &Estimate| {
+        if e.mean.is_nan() {
+            "–".to_string()
+        } else {
+            format!("{:.1} ± {:.1}", e.mean, e.ci95)
+        }
+    };
     for m in summaries {
         let (imp, diff) = if m.method == baseline {
             ("(baseline)".to_string(), "(baseline)".to_string())
@@ -157,6 +189,9 @@ mod tests {
         // 95 % half-width of {20, −10}: sd = 21.21, se = 15, × 1.96.
         assert!((x.avg_diff_pct.ci95 - 1.96 * 15.0).abs() < 1e-6);
         let t = markdown_table(&s, "No FF");
-        assert!(t.contains("| X | 3 | 50.0 ± 98.0 | 5.0 ± 29.4 | 0.0 |"), "{t}");
+        assert!(
+            t.contains("| X | 3 | 50.0 ± 98.0 | 5.0 ± 29.4 | 0.0 |"),
+            "{t}"
+        );
     }
 }

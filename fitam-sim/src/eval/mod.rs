@@ -49,7 +49,12 @@ impl Default for EvalConfig {
             seed: 7,
             worlds: 4,
             world: WorldConfig::square(600.0, 0),
-            queries: QueryConfig { count: 10, min_distance_m: 300.0, edge_margin_m: 50.0, ..QueryConfig::default() },
+            queries: QueryConfig {
+                count: 10,
+                min_distance_m: 300.0,
+                edge_margin_m: 50.0,
+                ..QueryConfig::default()
+            },
             trial: TrialConfig::default(),
             threads: 2,
         }
@@ -148,10 +153,19 @@ pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
         (0..cfg.worlds)
             .into_par_iter()
             .map(|i| {
-                let wc = WorldConfig { seed: cfg.seed.wrapping_add(i as u64), ..cfg.world.clone() };
-                let world = generate(&wc).map_err(|source| EvalError::World { index: i, source })?;
-                let queries = sample_queries(&world, &cfg.queries, min_cost, cfg.seed.wrapping_add(1000 + i as u64))
-                    .map_err(|source| EvalError::Queries { index: i, source })?;
+                let wc = WorldConfig {
+                    seed: cfg.seed.wrapping_add(i as u64),
+                    ..cfg.world.clone()
+                };
+                let world =
+                    generate(&wc).map_err(|source| EvalError::World { index: i, source })?;
+                let queries = sample_queries(
+                    &world,
+                    &cfg.queries,
+                    min_cost,
+                    cfg.seed.wrapping_add(1000 + i as u64),
+                )
+                .map_err(|source| EvalError::Queries { index: i, source })?;
                 Ok(TestWorld { world, queries })
             })
             .collect()
@@ -159,7 +173,10 @@ pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
 }
 
 fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
-    rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().map_err(|e| EvalError::Threads(e.to_string()))
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| EvalError::Threads(e.to_string()))
 }
 
 /// Runs every policy on every query of every world; `progress` is called after each trial.
@@ -174,7 +191,9 @@ pub fn run_trials(
     let jobs: Vec<(usize, usize, usize)> = worlds
         .iter()
         .enumerate()
-        .flat_map(|(w, tw)| (0..tw.queries.len()).flat_map(move |q| (0..policies.len()).map(move |p| (w, q, p))))
+        .flat_map(|(w, tw)| {
+            (0..tw.queries.len()).flat_map(move |q| (0..policies.len()).map(move |p| (w, q, p)))
+        })
         .collect();
     let results: Vec<(TrialRecord, TrialOutcome)> = pool(cfg.threads)?.install(|| {
         jobs.par_iter()
@@ -209,16 +228,28 @@ pub fn run_trials(
 }
 
 /// Writes `trials.jsonl`, `trials.csv`, `summary.json` and `table.md` into `dir`.
-pub fn write_results(dir: &Path, records: &[TrialRecord], summaries: &[MethodSummary]) -> Result<(), EvalError> {
+pub fn write_results(
+    dir: &Path,
+    records: &[TrialRecord],
+    summaries: &[MethodSummary],
+) -> Result<(), EvalError> {
     let io = |path: &Path| {
         let p = path.display().to_string();
-        move |source| EvalError::Io { path: p.clone(), source }
+        move |source| EvalError::Io {
+            path: p.clone(),
+            source,
+        }
     };
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let jsonl = dir.join("trials.jsonl");
     let mut f = std::io::BufWriter::new(std::fs::File::create(&jsonl).map_err(io(&jsonl))?);
     for r in records {
-        writeln!(f, "{}", serde_json::to_string(r).expect("records serialise")).map_err(io(&jsonl))?;
+        writeln!(
+            f,
+            "{}",
+            serde_json::to_string(r).expect("records serialise")
+        )
+        .map_err(io(&jsonl))?;
     }
     f.flush().map_err(io(&jsonl))?;
     let csv = dir.join("trials.csv");
@@ -229,7 +260,11 @@ pub fn write_results(dir: &Path, records: &[TrialRecord], summaries: &[MethodSum
     )
     .map_err(io(&csv))?;
     for r in records {
-        let failure = r.failure.as_ref().map(|f| serde_json::to_string(f).expect("serialises").replace(',', ";"));
+        let failure = r.failure.as_ref().map(|f| {
+            serde_json::to_string(f)
+                .expect("serialises")
+                .replace(',', ";")
+        });
         writeln!(
             f,
             "{},{},{},{},{},{},{},{:.3},{:.3},{},{:.3},{:.3},{},{}",
@@ -252,7 +287,11 @@ pub fn write_results(dir: &Path, records: &[TrialRecord], summaries: &[MethodSum
     }
     f.flush().map_err(io(&csv))?;
     let summary = dir.join("summary.json");
-    std::fs::write(&summary, serde_json::to_string_pretty(summaries).expect("serialises")).map_err(io(&summary))?;
+    std::fs::write(
+        &summary,
+        serde_json::to_string_pretty(summaries).expect("serialises"),
+    )
+    .map_err(io(&summary))?;
     let table = dir.join("table.md");
     std::fs::write(&table, markdown_table(summaries, BASELINE)).map_err(io(&table))?;
     Ok(())

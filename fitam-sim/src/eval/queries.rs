@@ -27,7 +27,13 @@ pub struct QueryConfig {
 
 impl Default for QueryConfig {
     fn default() -> Self {
-        Self { count: 100, min_distance_m: 1000.0, edge_margin_m: 100.0, clearance_m: 2.0, max_attempts: 10_000 }
+        Self {
+            count: 100,
+            min_distance_m: 1000.0,
+            edge_margin_m: 100.0,
+            clearance_m: 2.0,
+            max_attempts: 10_000,
+        }
     }
 }
 
@@ -79,7 +85,12 @@ pub struct PlannedQuery {
 
 /// Draws `cfg.count` queries with a seeded RNG: both ends passable with clearance, inside the
 /// margin, far enough apart, and connected on the true map.
-pub fn sample_queries(world: &World, cfg: &QueryConfig, min_cost: f32, seed: u64) -> Result<Vec<PlannedQuery>, QueryError> {
+pub fn sample_queries(
+    world: &World,
+    cfg: &QueryConfig,
+    min_cost: f32,
+    seed: u64,
+) -> Result<Vec<PlannedQuery>, QueryError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let res = world.resolution;
     let margin = (cfg.edge_margin_m / res).ceil() as i32;
@@ -89,12 +100,20 @@ pub fn sample_queries(world: &World, cfg: &QueryConfig, min_cost: f32, seed: u64
         .map_err(|e| QueryError::Grid(e.to_string()))?;
     let mut out = Vec::with_capacity(cfg.count);
     let mut attempts = 0;
-    let too_small = || QueryError::NotEnough { found: 0, wanted: cfg.count, min_distance_m: cfg.min_distance_m, attempts: 0 };
+    let too_small = || QueryError::NotEnough {
+        found: 0,
+        wanted: cfg.count,
+        min_distance_m: cfg.min_distance_m,
+        attempts: 0,
+    };
     if w <= 2 * margin || h <= 2 * margin {
         return Err(too_small());
     }
     let draw = |rng: &mut ChaCha8Rng| -> Option<CellIndex> {
-        let c = CellIndex::new(rng.random_range(margin..w - margin), rng.random_range(margin..h - margin));
+        let c = CellIndex::new(
+            rng.random_range(margin..w - margin),
+            rng.random_range(margin..h - margin),
+        );
         clear(world, c, radius).then_some(c)
     };
     while out.len() < cfg.count {
@@ -107,13 +126,20 @@ pub fn sample_queries(world: &World, cfg: &QueryConfig, min_cost: f32, seed: u64
             });
         }
         attempts += 1;
-        let (Some(start), Some(goal)) = (draw(&mut rng), draw(&mut rng)) else { continue };
+        let (Some(start), Some(goal)) = (draw(&mut rng), draw(&mut rng)) else {
+            continue;
+        };
         let d = (((start.x - goal.x).pow(2) + (start.y - goal.y).pow(2)) as f32).sqrt() * res;
         if d < cfg.min_distance_m || !path_exists(&truth, start, goal) {
             continue;
         }
-        let optimal = dijkstra(&truth, start, goal).map(|p| p.cost).unwrap_or(f64::INFINITY);
-        out.push(PlannedQuery { query: Query { start, goal }, optimal_cost_s: optimal });
+        let optimal = dijkstra(&truth, start, goal)
+            .map(|p| p.cost)
+            .unwrap_or(f64::INFINITY);
+        out.push(PlannedQuery {
+            query: Query { start, goal },
+            optimal_cost_s: optimal,
+        });
     }
     Ok(out)
 }

@@ -149,7 +149,9 @@ impl TrialRunner {
     pub fn new(config: TrialConfig) -> Result<Self, TrialSetupError> {
         config.fitam.validate()?;
         if !(config.movement_per_replan_m.is_finite() && config.movement_per_replan_m > 0.0) {
-            return Err(TrialSetupError::Loop("movement_per_replan_m must be finite and > 0"));
+            return Err(TrialSetupError::Loop(
+                "movement_per_replan_m must be finite and > 0",
+            ));
         }
         if config.max_iterations == 0 {
             return Err(TrialSetupError::Loop("max_iterations must be ≥ 1"));
@@ -158,7 +160,12 @@ impl TrialRunner {
         let geometry = PolarGeometry::new(&config.fitam.polar, res)?;
         let local = LocalSensor::new(config.fitam.map.local_radius, res, config.occlusion)?;
         let perfect = LocalSensor::new(PERFECT_VISION_RADIUS_M, res, OcclusionModel::None)?;
-        Ok(Self { config, geometry, local, perfect })
+        Ok(Self {
+            config,
+            geometry,
+            local,
+            perfect,
+        })
     }
 
     /// The configuration.
@@ -188,7 +195,13 @@ impl TrialRunner {
             o.failure = Some(f);
             o
         };
-        let grid = match CostGrid::filled(world.width, world.height, res, min_cost, unknown.max(min_cost)) {
+        let grid = match CostGrid::filled(
+            world.width,
+            world.height,
+            res,
+            min_cost,
+            unknown.max(min_cost),
+        ) {
             Ok(g) => g,
             Err(e) => return fail(outcome, TrialFailure::Planner(e.to_string())),
         };
@@ -220,7 +233,11 @@ impl TrialRunner {
         let mut changes: Vec<(CellIndex, f32)> = Vec::new();
         let mut observation = Vec::new();
         let mut measurements: Vec<Option<Measurement>> = Vec::new();
-        let sensor = if matches!(policy, Policy::PerfectVision) { &self.perfect } else { &self.local };
+        let sensor = if matches!(policy, Policy::PerfectVision) {
+            &self.perfect
+        } else {
+            &self.local
+        };
 
         let mut robot = query.start;
         let mut yaw = 0.0f32;
@@ -231,7 +248,9 @@ impl TrialRunner {
 
             // 1. Far field.
             if let (Some(predictor), Some(grid)) = (far_field, kalman.as_deref_mut()) {
-                let centre = grid.origin().offset(FAR_FIELD_WINDOW as i32 / 2, FAR_FIELD_WINDOW as i32 / 2);
+                let centre = grid
+                    .origin()
+                    .offset(FAR_FIELD_WINDOW as i32 / 2, FAR_FIELD_WINDOW as i32 / 2);
                 if (robot.x - centre.x).abs() > FAR_FIELD_WINDOW as i32 / 4
                     || (robot.y - centre.y).abs() > FAR_FIELD_WINDOW as i32 / 4
                 {
@@ -285,7 +304,9 @@ impl TrialRunner {
             // 2. Local observation.
             sensor.observe_into(world, robot, &mut observation);
             for &(c, cost) in &observation {
-                let idx = world.index(c).expect("the sensor returns cells of the world");
+                let idx = world
+                    .index(c)
+                    .expect("the sensor returns cells of the world");
                 if known[idx].is_nan() {
                     known[idx] = cost;
                     if let Some(grid) = kalman.as_deref_mut() {
@@ -335,7 +356,11 @@ impl TrialRunner {
             for &next in &path.cells[1..] {
                 let idx = world.index(next).expect("paths stay in the grid");
                 let (dx, dy) = (next.x - robot.x, next.y - robot.y);
-                let step = if dx != 0 && dy != 0 { std::f32::consts::SQRT_2 } else { 1.0 } * res;
+                let step = if dx != 0 && dy != 0 {
+                    std::f32::consts::SQRT_2
+                } else {
+                    1.0
+                } * res;
                 if travelled + step > self.config.movement_per_replan_m || known[idx].is_nan() {
                     break;
                 }

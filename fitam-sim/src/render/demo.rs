@@ -29,7 +29,10 @@ pub fn demo_world(seed: u64, size: usize, hills: bool) -> World {
             let wet = fbm(px, py, 220.0, s[0]);
             let wood = fbm(px, py, 110.0, s[1]);
             if hills {
-                elevation[i] = 30.0 * (wet - 0.3).max(-0.02) + 3.0 * fbm(px, py, 35.0, s[2]);
+                // Lakes lie level at −0.6 m and the land rises from their shores.
+                let shore = ((wet - 0.3) / 0.04).clamp(0.0, 1.0);
+                let land = 30.0 * (wet - 0.3) + 3.0 * fbm(px, py, 35.0, s[2]);
+                elevation[i] = -0.6 + shore * (0.6 + land);
             }
             cover[i] = if wet < 0.3 {
                 LandCover::Water
@@ -44,14 +47,6 @@ pub fn demo_world(seed: u64, size: usize, hills: bool) -> World {
             } else {
                 LandCover::Grass
             };
-        }
-    }
-    if hills {
-        // Lakes are level.
-        for i in 0..n {
-            if cover[i] == LandCover::Water {
-                elevation[i] = -0.6;
-            }
         }
     }
 

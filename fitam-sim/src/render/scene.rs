@@ -85,6 +85,25 @@ pub(crate) struct Crown {
     pub tint: u8,
 }
 
+/// Terrain heights at the corners of every cell, stored with the cell (tiled like it) so that
+/// a ray reads one record per cell; the surface inside a cell is the bilinear blend of its
+/// corners. Heights are `base + q · step` metres.
+#[derive(Debug, Clone)]
+pub(crate) struct Terrain {
+    /// Corners (south-west, south-east, north-west, north-east) of each cell.
+    pub quads: Vec<[u16; 4]>,
+    pub base: f32,
+    pub step: f32,
+}
+
+impl Terrain {
+    /// The four corner heights of the cell stored at `i`, metres.
+    #[inline(always)]
+    pub fn quad(&self, i: usize) -> [f32; 4] {
+        self.quads[i].map(|q| self.base + q as f32 * self.step)
+    }
+}
+
 /// Style of one cell, 6 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[repr(C)]
@@ -131,9 +150,8 @@ pub struct Scene {
     pub(crate) solids: Vec<[u8; 2]>,
     /// Foliage tint of each crown cell.
     pub(crate) tints: Vec<u8>,
-    /// Terrain heights at cell corners, `(height + 1) × (width + 1)`, row-major; the surface
-    /// inside a cell is the bilinear blend of its four corners.
-    pub(crate) corners: Option<Vec<f32>>,
+    /// Terrain, None on a flat world.
+    pub(crate) terrain: Option<Terrain>,
     /// Lighting of object faces whose outward normal is −x, +x, −y, +y.
     pub(crate) face_light: [f32; 4],
     /// Lighting of a vertical surface with horizontal unit normal n: `ambient + max(0, n ·
@@ -305,16 +323,14 @@ impl Scene {
                     }
                     _ => {}
                 }
-                if height == 0 {
-                    if let Some(e) = &world.elevation {
-                        let at = |xx: usize, yy: usize| e[yy * w + xx];
-                        let gx = (at((x + 1).min(w - 1), y) - at(x.saturating_sub(1), y))
-                            / (res * ((x + 1).min(w - 1) - x.saturating_sub(1)).max(1) as f32);
-                        let gy = (at(x, (y + 1).min(h - 1)) - at(x, y.saturating_sub(1)))
-                            / (res * ((y + 1).min(h - 1) - y.saturating_sub(1)).max(1) as f32);
-                        let norm = (gx * gx + gy * gy + 1.0).sqrt();
-                        colour = shade::scale(colour, light([-gx / norm, -gy / norm, 1.0 / norm]));
-                    }
+                if let (0, Some(e)) = (height, &world.elevation) {
+                    let at = |xx: usize, yy: usize| e[yy * w + xx];
+                    let gx = (at((x + 1).min(w - 1), y) - at(x.saturating_sub(1), y))
+                        / (res * ((x + 1).min(w - 1) - x.saturating_sub(1)).max(1) as f32);
+                    let gy = (at(x, (y + 1).min(h - 1)) - at(x, y.saturating_sub(1)))
+                        / (res * ((y + 1).min(h - 1) - y.saturating_sub(1)).max(1) as f32);
+                    let norm = (gx * gx + gy * gy + 1.0).sqrt();
+                    colour = shade::scale(colour, light([-gx / norm, -gy / norm, 1.0 / norm]));
                 }
                 *out = CellStyle {
                     rgb: to_u8(colour),
@@ -352,6 +368,33 @@ impl Scene {
                 }
             }
             c
+        });
+        // Quantised to `step` (≤ 1/256 m) above the lowest corner, and used as quantised
+        // everywhere (block tables, surface), so that all agree exactly.
+        let quant = corners.as_ref().map(|c| {
+            let lo = c.iter().copied().fold(f32::INFINITY, f32::min);
+            let hi = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let step = ((hi - lo) / 65_535.0).max(1.0 / 256.0);
+            let q: Vec<u16> = c.iter().map(|&v| ((v - lo) / step + 0.5) as u16).collect();
+            (q, lo, step)
+        });
+        let corners: Option<Vec<f32>> = quant
+            .as_ref()
+            .map(|(q, lo, step)| q.iter().map(|&v| lo + v as f32 * step).collect());
+        let terrain = quant.map(|(q, base, step)| {
+            let cw = w + 1;
+            let quads: Vec<[u16; 4]> = (0..n)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let k = y * cw + x;
+                    [q[k], q[k + 1], q[k + cw], q[k + cw + 1]]
+                })
+                .collect();
+            Terrain {
+                quads: tiled(&quads, w, h),
+                base,
+                step,
+            }
         });
 
         let block_cols = w.div_ceil(BLOCK);
@@ -401,7 +444,7 @@ impl Scene {
             cells,
             solids,
             tints,
-            corners,
+            terrain,
             face_light,
             ambient: AMBIENT / flat,
             sun_side: [DIFFUSE * sun[0] / flat, DIFFUSE * sun[1] / flat],
@@ -444,18 +487,25 @@ impl Scene {
         self.surface(u, v)
     }
 
+    /// Terrain height at corner (i, j), i ≤ width, j ≤ height (0 on a flat world).
+    #[cfg(test)]
+    pub(crate) fn corner(&self, i: usize, j: usize) -> f32 {
+        let Some(t) = &self.terrain else { return 0.0 };
+        let (x, y) = (i.min(self.width - 1), j.min(self.height - 1));
+        let q = t.quad(self.tile_index(x, y));
+        q[(i > x) as usize + 2 * (j > y) as usize]
+    }
+
     /// Bilinear terrain height at grid point (u, v) in cell units (cell i spans [i, i + 1)).
     #[inline(always)]
     pub(crate) fn surface(&self, u: f32, v: f32) -> f32 {
-        let Some(c) = &self.corners else { return 0.0 };
+        let Some(t) = &self.terrain else { return 0.0 };
         let u = u.clamp(0.0, self.width as f32);
         let v = v.clamp(0.0, self.height as f32);
         let i = (u as usize).min(self.width - 1);
         let j = (v as usize).min(self.height - 1);
         let (fu, fv) = (u - i as f32, v - j as f32);
-        let cw = self.width + 1;
-        let k = j * cw + i;
-        let (a, b, cc, d) = (c[k], c[k + 1], c[k + cw], c[k + cw + 1]);
+        let [a, b, cc, d] = t.quad(self.tile_index(i, j));
         let lo = a + (b - a) * fu;
         let hi = cc + (d - cc) * fu;
         lo + (hi - lo) * fv

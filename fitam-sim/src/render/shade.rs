@@ -3,10 +3,11 @@
 //! Everything is a pure function of world position, class and a per-scene salt: deterministic
 //! hash noise, no state. Colours are display RGB in [0, 1].
 
+use core::f32::consts::FRAC_1_SQRT_2;
+
 use crate::world::LandCover;
 
-/// Render class of a cell covered by the crown of a neighbouring tree (after the land-cover
-/// ids 0..=12).
+/// Shading class of tree-crown slabs (after the land-cover ids 0..=12).
 pub(crate) const CANOPY: u8 = 13;
 
 pub(crate) const ROAD: u8 = LandCover::Road as u8;
@@ -231,9 +232,9 @@ pub(crate) fn ground_pixel(
         FIELD => {
             let (a, b) = match (flags >> ROW_DIR_SHIFT) & 3 {
                 0 => (1.0, 0.0),
-                1 => (0.7071, 0.7071),
+                1 => (FRAC_1_SQRT_2, FRAC_1_SQRT_2),
                 2 => (0.0, 1.0),
-                _ => (-0.7071, 0.7071),
+                _ => (-FRAC_1_SQRT_2, FRAC_1_SQRT_2),
             };
             let stripe = if fract((a * x + b * y) * (1.0 / 0.9)) < 0.45 {
                 -1.0

@@ -328,13 +328,15 @@ fn trunk_hit_is_a_ray_circle_intersection() {
 fn block_tables_bound_every_cell() {
     let world = demo::demo_world(2, 203, true);
     let scene = Scene::new(&world).unwrap();
-    let c = scene.corners.as_ref().unwrap();
     let w = scene.width;
     for y in 0..scene.height {
         for x in 0..w {
             let bi = (y / scene::BLOCK) * scene.block_cols + x / scene::BLOCK;
-            let k = y * (w + 1) + x;
-            let hi = c[k].max(c[k + 1]).max(c[k + w + 1]).max(c[k + w + 2]);
+            let hi = scene
+                .corner(x, y)
+                .max(scene.corner(x + 1, y))
+                .max(scene.corner(x, y + 1))
+                .max(scene.corner(x + 1, y + 1));
             let top = hi + scene.solids[scene.tile_index(x, y)][0] as f32;
             assert!(scene.block_top[bi] >= top);
             let flat = scene.block_flat[bi];
@@ -420,4 +422,69 @@ fn images_crop_and_round_trip_through_png() {
             .save_png(std::env::temp_dir().join("fitam_never.png"))
             .is_err()
     );
+}
+
+/// Columns whose row just above the horizon is not sky.
+fn blocked_columns(r: &Renderer, img: &Image) -> Vec<u32> {
+    let row = (0..img.height)
+        .rev()
+        .find(|&y| r.row_slope(y).unwrap() > 0.01)
+        .unwrap();
+    (0..img.width)
+        .filter(|&x| !is_sky(img.pixel(x, row)))
+        .collect()
+}
+
+#[test]
+fn geometry_is_in_metres_whatever_the_cell_size() {
+    // The same 6 m × 8 m building 30 m east of the camera, on 1 m and on 2 m cells.
+    let mut fine = flat(100, LandCover::Grass);
+    for y in 46..54 {
+        for x in 60..66 {
+            fine.cover[y * 100 + x] = LandCover::Building;
+            fine.object_height[y * 100 + x] = 10;
+        }
+    }
+    let mut coarse = flat(50, LandCover::Grass);
+    coarse.resolution = 2.0;
+    for y in 23..27 {
+        for x in 30..33 {
+            coarse.cover[y * 50 + x] = LandCover::Building;
+            coarse.object_height[y * 50 + x] = 10;
+        }
+    }
+    // Cell centres: 1 m cells 60..65 span 59.5–65.5 m; 2 m cells 30..32 span 59–65 m.
+    let r = Renderer::new(small()).unwrap();
+    let pose = Pose::new(31.0, 49.5, core::f32::consts::PI);
+    let a = blocked_columns(&r, &r.render(&Scene::new(&fine).unwrap(), pose, 0).unwrap());
+    let b = blocked_columns(
+        &r,
+        &r.render(&Scene::new(&coarse).unwrap(), pose, 0).unwrap(),
+    );
+    // ±4 m at 29 m: about ±7.9° of 512 columns ≈ 22 columns.
+    assert!((18..=26).contains(&a.len()), "{a:?}");
+    assert!(a.len().abs_diff(b.len()) <= 3, "{a:?} {b:?}");
+    assert!(a[0].abs_diff(b[0]) <= 3);
+}
+
+#[test]
+fn tiny_and_odd_sized_worlds_render() {
+    for (w, h) in [(1, 1), (5, 3), (9, 17), (33, 8)] {
+        let mut world = flat(1, LandCover::Grass);
+        world.width = w;
+        world.height = h;
+        world.cover = (0..w * h).map(|i| LandCover::ALL[i % 13]).collect();
+        world.object_height = (0..w * h).map(|i| (i % 7) as u8).collect();
+        world.elevation = Some((0..w * h).map(|i| (i % 5) as f32 * 0.3).collect());
+        let scene = Scene::new(&world).unwrap();
+        let r = Renderer::new(small()).unwrap();
+        for (x, y) in [
+            (0.0, 0.0),
+            (w as f32 - 1.0, h as f32 - 1.0),
+            ((w - 1) as f32 / 2.0, 0.4),
+        ] {
+            let img = r.render(&scene, Pose::new(x, y, 0.3), 0).unwrap();
+            assert_eq!(img.rgb.len(), 512 * 64 * 3);
+        }
+    }
 }
