@@ -22,7 +22,7 @@ use core::mem::MaybeUninit;
 use crate::config::{ConfigError, FusionConfig};
 use crate::cost::Measurement;
 use crate::geometry::CellIndex;
-use crate::polar::{PolarGeometry, Swath, SwathError};
+use crate::polar::{BinRun, PolarGeometry, Swath, SwathError};
 
 /// Stamp that marks a frozen (locally observed) cell.
 const FROZEN: u32 = u32::MAX;
@@ -353,6 +353,15 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             let wedge = geometry
                 .slice_wedge(left_yaw, slice)
                 .map_err(FarFieldError::Swath)?;
+            let ms = &measurements[slice * b..slice * b + b];
+            if let Some(mut rows) = geometry.slice_rows(robot, wedge) {
+                // All bins of the slice at once, one row at a time.
+                let mut seg = Segment::new();
+                while let Some((y, runs)) = rows.next_row() {
+                    total += self.apply_slice_row(y, runs, ms, &mut seg);
+                }
+                continue;
+            }
             for bin in 0..b {
                 let swath = geometry
                     .swath_in_wedge(robot, wedge, bin)
@@ -361,6 +370,92 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             }
         }
         Ok(total)
+    }
+
+    /// Fuses the runs of one slice row (west to east, bins' measurements in `ms`): contiguous
+    /// runs are gathered into segments with per-cell z and R, each updated in one loop.
+    fn apply_slice_row(
+        &mut self,
+        y: i32,
+        runs: &[BinRun],
+        ms: &[Measurement],
+        seg: &mut Segment,
+    ) -> FarFieldUpdate {
+        let mut report = FarFieldUpdate::default();
+        let dy = y.wrapping_sub(self.origin.y);
+        if !(0..H as i32).contains(&dy) {
+            for r in runs {
+                report.outside += (r.x_end - r.x_start) as usize;
+            }
+            return report;
+        }
+        let sy = y.rem_euclid(H as i32) as usize;
+        seg.len = 0;
+        for run in runs {
+            let m = ms[run.bin];
+            let mut x = run.x_start;
+            while x < run.x_end {
+                if seg.len == SEGMENT || (seg.len > 0 && seg.x0 + seg.len as i32 != x) {
+                    self.flush_segment(sy, seg, &mut report);
+                }
+                if seg.len == 0 {
+                    seg.x0 = x;
+                }
+                let n = ((run.x_end - x) as usize).min(SEGMENT - seg.len);
+                // Whole groups of four: the padding past `len` is overwritten by the next run
+                // or never read as a cell's measurement.
+                let (zv, rv) = ([m.cost; 4], [m.variance; 4]);
+                let mut i = seg.len;
+                while i < seg.len + n {
+                    seg.z[i..i + 4].copy_from_slice(&zv);
+                    seg.r[i..i + 4].copy_from_slice(&rv);
+                    i += 4;
+                }
+                seg.len += n;
+                x += n as i32;
+            }
+        }
+        self.flush_segment(sy, seg, &mut report);
+        report
+    }
+
+    /// Updates the gathered segment (clipped to the window, circularly indexed) and empties it.
+    fn flush_segment(&mut self, sy: usize, seg: &mut Segment, report: &mut FarFieldUpdate) {
+        let n_all = seg.len;
+        seg.len = 0;
+        if n_all == 0 {
+            return;
+        }
+        let ox = self.origin.x;
+        let x0 = seg.x0.max(ox);
+        let x1 = (seg.x0 + n_all as i32).min(ox + W as i32);
+        if x1 <= x0 {
+            report.outside += n_all;
+            return;
+        }
+        let n = (x1 - x0) as usize;
+        report.outside += n_all - n;
+        let off = (x0 - seg.x0) as usize;
+        let s0 = x0.rem_euclid(W as i32) as usize;
+        let (step, q) = (self.step, self.fusion.process_noise);
+        let first = n.min(W - s0);
+        for (start, len, o) in [(s0, first, off), (0, n - first, off + first)] {
+            if len == 0 {
+                continue;
+            }
+            let frozen = kalman_update_zr(
+                &mut self.mean[sy],
+                &mut self.variance[sy],
+                &mut self.stamp[sy],
+                start..start + len,
+                &seg.z[o..],
+                &seg.r[o..],
+                q,
+                step,
+            );
+            report.updated += len - frozen;
+            report.frozen += frozen;
+        }
     }
 
     fn apply_swath(&mut self, swath: &Swath, m: Measurement) -> FarFieldUpdate {
@@ -537,6 +632,140 @@ fn kalman_update(
     frozen
 }
 
+/// Cells gathered per segment of a slice row (longer runs are split).
+const SEGMENT: usize = 128;
+
+/// A contiguous row segment being gathered: world columns `x0..x0 + len` with per-cell z, R.
+struct Segment {
+    x0: i32,
+    len: usize,
+    /// Per-cell z and R, padded by a group of four.
+    z: [f32; SEGMENT + 4],
+    r: [f32; SEGMENT + 4],
+}
+
+impl Segment {
+    fn new() -> Self {
+        Self {
+            x0: 0,
+            len: 0,
+            z: [0.0; SEGMENT + 4],
+            r: [0.0; SEGMENT + 4],
+        }
+    }
+}
+
+/// [`kalman_update`] on cells `range` of one grid row, with a measurement per cell (`z[i]`,
+/// `r[i]` for cell `range.start + i`). On x86-64 four cells go at a time in SSE2 (part of the
+/// baseline, so no runtime detection) with the same IEEE operations as the scalar loop, hence
+/// bit-identical results; frozen lanes are kept by bitwise selects, never by arithmetic, so a
+/// frozen +inf mean survives. A last partial group runs as a full one when the row and the
+/// measurement slices extend far enough, its extra lanes masked like frozen ones (their bits
+/// are stored back unchanged). Returns the number of frozen cells in `range`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn kalman_update_zr(
+    mean: &mut [f32],
+    variance: &mut [f32],
+    stamp: &mut [u32],
+    range: core::ops::Range<usize>,
+    z: &[f32],
+    r: &[f32],
+    q: f32,
+    step: u32,
+) -> usize {
+    let row = mean.len().min(variance.len()).min(stamp.len());
+    let end = range.end.min(row);
+    let start = range.start.min(end);
+    let n = (end - start).min(z.len()).min(r.len());
+    let end = start + n;
+    let mut frozen = 0usize;
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::*;
+        // Lanes of the last group that may be computed (and masked) past the range.
+        let room = (row - end).min(z.len() - n).min(r.len() - n);
+        // SAFETY: SSE2 is part of the x86-64 baseline. Group i covers row slots
+        // start + i .. start + i + 4 and measurement slots i .. i + 4; a group runs only when
+        // i + 4 ≤ n + room, so both lie inside the slices (row ≥ end + room, z, r ≥ n + room).
+        // Loads and stores are unaligned.
+        unsafe {
+            let ones = _mm_set1_epi32(-1);
+            let stepv = _mm_set1_epi32(step as i32);
+            let qv = _mm_set1_ps(q);
+            let zero = _mm_setzero_ps();
+            let one = _mm_set1_ps(1.0);
+            let lane = _mm_set_epi32(3, 2, 1, 0);
+            let (pm, pv, pt) = (
+                mean.as_mut_ptr().add(start),
+                variance.as_mut_ptr().add(start),
+                stamp.as_mut_ptr().add(start),
+            );
+            // Frozen lanes counted per lane (each mask lane is −1 when counted).
+            let mut count = _mm_setzero_si128();
+            // One group at i; lanes in `outside` are kept as they are and not counted.
+            let mut group = |i: usize, outside: __m128i| {
+                let x = _mm_loadu_ps(pm.add(i));
+                let v = _mm_loadu_ps(pv.add(i));
+                let t = _mm_loadu_si128(pt.add(i) as *const __m128i);
+                let zz = _mm_loadu_ps(z.as_ptr().add(i));
+                let rr = _mm_loadu_ps(r.as_ptr().add(i));
+                let fm = _mm_cmpeq_epi32(t, ones);
+                let keepi = _mm_or_si128(fm, outside);
+                let keep = _mm_castsi128_ps(keepi);
+                let p = _mm_add_ps(v, _mm_mul_ps(qv, _mm_cvtepi32_ps(_mm_sub_epi32(stepv, t))));
+                let sv = _mm_add_ps(p, rr);
+                let k = _mm_and_ps(_mm_div_ps(p, sv), _mm_cmpgt_ps(sv, zero));
+                let xn = _mm_add_ps(x, _mm_mul_ps(k, _mm_sub_ps(zz, x)));
+                let vn = _mm_mul_ps(_mm_sub_ps(one, k), p);
+                let xo = _mm_or_ps(_mm_and_ps(keep, x), _mm_andnot_ps(keep, xn));
+                let vo = _mm_or_ps(_mm_and_ps(keep, v), _mm_andnot_ps(keep, vn));
+                let to = _mm_or_si128(_mm_and_si128(keepi, t), _mm_andnot_si128(keepi, stepv));
+                _mm_storeu_ps(pm.add(i), xo);
+                _mm_storeu_ps(pv.add(i), vo);
+                _mm_storeu_si128(pt.add(i) as *mut __m128i, to);
+                count = _mm_sub_epi32(count, _mm_andnot_si128(outside, fm));
+            };
+            let none = _mm_setzero_si128();
+            while done + 4 <= n {
+                group(done, none);
+                done += 4;
+            }
+            if done < n && n + room >= done + 4 {
+                // Lanes at or past n are outside the range.
+                group(
+                    done,
+                    _mm_cmpgt_epi32(lane, _mm_set1_epi32((n - done) as i32 - 1)),
+                );
+                done = n;
+            }
+            let mut lanes = [0u32; 4];
+            _mm_storeu_si128(lanes.as_mut_ptr() as *mut __m128i, count);
+            frozen += lanes.iter().sum::<u32>() as usize;
+        }
+        done = done.min(n);
+    }
+    let (mean, variance, stamp) = (
+        &mut mean[start..end],
+        &mut variance[start..end],
+        &mut stamp[start..end],
+    );
+    for i in done..n {
+        let (x, v, t) = (mean[i], variance[i], stamp[i]);
+        let is_frozen = t == FROZEN;
+        let p = v + q * (step.wrapping_sub(t) as i32) as f32;
+        let s = p + r[i];
+        let k = if s > 0.0 { p / s } else { 0.0 };
+        mean[i] = if is_frozen { x } else { x + k * (z[i] - x) };
+        variance[i] = if is_frozen { v } else { (1.0 - k) * p };
+        stamp[i] = if is_frozen { t } else { step };
+        frozen += is_frozen as usize;
+    }
+    frozen
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -610,6 +839,67 @@ mod tests {
         assert_eq!(g.observe_local(CellIndex::new(100, 0), 1.0), Ok(false));
         assert!(g.observe_local(c, f32::NAN).is_err());
         assert!(g.observe_local(c, -1.0).is_err());
+    }
+
+    /// The slice-row path of `fuse_frame` equals fusing each (slice, bin) swath on its own, bit
+    /// for bit and in its report, with frozen (+inf) cells, window clipping and wrap-around.
+    #[test]
+    fn fuse_frame_equals_per_swath_updates() {
+        let mut cfg = PolarConfig::default();
+        cfg.range_edges = heapless::Vec::from_slice(&[0.0, 3.0, 9.5, 17.0, 40.0]).unwrap();
+        for slices in [5usize, 8, 13] {
+            cfg.slice_width = core::f32::consts::TAU / slices as f32;
+            let geo = PolarGeometry::new(&cfg, 1.0).unwrap();
+            let k = geo.slice_count() * geo.bin_count();
+            let mut seed = 0x1234_5678_u32;
+            let mut rnd = || {
+                seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (seed >> 8) as f32 / (1u32 << 24) as f32
+            };
+            for (robot, yaw) in [
+                (CellIndex::new(0, 0), 0.3),
+                (CellIndex::new(-30, 20), 2.0),
+                (CellIndex::new(25, -22), -1.1),
+            ] {
+                let mut a = grid();
+                // Frozen cells, some impassable, and a window that wraps.
+                a.move_window(CellIndex::new(-45, -30));
+                for i in 0..300 {
+                    let c = CellIndex::new((i * 37 % 90) - 45, (i * 53 % 70) - 35);
+                    let cost = if i % 3 == 0 { f32::INFINITY } else { rnd() };
+                    a.observe_local(c, cost).unwrap();
+                }
+                a.process_noise_step();
+                let mut b = a.clone();
+                let ms: [Measurement; 64] =
+                    core::array::from_fn(|i| m(rnd() * 5.0, if i % 7 == 0 { 0.0 } else { rnd() }));
+                let ms = &ms[..k];
+                for _ in 0..2 {
+                    let got = a.fuse_frame(&geo, robot, yaw, ms).unwrap();
+                    let mut want = FarFieldUpdate::default();
+                    for s in 0..geo.slice_count() {
+                        for bin in 0..geo.bin_count() {
+                            let sw = geo.swath(robot, yaw, s, bin).unwrap();
+                            want += b.observe_swath(&sw, ms[s * geo.bin_count() + bin]).unwrap();
+                        }
+                    }
+                    assert_eq!(got, want);
+                    assert!(
+                        got.updated > 0 && got.frozen > 0 && got.outside > 0,
+                        "{got:?}"
+                    );
+                    for y in 0..48 {
+                        for x in 0..64 {
+                            assert_eq!(a.mean[y][x].to_bits(), b.mean[y][x].to_bits());
+                            assert_eq!(a.variance[y][x].to_bits(), b.variance[y][x].to_bits());
+                            assert_eq!(a.stamp[y][x], b.stamp[y][x]);
+                        }
+                    }
+                    a.process_noise_step();
+                    b.process_noise_step();
+                }
+            }
+        }
     }
 
     #[test]

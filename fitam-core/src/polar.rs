@@ -36,7 +36,14 @@ pub struct PolarGeometry {
     slice_count: usize,
     /// Slices close the circle (a panorama with K·Δθ = 2π up to rounding).
     closes_circle: bool,
+    /// `outer_extent(dy², edges_sq[e])` (−1 for None) at `|dy| · (B + 1) + e` for
+    /// `|dy| < extent_rows`, when the whole table fits (else `extent_rows` is 0).
+    extents: [i16; EXTENT_TABLE],
+    extent_rows: usize,
 }
+
+/// Capacity of [`PolarGeometry`]'s table of annulus extents (the default ring needs 404).
+const EXTENT_TABLE: usize = 1024;
 
 /// Why a swath could not be formed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -141,11 +148,29 @@ impl PolarGeometry {
         let slice_count = config.slice_count();
         let closes_circle = matches!(config.camera, CameraModel::Panorama)
             && (slice_count as f32 * config.slice_width - TAU).abs() < 1e-4;
+        let edges = edges_sq.len();
+        let mut extents = [0i16; EXTENT_TABLE];
+        let r_max = edges_sq.last().map_or(0.0, |&r2| libm::sqrtf(r2));
+        let rows = libm::ceilf(r_max) as usize + 1;
+        let extent_rows = if rows * edges <= EXTENT_TABLE {
+            for dy in 0..rows {
+                let dy2 = (dy * dy) as i32;
+                for (e, &r2) in edges_sq.iter().enumerate() {
+                    // Extents are at most MAX_RANGE_CELLS, so they fit an i16.
+                    extents[dy * edges + e] = outer_extent(dy2, r2).map_or(-1, |a| a as i16);
+                }
+            }
+            rows
+        } else {
+            0
+        };
         Ok(Self {
             edges_sq,
             slice_width: config.slice_width,
             slice_count,
             closes_circle,
+            extents,
+            extent_rows,
         })
     }
 
@@ -420,31 +445,46 @@ fn ccw_span(u: [f32; 2], dy: i32, x0: i32, x1: i32) -> Span {
         };
     }
     let t = u[0] * dy as f32 / u[1];
-    // Start at the analytic crossing, clamped one past either end.
-    let mut g = (t as i64).clamp(x0 as i64 - 1, x1 as i64 + 1) as i32;
+    // Start at the analytic crossing clamped into the range; the walks then make the end exact
+    // whatever the range (so a span over a wider range, clipped, equals the span over a
+    // narrower one, which the slice-level rows rely on).
+    let mut g = (t as i64).clamp(x0 as i64, x1 as i64) as i32;
     if u[1] > 0.0 {
         // True on the left: g ends as the last true dx (x0 − 1 when none).
-        if g >= x0 && g <= x1 && p(g) {
-            while g < x1 && p(g + 1) {
+        // The crossing estimate is nearly always right: test one step before walking.
+        if p(g) {
+            if g < x1 && p(g + 1) {
                 g += 1;
+                while g < x1 && p(g + 1) {
+                    g += 1;
+                }
             }
         } else {
-            g = g.min(x1);
-            while g >= x0 && !p(g) {
+            g -= 1;
+            if g >= x0 && !p(g) {
                 g -= 1;
+                while g >= x0 && !p(g) {
+                    g -= 1;
+                }
             }
         }
         (x0, g)
     } else {
         // True on the right: g ends as the first true dx (x1 + 1 when none).
-        if g >= x0 && g <= x1 && p(g) {
-            while g > x0 && p(g - 1) {
+        if p(g) {
+            if g > x0 && p(g - 1) {
                 g -= 1;
+                while g > x0 && p(g - 1) {
+                    g -= 1;
+                }
             }
         } else {
-            g = g.max(x0);
-            while g <= x1 && !p(g) {
+            g += 1;
+            if g <= x1 && !p(g) {
                 g += 1;
+                while g <= x1 && !p(g) {
+                    g += 1;
+                }
             }
         }
         (g, x1)
@@ -458,11 +498,18 @@ fn outer_extent(dy2: i32, r2: f32) -> Option<i32> {
     }
     // Truncation is floor here; the walks below make the extent exact.
     let mut a = libm::sqrtf((r2 - dy2 as f32).max(0.0)) as i32;
-    while a > 0 && (a * a + dy2) as f32 >= r2 {
+    // The estimate is off by at most one: test once before walking, so the (rarely taken)
+    // walks cost nothing in the common case.
+    if a > 0 && (a * a + dy2) as f32 >= r2 {
         a -= 1;
-    }
-    while (((a + 1) * (a + 1) + dy2) as f32) < r2 {
+        while a > 0 && (a * a + dy2) as f32 >= r2 {
+            a -= 1;
+        }
+    } else if (((a + 1) * (a + 1) + dy2) as f32) < r2 {
         a += 1;
+        while (((a + 1) * (a + 1) + dy2) as f32) < r2 {
+            a += 1;
+        }
     }
     Some(a)
 }
@@ -580,6 +627,172 @@ impl Iterator for SwathRuns {
             x_start: o.x + lo,
             x_end: o.x + hi + 1,
         })
+    }
+}
+
+/// One run of a [`SliceRows`] row: cells `x_start..x_end` (world columns) of range bin `bin`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BinRun {
+    /// Range bin.
+    pub bin: usize,
+    /// First column.
+    pub x_start: i32,
+    /// One past the last column.
+    pub x_end: i32,
+}
+
+const NO_RUN: BinRun = BinRun {
+    bin: 0,
+    x_start: 0,
+    x_end: 0,
+};
+
+/// The rows of all range bins of one convex slice at once (see [`PolarGeometry::slice_rows`]).
+///
+/// For each row the wedge's span is computed once for all bins and the annulus extents once per
+/// bin edge; row by row, the runs of every bin are exactly those of that bin's
+/// [`Swath::runs`] (same cells; rows bottom to top), ordered west to east.
+#[derive(Debug, Clone)]
+pub struct SliceRows<'a> {
+    geometry: &'a PolarGeometry,
+    origin: CellIndex,
+    wedge: SliceWedge,
+    edges_sq: [f32; MAX_RANGE_BINS + 1],
+    bins: usize,
+    /// Per-bin bounding boxes (those of the bins' swaths).
+    bbox: [[i32; 4]; MAX_RANGE_BINS],
+    /// Union of the bins' column ranges.
+    hull: Span,
+    dy: i32,
+    dy_end: i32,
+    runs: [BinRun; 2 * MAX_RANGE_BINS],
+}
+
+impl PolarGeometry {
+    /// The rows of all bins of slice `wedge` around `origin`, or None when the wedge is not
+    /// convex (Δθ > π; use the per-bin [`Swath`]s then).
+    pub fn slice_rows(&self, origin: CellIndex, wedge: SliceWedge) -> Option<SliceRows<'_>> {
+        if wedge.kind != WedgeKind::Convex {
+            return None;
+        }
+        let bins = self.bin_count();
+        let mut edges_sq = [0.0; MAX_RANGE_BINS + 1];
+        edges_sq[..=bins].copy_from_slice(&self.edges_sq);
+        let mut bbox = [[0; 4]; MAX_RANGE_BINS];
+        let (mut hull, mut dy0, mut dy1) = (EMPTY, i32::MAX, i32::MIN);
+        for (b, bb) in bbox.iter_mut().enumerate().take(bins) {
+            *bb = Swath::new(origin, wedge, edges_sq[b], edges_sq[b + 1]).bbox;
+            hull = (hull.0.min(bb[0]), hull.1.max(bb[1]));
+            dy0 = dy0.min(bb[2]);
+            dy1 = dy1.max(bb[3]);
+        }
+        if bins == 0 {
+            hull = EMPTY;
+        }
+        Some(SliceRows {
+            geometry: self,
+            origin,
+            wedge,
+            edges_sq,
+            bins,
+            bbox,
+            hull,
+            dy: dy0.saturating_sub(1),
+            dy_end: dy1,
+            runs: [NO_RUN; 2 * MAX_RANGE_BINS],
+        })
+    }
+}
+
+impl SliceRows<'_> {
+    /// `outer_extent(dy², edges_sq[e])`, from the geometry's table where it has one.
+    #[inline(always)]
+    fn extent(&self, dy: i32, dy2: i32, e: usize) -> Option<i32> {
+        let g = self.geometry;
+        let ady = dy.unsigned_abs() as usize;
+        if ady < g.extent_rows {
+            let a = g.extents[ady * (self.bins + 1) + e];
+            (a >= 0).then_some(a as i32)
+        } else {
+            outer_extent(dy2, self.edges_sq[e])
+        }
+    }
+
+    /// The next row with member cells: its world row and its runs, west to east.
+    pub fn next_row(&mut self) -> Option<(i32, &[BinRun])> {
+        loop {
+            if self.dy >= self.dy_end {
+                return None;
+            }
+            self.dy += 1;
+            let dy = self.dy;
+            let dy2 = dy * dy;
+            let (hx0, hx1) = self.hull;
+            let w = &self.wedge;
+            let right = ccw_span(w.right, dy, hx0, hx1);
+            let not_left = complement(ccw_span(w.left, dy, hx0, hx1), hx0, hx1);
+            let wedge = intersect(right, not_left);
+            if wedge.0 > wedge.1 {
+                continue;
+            }
+            // Bins outer to inner: west parts go to the front in that order, east parts to the
+            // back (read forwards, inner to outer); then the east parts move up behind the west.
+            let ox = self.origin.x;
+            let cap = self.runs.len();
+            let (mut len, mut back) = (0, cap);
+            // Outer extent of the bin's outer edge; the next bin in shares it as its inner one.
+            let mut outer = self.extent(dy, dy2, self.bins);
+            for b in (0..self.bins).rev() {
+                let Some(a_out) = outer else {
+                    // Inside every edge below too: no inner bin reaches this row.
+                    break;
+                };
+                let inner = self.extent(dy, dy2, b);
+                outer = inner;
+                let a_in = inner.map_or(0, |a| a + 1);
+                let bb = &self.bbox[b];
+                if dy < bb[2] || dy > bb[3] || a_in > a_out {
+                    continue;
+                }
+                let (x0, x1) = (bb[0].max(-a_out), bb[1].min(a_out));
+                let (wv, ev) = if a_in == 0 {
+                    let r = intersect((x0, x1), wedge);
+                    if dy == 0 && r.0 <= 0 && r.1 >= 0 {
+                        // The robot's own cell belongs to no swath.
+                        ((r.0, -1), (1, r.1))
+                    } else {
+                        (r, EMPTY)
+                    }
+                } else {
+                    (intersect((x0, -a_in), wedge), intersect((a_in, x1), wedge))
+                };
+                if wv.0 <= wv.1 {
+                    self.runs[len] = BinRun {
+                        bin: b,
+                        x_start: ox + wv.0,
+                        x_end: ox + wv.1 + 1,
+                    };
+                    len += 1;
+                }
+                if ev.0 <= ev.1 {
+                    back -= 1;
+                    self.runs[back] = BinRun {
+                        bin: b,
+                        x_start: ox + ev.0,
+                        x_end: ox + ev.1 + 1,
+                    };
+                }
+            }
+            if len == 0 && back == cap {
+                continue;
+            }
+            // At most one east run per bin: a short loop beats a memmove call.
+            for i in back..cap {
+                self.runs[len] = self.runs[i];
+                len += 1;
+            }
+            return Some((self.origin.y + dy, &self.runs[..len]));
+        }
     }
 }
 
@@ -796,6 +1009,60 @@ mod tests {
             assert!(sw.contains(c));
             assert!(c.y > 45);
         }
+    }
+
+    /// The slice-level rows yield, bin by bin, exactly the runs of the bins' swaths.
+    #[test]
+    fn slice_rows_equal_per_bin_swath_runs() {
+        // The last set is too large for the geometry's extent table.
+        let edge_sets: [&[f32]; 5] = [
+            &[25.0, 50.0, 75.0, 100.0],
+            &[0.0, 2.5, 7.0, 13.3],
+            &[1.0, 1.5, 30.0],
+            &[3.0, 9.0, 17.0, 30.0],
+            &[10.0, 40.0, 80.0, 400.0],
+        ];
+        let mut yaw_seed = 0x9e37_79b9_u32;
+        let mut checked = 0;
+        for (e, edges) in edge_sets.iter().enumerate() {
+            for slices in [3usize, 4, 5, 7, 8, 13, 32, 41] {
+                let mut cfg = PolarConfig::default();
+                cfg.range_edges = Vec::from_slice(edges).unwrap();
+                cfg.slice_width = TAU / slices as f32 * if e % 2 == 0 { 1.0 } else { 0.93 };
+                let g = PolarGeometry::new(&cfg, 1.0).unwrap();
+                assert_eq!(g.extent_rows == 0, e == 4);
+                for _ in 0..6 {
+                    yaw_seed = yaw_seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    let yaw = (yaw_seed >> 8) as f32 / (1u32 << 24) as f32 * 40.0 - 20.0;
+                    let o = CellIndex::new((yaw_seed % 7) as i32 - 3, (yaw_seed % 5) as i32 - 2);
+                    for s in 0..g.slice_count() {
+                        let wedge = g.slice_wedge(yaw, s).unwrap();
+                        for b in 0..g.bin_count() {
+                            let mut rows = g.slice_rows(o, wedge).unwrap();
+                            let mut expected = g.swath_in_wedge(o, wedge, b).unwrap().runs();
+                            while let Some((y, runs)) = rows.next_row() {
+                                let mut last = i32::MIN;
+                                for r in runs {
+                                    assert!(r.x_start > last && r.x_start < r.x_end);
+                                    last = r.x_end - 1;
+                                    if r.bin == b {
+                                        let want = expected.next().unwrap();
+                                        assert_eq!(
+                                            (want.y, want.x_start, want.x_end),
+                                            (y, r.x_start, r.x_end),
+                                            "edges {edges:?} K {slices} yaw {yaw} slice {s} bin {b}"
+                                        );
+                                        checked += 1;
+                                    }
+                                }
+                            }
+                            assert_eq!(expected.next(), None);
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 10_000, "{checked}");
     }
 
     #[test]
