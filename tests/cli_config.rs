@@ -38,6 +38,6 @@ fn default_config_round_trips_and_bad_fields_are_named() {
     );
 
     let missing = fitam(&["check-config", dir.join("nope.json").to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&missing.stderr).contains("cannot read config file"));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("cannot read fitam config file"));
     std::fs::remove_dir_all(&dir).ok();
 }
