@@ -550,25 +550,14 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             return W * H;
         }
         let mut reset = 0;
-        // Columns entering on the east (sx > 0) or west (sx < 0) side.
-        let cols = if sx > 0 {
-            (origin.x + W as i32 - sx as i32)..(origin.x + W as i32)
-        } else {
-            origin.x..(origin.x - sx as i32)
-        };
-        for x in cols {
+        for x in entering(origin.x, W, sx) {
             let s = x.rem_euclid(W as i32) as usize;
             for y in 0..H {
                 self.reset_slot(s, y);
             }
             reset += H;
         }
-        let rows = if sy > 0 {
-            (origin.y + H as i32 - sy as i32)..(origin.y + H as i32)
-        } else {
-            origin.y..(origin.y - sy as i32)
-        };
-        for y in rows {
+        for y in entering(origin.y, H, sy) {
             let s = y.rem_euclid(H as i32) as usize;
             for x in 0..W {
                 self.reset_slot(x, s);
@@ -597,6 +586,17 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                 );
             }
         }
+    }
+}
+
+/// World coordinates that enter a window of `size` starting at `start` after it moved by
+/// `shift` (|shift| < size): on the high side for a positive shift, the low side otherwise.
+fn entering(start: i32, size: usize, shift: i64) -> core::ops::Range<i32> {
+    let (size, shift) = (size as i32, shift as i32);
+    if shift > 0 {
+        (start + size - shift)..(start + size)
+    } else {
+        start..(start - shift)
     }
 }
 
