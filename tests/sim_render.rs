@@ -378,16 +378,8 @@ fn a_polar_bin_filled_with_water_appears_in_its_slice() {
 
 #[test]
 fn ground_classes_have_distinct_mean_colours_in_their_slices() {
-    const CLASSES: [LandCover; 8] = [
-        LandCover::Road,
-        LandCover::Field,
-        LandCover::Grass,
-        LandCover::YoungForest,
-        LandCover::Forest,
-        LandCover::Marsh,
-        LandCover::Beach,
-        LandCover::Water,
-    ];
+    // The eight ground classes: the first eight ids, Road … Water.
+    let classes: [LandCover; 8] = LandCover::ALL[..8].try_into().unwrap();
     // Slice i of the panorama (left yaw 0) looks over ground of class i mod 8.
     let polar = PolarConfig::default();
     let mut world = flat_world(400, LandCover::Grass);
@@ -396,7 +388,7 @@ fn ground_classes_have_distinct_mean_colours_in_their_slices() {
         for x in 0..400 {
             let offset = (-(y as f32 - cy).atan2(x as f32 - cx)).rem_euclid(TAU);
             let slice = (offset / polar.slice_width) as usize % 32;
-            world.cover[y * 400 + x] = CLASSES[slice % 8];
+            world.cover[y * 400 + x] = classes[slice % 8];
         }
     }
     let (r, img) = render(&world, PanoramaConfig::default(), Pose::new(cx, cy, 0.0));
@@ -428,9 +420,9 @@ fn ground_classes_have_distinct_mean_colours_in_their_slices() {
                 assert!(
                     d >= 15.0,
                     "{:?} (slice {i}, {:?}) and {:?} (slice {j}, {:?}): {d}",
-                    CLASSES[i % 8],
+                    classes[i % 8],
                     means[i],
-                    CLASSES[j % 8],
+                    classes[j % 8],
                     means[j]
                 );
             }

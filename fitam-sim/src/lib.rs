@@ -13,3 +13,11 @@ pub mod render;
 pub mod sensing;
 pub mod world;
 pub mod worldgen;
+
+/// Row-major index of `cell` in a `width × height` grid, or None outside it (the one
+/// definition the world and the planner's cost grid share).
+#[inline]
+pub fn row_major_index(width: usize, height: usize, cell: core::CellIndex) -> Option<usize> {
+    (cell.x >= 0 && cell.y >= 0 && (cell.x as usize) < width && (cell.y as usize) < height)
+        .then(|| cell.y as usize * width + cell.x as usize)
+}

@@ -158,11 +158,7 @@ impl World {
     /// Row-major index of `cell`, or None outside the world.
     #[inline]
     pub fn index(&self, cell: CellIndex) -> Option<usize> {
-        (cell.x >= 0
-            && cell.y >= 0
-            && (cell.x as usize) < self.width
-            && (cell.y as usize) < self.height)
-            .then(|| cell.y as usize * self.width + cell.x as usize)
+        crate::row_major_index(self.width, self.height, cell)
     }
 
     /// Land cover at `cell`, or None outside.

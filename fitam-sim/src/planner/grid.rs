@@ -206,11 +206,7 @@ impl CostGrid {
     /// Row-major index of `cell`, or None outside the grid.
     #[inline]
     pub fn index(&self, cell: CellIndex) -> Option<usize> {
-        (cell.x >= 0
-            && cell.y >= 0
-            && (cell.x as usize) < self.width
-            && (cell.y as usize) < self.height)
-            .then(|| cell.y as usize * self.width + cell.x as usize)
+        crate::row_major_index(self.width, self.height, cell)
     }
 
     /// The cell at row-major `index` (which must be `< width · height`).
