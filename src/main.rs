@@ -12,7 +12,8 @@ use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::world;
 use fitam_sim::worldgen::{WorldConfig, generate};
-use indicatif::{ProgressBar, ProgressStyle};
+use fitam::bar;
+use fitam::demo::{self, DemoConfig};
 
 #[derive(Parser)]
 #[command(
@@ -27,6 +28,31 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole experiment on the embedded default: explore a training world, label, train
+    /// the ensemble, score it on held-out worlds and evaluate No FF, FITAM, GT FF and Perfect
+    /// Vision; prints the table and writes the model, dataset, results and plots.
+    Demo {
+        /// Demo config (JSON, see `fitam demo-config`); default: the embedded one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override the exploration's drive time, seconds.
+        #[arg(long)]
+        explore_seconds: Option<f64>,
+        /// Override the number of test worlds.
+        #[arg(long)]
+        worlds: Option<usize>,
+        /// Override the queries per test world.
+        #[arg(long)]
+        queries: Option<usize>,
+        /// Override the training epoch limit.
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+    },
+    /// Print the default demo configuration as JSON (a starting point for `demo --config`).
+    DemoConfig,
     /// Run the simulated evaluation (No FF, GT FF, Perfect Vision) and write its reports.
     Eval {
         /// Evaluation config (JSON); default: the embedded small evaluation.
@@ -104,17 +130,6 @@ fn load_config(path: &Path) -> Result<FitamConfig> {
     Ok(cfg)
 }
 
-fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} ({elapsed}, eta {eta})")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
-}
-
 fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
     if cfg.worlds == 0 || cfg.queries.count == 0 {
         bail!(
@@ -182,6 +197,60 @@ fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Demo {
+            config,
+            explore_seconds,
+            worlds,
+            queries,
+            epochs,
+            out,
+        } => {
+            let mut cfg: DemoConfig = match config {
+                Some(path) => read_json(&path, "demo config")?,
+                None => DemoConfig::default(),
+            };
+            if let Some(s) = explore_seconds {
+                cfg.explore.duration_s = s;
+            }
+            if let Some(w) = worlds {
+                cfg.eval.worlds = w;
+            }
+            if let Some(q) = queries {
+                cfg.eval.queries.count = q;
+            }
+            if let Some(e) = epochs {
+                cfg.train.max_epochs = e;
+            }
+            let t = Instant::now();
+            let result = demo::run(&cfg, Some(&out), true)?;
+            let m = &result.model.card().metrics;
+            println!("{}", result.table);
+            println!(
+                "model: AUC per bin {:?}; mean confidence {:.3} in distribution, out of distribution {:.3} (M = {}) vs {:.3} (M = 1)",
+                m.auc_per_bin
+                    .iter()
+                    .map(|a| a.map(|v| (v * 1000.0).round() / 1000.0))
+                    .collect::<Vec<_>>(),
+                m.confidence_in_distribution.unwrap_or(f64::NAN),
+                m.confidence_ood_all_members.unwrap_or(f64::NAN),
+                cfg.train.members,
+                m.confidence_ood_one_member.unwrap_or(f64::NAN),
+            );
+            let stages: Vec<String> = result
+                .stage_seconds
+                .iter()
+                .map(|(n, s)| format!("{n} {s:.0} s"))
+                .collect();
+            println!(
+                "done in {:.1} min ({}); model, dataset, results and plots in {}",
+                t.elapsed().as_secs_f64() / 60.0,
+                stages.join(", "),
+                out.display()
+            );
+        }
+        Command::DemoConfig => {
+            println!("{}", serde_json::to_string_pretty(&DemoConfig::default())?)
+        }
         Command::Eval {
             config,
             paper_scale,

@@ -1,7 +1,19 @@
-//! FITAM's std runtime on the robot: candle ensemble inference and training, datasets built
-//! from drive logs, the perception node, and iceoryx2 services that share maps zero-copy.
+//! FITAM's std runtime on the robot: the drive-log format, self-supervised datasets, the candle
+//! ensemble (training and inference), and — next — the perception node and iceoryx2 services
+//! that share maps zero-copy.
 //!
-//! This crate is being built; see the project's issues for what lands next. It re-exports the
-//! core so that every process links one definition of the message types.
+//! It re-exports the core so that every process links one definition of the message types.
+
+pub mod dataset;
+pub mod drivelog;
+pub mod ensemble;
+pub mod model;
+pub mod train;
 
 pub use fitam_core as core;
+
+pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
+pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap, RgbImage};
+pub use ensemble::{FarFieldModel, ModelCard, ModelDirError, ModelMetrics, weighted_auc};
+pub use model::{ConvLayer, ModelError, ModelSpec, Network};
+pub use train::{OptimizerConfig, TrainConfig, TrainError, TrainReport, train};

@@ -8,6 +8,7 @@
 pub use fitam_core as core;
 
 pub mod eval;
+pub mod explore;
 pub mod planner;
 pub mod render;
 pub mod sensing;

@@ -4,6 +4,7 @@ use fitam_core::config::FitamConfig;
 use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
 use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
 
+use crate::render::Scene;
 use crate::world::World;
 
 /// What a far-field predictor sees at one observation.
@@ -23,6 +24,9 @@ pub struct FrameContext<'a> {
     pub config: &'a FitamConfig,
     /// Seed for anything random in this frame (rendering jitter, …).
     pub frame_seed: u64,
+    /// The world prepared for rendering, for predictors that see images
+    /// ([`FarFieldPredictor::needs_scene`]).
+    pub scene: Option<&'a Scene>,
 }
 
 /// Why a predictor failed on a frame.
@@ -41,6 +45,11 @@ pub struct PredictError {
 pub trait FarFieldPredictor: Send + Sync {
     /// Short name used in reports.
     fn name(&self) -> &str;
+
+    /// Whether the predictor renders images, so the evaluation prepares a [`Scene`] per world.
+    fn needs_scene(&self) -> bool {
+        false
+    }
 
     /// Fills `out` (cleared first) with K · B entries, slice-major.
     fn predict(

@@ -121,6 +121,14 @@ pub enum EvalError {
         /// Cause.
         source: QueryError,
     },
+    /// A world could not be prepared for rendering.
+    #[error("world {index}: scene: {reason}")]
+    Scene {
+        /// World index.
+        index: usize,
+        /// Cause.
+        reason: String,
+    },
     /// The trial configuration is invalid.
     #[error(transparent)]
     Setup(#[from] trial::TrialSetupError),
@@ -188,6 +196,24 @@ pub fn run_trials(
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
     let runner = TrialRunner::new(cfg.trial.clone())?;
+    let needs_scene = policies
+        .iter()
+        .any(|p| matches!(p, Policy::FarField(f) if f.needs_scene()));
+    let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
+        pool(cfg.threads)?.install(|| {
+            worlds
+                .par_iter()
+                .enumerate()
+                .map(|(i, tw)| {
+                    crate::render::Scene::new(&tw.world)
+                        .map(Some)
+                        .map_err(|e| EvalError::Scene { index: i, reason: e.to_string() })
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })?
+    } else {
+        worlds.iter().map(|_| None).collect()
+    };
     let jobs: Vec<(usize, usize, usize)> = worlds
         .iter()
         .enumerate()
@@ -202,7 +228,8 @@ pub fn run_trials(
                 let pq = tw.queries[q];
                 // The same seed for every policy of a query: paired trials see the same headings.
                 let seed = cfg.seed ^ ((w as u64) << 40) ^ ((q as u64) << 20);
-                let out = runner.run(&tw.world, pq.query, &policies[p], seed);
+                let out =
+                    runner.run_with_scene(&tw.world, scenes[w].as_ref(), pq.query, &policies[p], seed);
                 progress();
                 let (s, g) = (pq.query.start, pq.query.goal);
                 let record = TrialRecord {

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::farfield::{FarFieldPredictor, FrameContext};
 use crate::planner::{CostGrid, DStarLite, SearchBudget};
+use crate::render::Scene;
 use crate::sensing::{LocalSensor, OcclusionModel, PERFECT_VISION_RADIUS_M};
 use crate::world::World;
 
@@ -176,6 +177,18 @@ impl TrialRunner {
     /// Runs one trial of `policy` on `world` from `query.start` to `query.goal`; `seed` drives
     /// the far-field headings (and any predictor randomness), so a trial is reproducible.
     pub fn run(&self, world: &World, query: Query, policy: &Policy, seed: u64) -> TrialOutcome {
+        self.run_with_scene(world, None, query, policy, seed)
+    }
+
+    /// [`TrialRunner::run`] with the world's [`Scene`], for predictors that render images.
+    pub fn run_with_scene(
+        &self,
+        world: &World,
+        scene: Option<&Scene>,
+        query: Query,
+        policy: &Policy,
+        seed: u64,
+    ) -> TrialOutcome {
         let cfg = &self.config.fitam;
         let res = cfg.map.resolution;
         let n = world.width * world.height;
@@ -266,6 +279,7 @@ impl TrialRunner {
                     geometry: &self.geometry,
                     config: cfg,
                     frame_seed: rng.random(),
+                    scene,
                 };
                 if let Err(e) = predictor.predict(&ctx, &mut measurements) {
                     return fail(outcome, TrialFailure::Predictor(e.to_string()));

@@ -1,0 +1,524 @@
+//! Self-supervised datasets from a drive log (paper §IV-B; reference §2.2–2.4).
+//!
+//! Each panorama is cut into `ceil(K · sample_density)` slices of one bin width, evenly spaced
+//! from its left edge (reference: 1.5 per bin width, 48 for K = 32); every (slice, range bin)
+//! is labelled from the log's hindsight costmap by the core's label rule, giving a label and a
+//! weight (the observed fraction). A sample trains exactly one range bin; the dataset of bin k
+//! is its samples with `bin == k`. Then the classes are balanced per bin:
+//! - [`Balancing::LandCover`] (default, the reference code): samples whose bin is mostly
+//!   observed (weight > `min_weight`) and dominated (≥ `min_dominance` of its cells) by one
+//!   land-cover class of a listed set are kept, and every dominant class is downsampled to the
+//!   rarest one's count × `max_imbalance_ratio`;
+//! - [`Balancing::CostClass`] (the paper's text): every cost class is downsampled to the
+//!   rarest class's count × `max_imbalance_ratio`;
+//! - [`Balancing::None`].
+//!
+//! # On disk
+//! A directory with `dataset.json` (format tag, geometry, config, summary) and `samples.csv`
+//! (`frame,column,bin,label,weight`: frame index in the drive log, first image column of the
+//! slice, range bin, cost class, weight).
+
+use std::collections::BTreeMap;
+use std::f32::consts::TAU;
+use std::path::{Path, PathBuf};
+
+use fitam_core::config::{CameraModel, FitamConfig};
+use fitam_core::label::label_bin;
+use fitam_core::{CellIndex, PolarGeometry};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::drivelog::{COVER_UNKNOWN, DriveLog};
+
+/// Format tag in `dataset.json`.
+pub const FORMAT: &str = "fitam-dataset-1";
+
+/// How classes are balanced per bin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Balancing {
+    /// Keep every labelled sample.
+    None,
+    /// The reference: balance dominant land-cover classes.
+    LandCover {
+        /// Cover classes that can dominate a sample (reference: young_forest, forest, grass,
+        /// field, road, marsh, beach, water).
+        classes: Vec<String>,
+        /// A sample needs a weight above this (reference 0.5).
+        min_weight: f32,
+        /// Its dominant class must cover at least this fraction of the bin (reference 0.5).
+        min_dominance: f32,
+        /// Each class keeps at most the rarest class's count × this (reference 1.0).
+        max_imbalance_ratio: f32,
+        /// Classes with fewer samples than this neither set the target nor are kept
+        /// (0 = the reference: the rarest class sets it, however rare).
+        min_class_samples: usize,
+    },
+    /// The paper's text: balance cost classes.
+    CostClass {
+        /// Each class keeps at most the rarest class's count × this.
+        max_imbalance_ratio: f32,
+    },
+}
+
+impl Balancing {
+    /// The reference's land-cover balancing.
+    pub fn reference_land_cover() -> Self {
+        Balancing::LandCover {
+            classes: [
+                "young_forest",
+                "forest",
+                "grass",
+                "field",
+                "road",
+                "marsh",
+                "beach",
+                "water",
+            ]
+            .map(String::from)
+            .to_vec(),
+            min_weight: 0.5,
+            min_dominance: 0.5,
+            max_imbalance_ratio: 1.0,
+            min_class_samples: 0,
+        }
+    }
+}
+
+/// How a dataset is built.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DatasetConfig {
+    /// Sample slices per bin width around the panorama (reference 1.5).
+    pub sample_density: f32,
+    /// Class balancing.
+    pub balancing: Balancing,
+    /// Seed of the downsampling.
+    pub seed: u64,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            sample_density: 1.5,
+            balancing: Balancing::reference_land_cover(),
+            seed: 42,
+        }
+    }
+}
+
+/// One training sample: a slice of a frame and the label of one of its range bins.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Frame index in the drive log.
+    pub frame: u32,
+    /// First image column of the slice.
+    pub column: u32,
+    /// Range bin.
+    pub bin: u8,
+    /// Cost class.
+    pub label: u8,
+    /// Observed fraction of the bin (the loss weight).
+    pub weight: f32,
+}
+
+/// Class counts of one bin.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct BinSummary {
+    /// Labelled (slice, bin) pairs before balancing, per cost class.
+    pub labelled_per_class: Vec<usize>,
+    /// Kept samples per cost class.
+    pub kept_per_class: Vec<usize>,
+    /// Kept samples per dominant land-cover class (land-cover balancing only).
+    pub kept_per_cover: BTreeMap<String, usize>,
+}
+
+/// A built dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dataset {
+    /// Slice width, pixels.
+    pub slice_px: u32,
+    /// Image height, pixels.
+    pub image_height: u32,
+    /// Range bins B.
+    pub bins: usize,
+    /// Cost classes G.
+    pub classes: usize,
+    /// How it was built.
+    pub config: DatasetConfig,
+    /// Per-bin counts.
+    pub summary: Vec<BinSummary>,
+    /// The samples (not in `dataset.json`; in `samples.csv`).
+    #[serde(skip)]
+    pub samples: Vec<Sample>,
+}
+
+/// Why a dataset could not be built, read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// Bad configuration.
+    #[error("dataset configuration: {0}")]
+    Config(String),
+    /// The drive log cannot make a dataset.
+    #[error("drive log: {0}")]
+    Log(String),
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A file is not what the format says.
+    #[error("{path}: {reason}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Slice width in pixels for a panorama `width_px` wide: the bin width must be a whole number
+/// of columns, so that every slice image has one size.
+pub fn slice_px(fitam: &FitamConfig, width_px: u32) -> Result<u32, DatasetError> {
+    if fitam.polar.camera != CameraModel::Panorama {
+        return Err(DatasetError::Config(
+            "only panorama cameras are supported by the dataset builder and the model".into(),
+        ));
+    }
+    let exact = fitam.polar.slice_width / TAU * width_px as f32;
+    let px = exact.round();
+    if px < 1.0 || (exact - px).abs() > 1e-3 {
+        return Err(DatasetError::Config(format!(
+            "polar.slice_width spans {exact:.3} columns of a {width_px}-px panorama; it must be a whole number"
+        )));
+    }
+    Ok(px as u32)
+}
+
+/// First columns of the sample slices of one panorama: `ceil(K · density)` evenly spaced from
+/// 0 to `W − slice_px` (reference: left yaws from 0 to −(2π − Δθ)).
+pub fn sample_columns(width_px: u32, slice_px: u32, slice_count: usize, density: f32) -> Vec<u32> {
+    let n = ((slice_count as f32 * density).ceil() as usize).max(1);
+    let last = (width_px - slice_px) as f64;
+    (0..n)
+        .map(|j| {
+            if n == 1 {
+                0
+            } else {
+                (last * j as f64 / (n - 1) as f64).round() as u32
+            }
+        })
+        .collect()
+}
+
+impl Dataset {
+    /// Labels every sample slice of every frame of `log` and balances the classes.
+    pub fn build(
+        log: &DriveLog,
+        fitam: &FitamConfig,
+        cfg: &DatasetConfig,
+    ) -> Result<Self, DatasetError> {
+        fitam
+            .validate()
+            .map_err(|e| DatasetError::Config(e.to_string()))?;
+        log.validate()
+            .map_err(|e| DatasetError::Log(e.to_string()))?;
+        if !(cfg.sample_density.is_finite() && cfg.sample_density > 0.0) {
+            return Err(DatasetError::Config(format!(
+                "sample_density must be > 0, got {}",
+                cfg.sample_density
+            )));
+        }
+        let first = log
+            .frames
+            .first()
+            .ok_or_else(|| DatasetError::Log("no frames".into()))?;
+        let (width, height) = (first.image.width, first.image.height);
+        let spx = slice_px(fitam, width)?;
+        let res = log.map.resolution;
+        if (res - fitam.map.resolution).abs() > 1e-6 {
+            return Err(DatasetError::Config(format!(
+                "map.resolution is {} m but the drive log's map has {res} m cells",
+                fitam.map.resolution
+            )));
+        }
+        let geometry =
+            PolarGeometry::new(&fitam.polar, res).map_err(|e| DatasetError::Config(e.to_string()))?;
+        let b = geometry.bin_count();
+        let g = fitam.classes.class_count();
+        let columns = sample_columns(width, spx, geometry.slice_count(), cfg.sample_density);
+
+        // Label every (frame, slice, bin); remember the dominant cover for land-cover balancing.
+        let cover_filter: Option<(Vec<bool>, f32, f32)> = match &cfg.balancing {
+            Balancing::LandCover {
+                classes,
+                min_weight,
+                min_dominance,
+                ..
+            } => {
+                let names = &log.map.cover_names;
+                if log.map.cover.is_none() {
+                    return Err(DatasetError::Log(
+                        "land-cover balancing needs the log's cover layer; use cost_class balancing for logs without one".into(),
+                    ));
+                }
+                let mut keep = vec![false; names.len()];
+                for c in classes {
+                    let i = names.iter().position(|n| n == c).ok_or_else(|| {
+                        DatasetError::Config(format!(
+                            "balancing.classes: `{c}` is not a cover class of the log ({names:?})"
+                        ))
+                    })?;
+                    keep[i] = true;
+                }
+                Some((keep, *min_weight, *min_dominance))
+            }
+            _ => None,
+        };
+        let mut labelled: Vec<(Sample, Option<u8>)> = Vec::new();
+        let mut cover_counts = vec![0u32; log.map.cover_names.len()];
+        for (fi, frame) in log.frames.iter().enumerate() {
+            let robot = CellIndex::containing(frame.x, frame.y, res)
+                .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+            for &col in &columns {
+                let left = frame.left_yaw - col as f32 * TAU / width as f32;
+                let wedge = geometry
+                    .slice_wedge(left, 0)
+                    .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                for bin in 0..b {
+                    let swath = geometry
+                        .swath_in_wedge(robot, wedge, bin)
+                        .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                    let label = label_bin(&swath, &log.map, &fitam.classes, &fitam.label)
+                        .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                    let Some(label) = label else { continue };
+                    let sample = Sample {
+                        frame: fi as u32,
+                        column: col,
+                        bin: bin as u8,
+                        label: label.class,
+                        weight: label.weight,
+                    };
+                    let dominant = match (&cover_filter, &log.map.cover) {
+                        (Some((keep, min_w, min_d)), Some(cover)) => {
+                            if label.weight <= *min_w {
+                                continue;
+                            }
+                            cover_counts.iter_mut().for_each(|c| *c = 0);
+                            let mut total = 0u32;
+                            for cell in swath.cells() {
+                                if let Some(i) = log.map.index(cell) {
+                                    total += 1;
+                                    let c = cover[i];
+                                    if c != COVER_UNKNOWN {
+                                        cover_counts[c as usize] += 1;
+                                    }
+                                }
+                            }
+                            let best = (0..cover_counts.len())
+                                .filter(|&c| keep[c])
+                                .max_by_key(|&c| (cover_counts[c], std::cmp::Reverse(c)));
+                            match best {
+                                Some(c)
+                                    if total > 0
+                                        && cover_counts[c] as f32 / total as f32 >= *min_d =>
+                                {
+                                    Some(c as u8)
+                                }
+                                _ => continue,
+                            }
+                        }
+                        _ => None,
+                    };
+                    labelled.push((sample, dominant));
+                }
+            }
+        }
+
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let mut samples = Vec::new();
+        let mut summary = vec![
+            BinSummary {
+                labelled_per_class: vec![0; g],
+                kept_per_class: vec![0; g],
+                kept_per_cover: BTreeMap::new(),
+            };
+            b
+        ];
+        for (bin, s) in summary.iter_mut().enumerate() {
+            let rows: Vec<&(Sample, Option<u8>)> =
+                labelled.iter().filter(|(x, _)| x.bin as usize == bin).collect();
+            for (x, _) in &rows {
+                s.labelled_per_class[x.label as usize] += 1;
+            }
+            // Group key: dominant cover (land cover) or cost class.
+            let (key_of, ratio, min_n): (Box<dyn Fn(&(Sample, Option<u8>)) -> usize>, f32, usize) =
+                match &cfg.balancing {
+                    Balancing::None => (Box::new(|_| 0), f32::INFINITY, 0),
+                    Balancing::LandCover {
+                        max_imbalance_ratio,
+                        min_class_samples,
+                        ..
+                    } => (
+                        Box::new(|r| r.1.map_or(0, usize::from)),
+                        *max_imbalance_ratio,
+                        *min_class_samples,
+                    ),
+                    Balancing::CostClass {
+                        max_imbalance_ratio,
+                    } => (
+                        Box::new(|r| r.0.label as usize),
+                        *max_imbalance_ratio,
+                        0,
+                    ),
+                };
+            if !(ratio > 0.0) {
+                return Err(DatasetError::Config(format!(
+                    "balancing.max_imbalance_ratio must be > 0, got {ratio}"
+                )));
+            }
+            let mut groups: BTreeMap<usize, Vec<Sample>> = BTreeMap::new();
+            for r in &rows {
+                groups.entry(key_of(r)).or_default().push(r.0);
+            }
+            groups.retain(|_, v| v.len() >= min_n.max(1));
+            let rarest = groups.values().map(Vec::len).min().unwrap_or(0);
+            let cap = if ratio.is_infinite() {
+                usize::MAX
+            } else {
+                ((rarest as f32 * ratio).floor() as usize).max(rarest)
+            };
+            for (key, mut v) in groups {
+                if v.len() > cap {
+                    v.shuffle(&mut rng);
+                    v.truncate(cap);
+                    v.sort_by_key(|x| (x.frame, x.column));
+                }
+                if matches!(cfg.balancing, Balancing::LandCover { .. }) {
+                    s.kept_per_cover
+                        .insert(log.map.cover_names[key].clone(), v.len());
+                }
+                for x in &v {
+                    s.kept_per_class[x.label as usize] += 1;
+                }
+                samples.extend(v);
+            }
+        }
+        samples.sort_by_key(|x| (x.bin, x.frame, x.column));
+        Ok(Self {
+            slice_px: spx,
+            image_height: height,
+            bins: b,
+            classes: g,
+            config: cfg.clone(),
+            summary,
+            samples,
+        })
+    }
+
+    /// The samples of bin `k`.
+    pub fn bin_samples(&self, k: usize) -> impl Iterator<Item = &Sample> {
+        self.samples.iter().filter(move |s| s.bin as usize == k)
+    }
+
+    /// A table of class counts per bin.
+    pub fn summary_table(&self) -> String {
+        let mut out = String::from("bin | labelled per class | kept per class | kept per cover\n");
+        for (k, s) in self.summary.iter().enumerate() {
+            let cover: Vec<String> = s
+                .kept_per_cover
+                .iter()
+                .map(|(n, c)| format!("{n} {c}"))
+                .collect();
+            out += &format!(
+                "{k} | {:?} | {:?} | {}\n",
+                s.labelled_per_class,
+                s.kept_per_class,
+                cover.join(", ")
+            );
+        }
+        out
+    }
+
+    /// Writes `dataset.json` and `samples.csv` into `dir`.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), DatasetError> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+            path: dir.into(),
+            source,
+        })?;
+        let mut meta = serde_json::to_value(self).expect("dataset metadata serialises");
+        meta["format"] = FORMAT.into();
+        let path = dir.join("dataset.json");
+        std::fs::write(&path, serde_json::to_vec_pretty(&meta).expect("json"))
+            .map_err(|source| DatasetError::Io { path, source })?;
+        let mut csv = String::from("frame,column,bin,label,weight\n");
+        for s in &self.samples {
+            csv += &format!("{},{},{},{},{}\n", s.frame, s.column, s.bin, s.label, s.weight);
+        }
+        let path = dir.join("samples.csv");
+        std::fs::write(&path, csv).map_err(|source| DatasetError::Io { path, source })
+    }
+
+    /// Reads a dataset written by [`Dataset::save`], checking every row.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self, DatasetError> {
+        let dir = dir.as_ref();
+        let path = dir.join("dataset.json");
+        let bytes = std::fs::read(&path).map_err(|source| DatasetError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let value: serde_json::Value =
+            serde_json::from_slice(&bytes).map_err(|e| DatasetError::Format {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        if value["format"] != FORMAT {
+            return Err(DatasetError::Format {
+                path,
+                reason: format!("format is {}, expected `{FORMAT}`", value["format"]),
+            });
+        }
+        let mut value = value;
+        value.as_object_mut().expect("object").remove("format");
+        let mut ds: Dataset = serde_json::from_value(value).map_err(|e| DatasetError::Format {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        let path = dir.join("samples.csv");
+        let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        for (n, line) in text.lines().enumerate().skip(1) {
+            let bad = |what: &str| DatasetError::Format {
+                path: path.clone(),
+                reason: format!("line {}: {what}: `{line}`", n + 1),
+            };
+            let f: Vec<&str> = line.split(',').collect();
+            if f.len() != 5 {
+                return Err(bad("expected 5 fields"));
+            }
+            let s = Sample {
+                frame: f[0].parse().map_err(|_| bad("frame"))?,
+                column: f[1].parse().map_err(|_| bad("column"))?,
+                bin: f[2].parse().map_err(|_| bad("bin"))?,
+                label: f[3].parse().map_err(|_| bad("label"))?,
+                weight: f[4].parse().map_err(|_| bad("weight"))?,
+            };
+            if s.bin as usize >= ds.bins || s.label as usize >= ds.classes {
+                return Err(bad("bin or label out of range"));
+            }
+            if !(s.weight.is_finite() && (0.0..=1.0).contains(&s.weight)) {
+                return Err(bad("weight must be in [0, 1]"));
+            }
+            ds.samples.push(s);
+        }
+        Ok(ds)
+    }
+}

@@ -1,0 +1,436 @@
+//! Drive logs: what a robot's recorder keeps of a drive, and what training reads.
+//!
+//! A log holds the camera frames with their poses and the robot's accumulated local costmap:
+//! every cell it ever observed with its cost (the hindsight map the labels come from, as in the
+//! authors' pipeline) and, where the recorder knows it, the cell's land-cover class (used only
+//! for the reference's land-cover class balancing). The simulator writes these exactly as a
+//! robot's recorder would.
+//!
+//! # On disk
+//! A directory with
+//! - `drivelog.json`: `{ "format": "fitam-drivelog-1", "map": { "width", "height",
+//!   "resolution", "origin": [x, y] }, "cover_names": [..], "camera": { "width", "height" },
+//!   "frames": [ { "file", "x", "y", "left_yaw", "time_s" } ] }` — `origin` is the cell index
+//!   of the map's first cell (row-major, y north), `left_yaw` the yaw of the frame's column 0;
+//! - `map.safetensors`: `cost` (f32 \[height, width\], s/m, +inf impassable, NaN never
+//!   observed) and optionally `cover` (u8 \[height, width\], index into `cover_names`, 255
+//!   unknown);
+//! - `frames/NNNNNN.png`: RGB8 frames.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use fitam_core::CellIndex;
+use fitam_core::label::{CellObservation, LocalCostmap};
+use serde::{Deserialize, Serialize};
+
+/// Format tag in `drivelog.json`.
+pub const FORMAT: &str = "fitam-drivelog-1";
+/// Cover value of a cell whose class is unknown.
+pub const COVER_UNKNOWN: u8 = 255;
+
+/// An RGB8 image, row-major, row 0 at the top.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RgbImage {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// `width · height · 3` bytes.
+    pub data: Vec<u8>,
+}
+
+impl RgbImage {
+    /// Wraps `data`, checking its length.
+    pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self, DriveLogError> {
+        if data.len() != width as usize * height as usize * 3 {
+            return Err(DriveLogError::Invalid(format!(
+                "image data has {} bytes, {width} × {height} RGB needs {}",
+                data.len(),
+                width as usize * height as usize * 3
+            )));
+        }
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+}
+
+/// One logged camera frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedFrame {
+    /// Camera position, metres (east, north).
+    pub x: f32,
+    /// North, metres.
+    pub y: f32,
+    /// Yaw of the frame's column 0 (a panorama's columns run clockwise from it).
+    pub left_yaw: f32,
+    /// Drive time when it was taken, seconds.
+    pub time_s: f64,
+    /// The image.
+    pub image: RgbImage,
+}
+
+/// The robot's accumulated local costmap over the drive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservedMap {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Cell edge, metres.
+    pub resolution: f32,
+    /// Cell index of element 0.
+    pub origin: CellIndex,
+    /// Cost per cell, s/m (+inf impassable, NaN never observed).
+    pub cost: Vec<f32>,
+    /// Land-cover class per cell ([`COVER_UNKNOWN`] where unknown), if recorded.
+    pub cover: Option<Vec<u8>>,
+    /// Names of the cover classes.
+    pub cover_names: Vec<String>,
+}
+
+impl ObservedMap {
+    /// Row-major index of `cell`, or None outside the map.
+    pub fn index(&self, cell: CellIndex) -> Option<usize> {
+        let (dx, dy) = (cell.x - self.origin.x, cell.y - self.origin.y);
+        (dx >= 0 && dy >= 0 && (dx as usize) < self.width && (dy as usize) < self.height)
+            .then(|| dy as usize * self.width + dx as usize)
+    }
+
+    /// Fraction of cells observed.
+    pub fn observed_fraction(&self) -> f64 {
+        let n = self.cost.iter().filter(|c| !c.is_nan()).count();
+        n as f64 / self.cost.len().max(1) as f64
+    }
+}
+
+impl LocalCostmap for ObservedMap {
+    fn observation(&self, cell: CellIndex) -> Option<CellObservation> {
+        let c = self.cost[self.index(cell)?];
+        Some(if c.is_nan() {
+            CellObservation::Unknown
+        } else {
+            CellObservation::Known(c)
+        })
+    }
+}
+
+/// A drive: frames and the hindsight local costmap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveLog {
+    /// Frames in time order; all the same size.
+    pub frames: Vec<LoggedFrame>,
+    /// What the robot observed locally over the whole drive.
+    pub map: ObservedMap,
+}
+
+/// Why a drive log could not be read, written or used.
+#[derive(Debug, thiserror::Error)]
+pub enum DriveLogError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A file is not what the format says.
+    #[error("{path}: {reason}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The log's contents are inconsistent.
+    #[error("invalid drive log: {0}")]
+    Invalid(String),
+}
+
+#[derive(Serialize, Deserialize)]
+struct MapMeta {
+    width: usize,
+    height: usize,
+    resolution: f32,
+    origin: [i32; 2],
+}
+
+#[derive(Serialize, Deserialize)]
+struct CameraMeta {
+    width: u32,
+    height: u32,
+}
+
+#[derive(Serialize, Deserialize)]
+struct FrameMeta {
+    file: String,
+    x: f32,
+    y: f32,
+    left_yaw: f32,
+    time_s: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Meta {
+    format: String,
+    map: MapMeta,
+    cover_names: Vec<String>,
+    camera: CameraMeta,
+    frames: Vec<FrameMeta>,
+}
+
+impl DriveLog {
+    /// Checks sizes and values: one image size, finite poses, map arrays of the right length,
+    /// costs ≥ 0 or NaN, cover ids in range.
+    pub fn validate(&self) -> Result<(), DriveLogError> {
+        let m = &self.map;
+        if m.width == 0 || m.height == 0 || !(m.resolution.is_finite() && m.resolution > 0.0) {
+            return Err(DriveLogError::Invalid(format!(
+                "map is {} × {} cells of {} m",
+                m.width, m.height, m.resolution
+            )));
+        }
+        if m.cost.len() != m.width * m.height {
+            return Err(DriveLogError::Invalid(format!(
+                "map cost has {} cells, {} × {} expected",
+                m.cost.len(),
+                m.width,
+                m.height
+            )));
+        }
+        if let Some(i) = m.cost.iter().position(|&c| c < 0.0) {
+            return Err(DriveLogError::Invalid(format!(
+                "map cost at element {i} is negative ({})",
+                m.cost[i]
+            )));
+        }
+        if let Some(cover) = &m.cover {
+            if cover.len() != m.cost.len() {
+                return Err(DriveLogError::Invalid(format!(
+                    "map cover has {} cells, {} expected",
+                    cover.len(),
+                    m.cost.len()
+                )));
+            }
+            if let Some(i) = cover
+                .iter()
+                .position(|&c| c != COVER_UNKNOWN && c as usize >= m.cover_names.len())
+            {
+                return Err(DriveLogError::Invalid(format!(
+                    "map cover at element {i} is class {} but only {} names are given",
+                    cover[i],
+                    m.cover_names.len()
+                )));
+            }
+        }
+        let Some(first) = self.frames.first() else {
+            return Ok(());
+        };
+        for (i, f) in self.frames.iter().enumerate() {
+            if !(f.x.is_finite() && f.y.is_finite() && f.left_yaw.is_finite()) {
+                return Err(DriveLogError::Invalid(format!(
+                    "frame {i}: pose ({}, {}, left yaw {}) is not finite",
+                    f.x, f.y, f.left_yaw
+                )));
+            }
+            if (f.image.width, f.image.height) != (first.image.width, first.image.height)
+                || f.image.data.len() != f.image.width as usize * f.image.height as usize * 3
+            {
+                return Err(DriveLogError::Invalid(format!(
+                    "frame {i}: image {} × {} ({} bytes) differs from frame 0's {} × {}",
+                    f.image.width,
+                    f.image.height,
+                    f.image.data.len(),
+                    first.image.width,
+                    first.image.height
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the log into `dir` (created if needed).
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), DriveLogError> {
+        self.validate()?;
+        let dir = dir.as_ref();
+        let frames_dir = dir.join("frames");
+        std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
+        let mut metas = Vec::with_capacity(self.frames.len());
+        for (i, f) in self.frames.iter().enumerate() {
+            let file = format!("frames/{i:06}.png");
+            let path = dir.join(&file);
+            image::save_buffer(
+                &path,
+                &f.image.data,
+                f.image.width,
+                f.image.height,
+                image::ColorType::Rgb8,
+            )
+            .map_err(|e| DriveLogError::Format {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+            metas.push(FrameMeta {
+                file,
+                x: f.x,
+                y: f.y,
+                left_yaw: f.left_yaw,
+                time_s: f.time_s,
+            });
+        }
+        let m = &self.map;
+        let (w, h) = self
+            .frames
+            .first()
+            .map_or((0, 0), |f| (f.image.width, f.image.height));
+        let meta = Meta {
+            format: FORMAT.into(),
+            map: MapMeta {
+                width: m.width,
+                height: m.height,
+                resolution: m.resolution,
+                origin: [m.origin.x, m.origin.y],
+            },
+            cover_names: m.cover_names.clone(),
+            camera: CameraMeta {
+                width: w,
+                height: h,
+            },
+            frames: metas,
+        };
+        let path = dir.join("drivelog.json");
+        let json = serde_json::to_vec_pretty(&meta).expect("metadata serialises");
+        std::fs::write(&path, json).map_err(io(&path))?;
+
+        let cost_bytes: Vec<u8> = m.cost.iter().flat_map(|c| c.to_le_bytes()).collect();
+        let shape = vec![m.height, m.width];
+        let mut tensors: HashMap<String, safetensors::tensor::TensorView<'_>> = HashMap::new();
+        tensors.insert(
+            "cost".into(),
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), &cost_bytes)
+                .expect("shape matches the data"),
+        );
+        if let Some(cover) = &m.cover {
+            tensors.insert(
+                "cover".into(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::U8, shape, cover)
+                    .expect("shape matches the data"),
+            );
+        }
+        let path = dir.join("map.safetensors");
+        safetensors::serialize_to_file(tensors, None, &path).map_err(|e| {
+            DriveLogError::Format {
+                path: path.clone(),
+                reason: e.to_string(),
+            }
+        })
+    }
+
+    /// Reads a log written by [`DriveLog::save`] (or by any recorder following the format).
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self, DriveLogError> {
+        let dir = dir.as_ref();
+        let path = dir.join("drivelog.json");
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let meta: Meta = serde_json::from_slice(&bytes).map_err(|e| DriveLogError::Format {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        if meta.format != FORMAT {
+            return Err(DriveLogError::Format {
+                path,
+                reason: format!("format is `{}`, expected `{FORMAT}`", meta.format),
+            });
+        }
+        let path = dir.join("map.safetensors");
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| DriveLogError::Format {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        let (w, h) = (meta.map.width, meta.map.height);
+        let fmt_err = |reason: String| DriveLogError::Format {
+            path: path.clone(),
+            reason,
+        };
+        let cost = st
+            .tensor("cost")
+            .map_err(|e| fmt_err(format!("tensor `cost`: {e}")))?;
+        if cost.dtype() != safetensors::Dtype::F32 || cost.shape() != [h, w] {
+            return Err(fmt_err(format!(
+                "tensor `cost` is {:?} {:?}, expected F32 [{h}, {w}]",
+                cost.dtype(),
+                cost.shape()
+            )));
+        }
+        let cost: Vec<f32> = cost
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let cover = match st.tensor("cover") {
+            Ok(t) => {
+                if t.dtype() != safetensors::Dtype::U8 || t.shape() != [h, w] {
+                    return Err(fmt_err(format!(
+                        "tensor `cover` is {:?} {:?}, expected U8 [{h}, {w}]",
+                        t.dtype(),
+                        t.shape()
+                    )));
+                }
+                Some(t.data().to_vec())
+            }
+            Err(_) => None,
+        };
+        let mut frames = Vec::with_capacity(meta.frames.len());
+        for f in &meta.frames {
+            let path = dir.join(&f.file);
+            let img = image::open(&path)
+                .map_err(|e| DriveLogError::Format {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                })?
+                .into_rgb8();
+            let (iw, ih) = img.dimensions();
+            if (iw, ih) != (meta.camera.width, meta.camera.height) {
+                return Err(DriveLogError::Format {
+                    path,
+                    reason: format!(
+                        "image is {iw} × {ih}, the log's camera is {} × {}",
+                        meta.camera.width, meta.camera.height
+                    ),
+                });
+            }
+            frames.push(LoggedFrame {
+                x: f.x,
+                y: f.y,
+                left_yaw: f.left_yaw,
+                time_s: f.time_s,
+                image: RgbImage::new(iw, ih, img.into_raw())?,
+            });
+        }
+        let log = DriveLog {
+            frames,
+            map: ObservedMap {
+                width: w,
+                height: h,
+                resolution: meta.map.resolution,
+                origin: CellIndex::new(meta.map.origin[0], meta.map.origin[1]),
+                cost,
+                cover,
+                cover_names: meta.cover_names,
+            },
+        };
+        log.validate()?;
+        Ok(log)
+    }
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> DriveLogError + '_ {
+    move |source| DriveLogError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}

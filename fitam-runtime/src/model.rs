@@ -1,0 +1,414 @@
+//! The far-field ensemble (paper §IV-C; reference §3): a convolutional backbone shared by an
+//! ensemble of M linear heads per range bin. The output for a batch of slices is
+//! `P[N][B][G]`, the mean over members of each head's softmax.
+//!
+//! # Backbone
+//! Convolutions whose kernel equals their stride (k × k, stride k, no padding — a patchify
+//! CNN), each with ReLU, `layers[i].channels` filters. Because the windows do not overlap,
+//! each layer is one reshape and one matrix product over the whole batch, forward and
+//! backward, which is what candle does fast on a CPU (its general convolution, backward
+//! especially, is several times slower per multiply-add). The last feature map is averaged
+//! over its columns only, keeping its rows: a slice's rows are distances (the 25–100 m ground
+//! band lies a few rows below the horizon), so the heads of the near and far bins can read
+//! different rows. Features F = `layers.last().channels · rows_out`. In PyTorch each layer is
+//! `nn.Conv2d(c_in, c_out, k, stride=k)` + ReLU on NCHW input, with the same weights.
+//!
+//! # Tensors (safetensors, PyTorch layout)
+//! `backbone.conv{i}.weight` \[C_out, C_in, 3, 3\], `backbone.conv{i}.bias` \[C_out\],
+//! `heads.weight` \[B, M, G, F\], `heads.bias` \[B, M, G\], all f32. Inputs are RGB in \[0, 1\],
+//! normalised with the ImageNet mean and std (as the reference), NCHW.
+
+use candle_core::{DType, Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::drivelog::RgbImage;
+
+/// ImageNet channel means (reference `preprocessing_transforms.py`).
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet channel standard deviations.
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// Shape of a model.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Range bins B.
+    pub bins: usize,
+    /// Cost classes G.
+    pub classes: usize,
+    /// Ensemble members M per bin.
+    pub members: usize,
+    /// Slice height, pixels.
+    pub input_height: usize,
+    /// Slice width, pixels.
+    pub input_width: usize,
+    /// The convolutions, first to last.
+    pub layers: Vec<ConvLayer>,
+}
+
+/// One k × k, stride-k convolution with ReLU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvLayer {
+    /// Kernel size and stride.
+    pub kernel: usize,
+    /// Filters.
+    pub channels: usize,
+}
+
+impl ConvLayer {
+    /// A layer.
+    pub const fn new(kernel: usize, channels: usize) -> Self {
+        Self { kernel, channels }
+    }
+}
+
+/// Why a model could not be made, loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The spec is unusable.
+    #[error("model spec: {0}")]
+    Spec(String),
+    /// A weights file does not match the spec.
+    #[error("weights `{path}`: {reason}")]
+    Weights {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An input does not fit the model.
+    #[error("input: {0}")]
+    Input(String),
+    /// candle failed.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+}
+
+impl ModelSpec {
+    /// Checks sizes.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |m: String| Err(ModelError::Spec(m));
+        if self.bins == 0 || self.classes < 2 || self.members == 0 {
+            return bad(format!(
+                "bins {}, classes {}, members {}: need ≥ 1, ≥ 2, ≥ 1",
+                self.bins, self.classes, self.members
+            ));
+        }
+        if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0)
+        {
+            return bad(format!(
+                "layers {:?} must be non-empty with kernels and channels > 0",
+                self.layers
+            ));
+        }
+        let stride: usize = self.layers.iter().map(|l| l.kernel).product();
+        if self.input_height == 0
+            || self.input_width == 0
+            || self.input_height % stride != 0
+            || self.input_width % stride != 0
+        {
+            return bad(format!(
+                "input {} × {} px must be a non-zero multiple of the layers' total stride {stride}",
+                self.input_height, self.input_width
+            ));
+        }
+        Ok(())
+    }
+
+    /// Rows and columns of the last feature map.
+    pub fn output_hw(&self) -> (usize, usize) {
+        let stride: usize = self.layers.iter().map(|l| l.kernel).product::<usize>().max(1);
+        (self.input_height / stride, self.input_width / stride)
+    }
+
+    /// Feature length F.
+    pub fn feature_dim(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.channels) * self.output_hw().0
+    }
+
+    /// Every tensor's name and shape, in a fixed order.
+    pub fn tensor_shapes(&self) -> Vec<(String, Vec<usize>)> {
+        let mut out = Vec::new();
+        let mut c_in = 3;
+        for (i, l) in self.layers.iter().enumerate() {
+            let (c, k) = (l.channels, l.kernel);
+            out.push((format!("backbone.conv{i}.weight"), vec![c, c_in, k, k]));
+            out.push((format!("backbone.conv{i}.bias"), vec![c]));
+            c_in = c;
+        }
+        let (b, m, g) = (self.bins, self.members, self.classes);
+        out.push(("heads.weight".into(), vec![b, m, g, self.feature_dim()]));
+        out.push(("heads.bias".into(), vec![b, m, g]));
+        out
+    }
+
+    /// Parameters in total.
+    pub fn parameter_count(&self) -> usize {
+        self.tensor_shapes()
+            .iter()
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum()
+    }
+
+    /// Multiply-accumulates of one slice through the backbone and heads.
+    pub fn macs_per_slice(&self) -> usize {
+        let (mut h, mut w, mut c_in) = (self.input_height, self.input_width, 3);
+        let mut macs = 0;
+        for l in &self.layers {
+            h /= l.kernel;
+            w /= l.kernel;
+            macs += h * w * l.channels * c_in * l.kernel * l.kernel;
+            c_in = l.channels;
+        }
+        macs + self.bins * self.members * self.classes * self.feature_dim()
+    }
+
+    /// Seeded initial weights: He-uniform for the convolutions, small uniform heads, zero
+    /// biases (candle's CPU generator cannot be seeded, so initialisation is done here).
+    pub fn init(&self, seed: u64, device: &Device) -> Result<Vec<(String, Tensor)>, ModelError> {
+        self.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        self.tensor_shapes()
+            .into_iter()
+            .map(|(name, shape)| {
+                let n: usize = shape.iter().product();
+                let data: Vec<f32> = if name.ends_with(".bias") {
+                    vec![0.0; n]
+                } else {
+                    let fan_in: usize = shape[1..].iter().product();
+                    let fan_in = if name == "heads.weight" {
+                        self.feature_dim()
+                    } else {
+                        fan_in
+                    };
+                    let gain = if name == "heads.weight" { 1.0 } else { 6f32.sqrt() };
+                    let a = gain / (fan_in as f32).sqrt();
+                    (0..n).map(|_| rng.random_range(-a..a)).collect()
+                };
+                Ok((name, Tensor::from_vec(data, shape, device)?))
+            })
+            .collect()
+    }
+}
+
+/// The network's tensors, in [`ModelSpec::tensor_shapes`] order, borrowed for a forward pass.
+pub struct Network<'a> {
+    spec: &'a ModelSpec,
+    tensors: &'a [Tensor],
+}
+
+impl<'a> Network<'a> {
+    /// Views `tensors` (from [`ModelSpec::init`], trainable vars or a weights file) as the net.
+    pub fn new(spec: &'a ModelSpec, tensors: &'a [Tensor]) -> Result<Self, ModelError> {
+        let shapes = spec.tensor_shapes();
+        if shapes.len() != tensors.len() {
+            return Err(ModelError::Spec(format!(
+                "{} tensors given, the spec has {}",
+                tensors.len(),
+                shapes.len()
+            )));
+        }
+        for ((name, shape), t) in shapes.iter().zip(tensors) {
+            if t.dims() != shape.as_slice() {
+                return Err(ModelError::Spec(format!(
+                    "tensor `{name}` is {:?}, the spec needs {shape:?}",
+                    t.dims()
+                )));
+            }
+        }
+        Ok(Self { spec, tensors })
+    }
+
+    /// Backbone features \[N, F\] of normalised slices, NHWC \[N, H, W, 3\] (see
+    /// [`slices_tensor`]).
+    pub fn features(&self, x: &Tensor) -> Result<Tensor, ModelError> {
+        let n = x.dims()[0];
+        let (mut h, mut w, mut c) = (self.spec.input_height, self.spec.input_width, 3);
+        if x.dims() != [n, h, w, c] {
+            return Err(ModelError::Input(format!(
+                "batch is {:?}, the model reads [N, {h}, {w}, 3]",
+                x.dims()
+            )));
+        }
+        let mut x = x.clone();
+        for (i, l) in self.spec.layers.iter().enumerate() {
+            let (wt, b) = (&self.tensors[2 * i], &self.tensors[2 * i + 1]);
+            let k = l.kernel;
+            let (h2, w2) = (h / k, w / k);
+            // Non-overlapping k × k windows as rows of (ky, kx, c): one matrix product.
+            let patches = if k == 1 {
+                x.reshape((n * h * w, c))?
+            } else {
+                x.reshape((n, h2, k, w2, k, c))?
+                    .permute((0, 1, 3, 2, 4, 5))?
+                    .contiguous()?
+                    .reshape((n * h2 * w2, k * k * c))?
+            };
+            // PyTorch's [C_out, C_in, k, k] as [(ky, kx, c_in), C_out].
+            let wm = wt
+                .permute((0, 2, 3, 1))?
+                .reshape((l.channels, k * k * c))?
+                .t()?;
+            x = patches
+                .matmul(&wm)?
+                .broadcast_add(&b.reshape((1, l.channels))?)?
+                .relu()?
+                .reshape((n, h2, w2, l.channels))?;
+            (h, w, c) = (h2, w2, l.channels);
+        }
+        // Mean over columns, keep rows: [N, H', C] flattened row-major (row, channel).
+        Ok(x.mean(2)?.reshape((n, self.spec.feature_dim()))?)
+    }
+
+    /// Logits \[N, B, M, G\] from features \[N, F\].
+    pub fn head_logits(&self, features: &Tensor) -> Result<Tensor, ModelError> {
+        let s = self.spec;
+        let k = self.tensors.len();
+        let (w, b) = (&self.tensors[k - 2], &self.tensors[k - 1]);
+        let rows = s.bins * s.members * s.classes;
+        let n = features.dims()[0];
+        let logits = features
+            .matmul(&w.reshape((rows, s.feature_dim()))?.t()?)?
+            .broadcast_add(&b.reshape((1, rows))?)?;
+        Ok(logits.reshape((n, s.bins, s.members, s.classes))?)
+    }
+
+    /// Ensemble class distribution \[N, B, G\]: the mean of the members' softmaxes.
+    pub fn probabilities(&self, x: &Tensor) -> Result<Tensor, ModelError> {
+        let logits = self.head_logits(&self.features(x)?)?;
+        Ok(candle_nn::ops::softmax_last_dim(&logits)?.mean(2)?)
+    }
+
+    /// Like [`Network::probabilities`] but from the first `m` members only (the
+    /// out-of-distribution check compares M = 15 with M = 1).
+    pub fn probabilities_of_members(&self, x: &Tensor, m: usize) -> Result<Tensor, ModelError> {
+        let m = m.clamp(1, self.spec.members);
+        let logits = self
+            .head_logits(&self.features(x)?)?
+            .narrow(2, 0, m)?
+            .contiguous()?;
+        Ok(candle_nn::ops::softmax_last_dim(&logits)?.mean(2)?)
+    }
+}
+
+/// Normalised NHWC input \[N, H, W, 3\] for the slices of `image` starting at `columns`,
+/// each `width` px wide.
+pub fn slices_tensor(
+    image: &RgbImage,
+    columns: &[u32],
+    width: u32,
+    device: &Device,
+) -> Result<Tensor, ModelError> {
+    let mut data = Vec::new();
+    append_slices(image, columns, width, &mut data)?;
+    Ok(Tensor::from_vec(
+        data,
+        (columns.len(), image.height as usize, width as usize, 3),
+        device,
+    )?)
+}
+
+/// Appends the normalised HWC data of each slice to `out`.
+pub fn append_slices(
+    image: &RgbImage,
+    columns: &[u32],
+    width: u32,
+    out: &mut Vec<f32>,
+) -> Result<(), ModelError> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    if image.data.len() != w * h * 3 {
+        return Err(ModelError::Input(format!(
+            "image data has {} bytes, {w} × {h} RGB needs {}",
+            image.data.len(),
+            w * h * 3
+        )));
+    }
+    let scale: [f32; 3] = core::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
+    let shift: [f32; 3] = core::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
+    for &col in columns {
+        if col as usize + width as usize > w {
+            return Err(ModelError::Input(format!(
+                "slice at column {col}, {width} px wide, leaves the {w}-px image"
+            )));
+        }
+        for r in 0..h {
+            let row = &image.data[(r * w + col as usize) * 3..][..width as usize * 3];
+            out.extend(
+                row.iter()
+                    .enumerate()
+                    .map(|(i, &v)| v as f32 * scale[i % 3] - shift[i % 3]),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Reads the spec's tensors from a safetensors file, checking names, shapes, dtype and that
+/// every value is finite.
+pub fn load_weights(
+    spec: &ModelSpec,
+    path: &std::path::Path,
+    device: &Device,
+) -> Result<Vec<Tensor>, ModelError> {
+    spec.validate()?;
+    let err = |reason: String| ModelError::Weights {
+        path: path.display().to_string(),
+        reason,
+    };
+    let mut map = candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string()))?;
+    let shapes = spec.tensor_shapes();
+    let mut out = Vec::with_capacity(shapes.len());
+    for (name, shape) in &shapes {
+        let t = map
+            .remove(name)
+            .ok_or_else(|| err(format!("tensor `{name}` is missing")))?;
+        if t.dtype() != DType::F32 {
+            return Err(err(format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+        }
+        if t.dims() != shape.as_slice() {
+            return Err(err(format!(
+                "tensor `{name}` is {:?}, the model card says {shape:?}",
+                t.dims()
+            )));
+        }
+        let finite = t
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(err(format!("tensor `{name}` holds NaN or infinite values")));
+        }
+        out.push(t);
+    }
+    if let Some(extra) = map.keys().next() {
+        return Err(err(format!("unexpected tensor `{extra}`")));
+    }
+    Ok(out)
+}
+
+/// Writes tensors named by the spec to a safetensors file.
+pub fn save_weights(
+    spec: &ModelSpec,
+    tensors: &[Tensor],
+    path: &std::path::Path,
+) -> Result<(), ModelError> {
+    Network::new(spec, tensors)?;
+    let named: Vec<(String, Tensor)> = spec
+        .tensor_shapes()
+        .into_iter()
+        .map(|(n, _)| n)
+        .zip(tensors.iter().cloned())
+        .collect();
+    candle_core::safetensors::save(
+        &named.into_iter().collect::<std::collections::HashMap<_, _>>(),
+        path,
+    )
+    .map_err(|e| ModelError::Weights {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}

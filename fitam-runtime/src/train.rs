@@ -1,0 +1,478 @@
+//! Ensemble training (paper §IV-C; reference §2.5).
+//!
+//! For every range bin k and member m a bootstrap subset of bin k's samples (a fraction
+//! ρ_boot drawn without replacement, seed + m, as the reference's 80/20 split) trains head
+//! (k, m); the rest is that member's validation set. Class weights γ = N / (G · n_c) come from
+//! the member's own subset (a class it never sees gets γ = 0 instead of the reference's crash,
+//! and is reported). The loss of a batch is Σ weight · γ · cross-entropy over every
+//! (sample, member) pair in the members' subsets, divided by the number of such pairs — the
+//! reference's per-member batch mean, pooled. The shared backbone learns from all members.
+//! Early stopping: the pooled validation loss is checked after every epoch; training stops
+//! after `patience` epochs without improvement and the best weights are restored.
+
+use std::time::Instant;
+
+use candle_core::{D, Device, Tensor, Var};
+use candle_nn::Optimizer;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{Dataset, Sample};
+use crate::drivelog::DriveLog;
+use crate::model::{ConvLayer, ModelError, ModelSpec, Network, append_slices};
+
+/// Optimiser and step size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum OptimizerConfig {
+    /// Plain SGD (the reference: lr 1e-3, no momentum).
+    Sgd {
+        /// Learning rate.
+        lr: f64,
+    },
+    /// AdamW.
+    AdamW {
+        /// Learning rate.
+        lr: f64,
+        /// Decoupled weight decay.
+        weight_decay: f64,
+    },
+}
+
+/// How the ensemble is trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Members M per bin.
+    pub members: usize,
+    /// Backbone convolutions.
+    pub layers: Vec<ConvLayer>,
+    /// Fraction ρ_boot of a bin's samples in each member's subset.
+    pub bootstrap_fraction: f32,
+    /// Samples per batch.
+    pub batch_size: usize,
+    /// Optimiser.
+    pub optimizer: OptimizerConfig,
+    /// Epoch limit.
+    pub max_epochs: usize,
+    /// Epochs without validation improvement before stopping.
+    pub patience: usize,
+    /// Seed of the initial weights, subsets and batch order.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    /// M = 15 and the reference's batch 256, patience 10 and 80 % subsets; AdamW at 2e-3
+    /// (plain SGD at 1e-3, the reference's, barely moves a from-scratch CNN in the epochs a
+    /// CPU allows) and at most 30 epochs.
+    fn default() -> Self {
+        Self {
+            members: 15,
+            layers: vec![
+                ConvLayer::new(4, 32),
+                ConvLayer::new(2, 64),
+                ConvLayer::new(1, 64),
+            ],
+            bootstrap_fraction: 0.8,
+            batch_size: 256,
+            optimizer: OptimizerConfig::AdamW {
+                lr: 2e-3,
+                weight_decay: 1e-4,
+            },
+            max_epochs: 30,
+            patience: 10,
+            seed: 42,
+        }
+    }
+}
+
+/// One epoch's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// Epoch, from 1.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's batches.
+    pub train_loss: f64,
+    /// Pooled validation loss after the epoch.
+    pub val_loss: f64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// The configuration.
+    pub config: TrainConfig,
+    /// Samples per bin.
+    pub samples_per_bin: Vec<usize>,
+    /// Per epoch.
+    pub history: Vec<EpochStats>,
+    /// Epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Its validation loss.
+    pub best_val_loss: f64,
+    /// Class weights γ\[bin\]\[member\]\[class\].
+    pub class_weights: Vec<Vec<Vec<f32>>>,
+    /// (bin, member, class) triples whose subset had no sample of the class.
+    pub missing_classes: Vec<(usize, usize, usize)>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Bad configuration.
+    #[error("training configuration: {0}")]
+    Config(String),
+    /// The dataset cannot train this model.
+    #[error("dataset: {0}")]
+    Data(String),
+    /// Model or candle error.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+impl From<candle_core::Error> for TrainError {
+    fn from(e: candle_core::Error) -> Self {
+        TrainError::Model(ModelError::Candle(e))
+    }
+}
+
+/// Per-sample membership and loss factors.
+struct Plan {
+    /// `inbag[s · M + m]`: sample s trains member m (else validates it).
+    inbag: Vec<bool>,
+    /// γ\[bin\]\[member\]\[class\].
+    gamma: Vec<Vec<Vec<f32>>>,
+}
+
+/// Trains an ensemble on `ds` (whose frames come from `log`); returns its spec, its weights
+/// (the best epoch's) and a report. `progress` shows progress bars.
+pub fn train(
+    ds: &Dataset,
+    log: &DriveLog,
+    cfg: &TrainConfig,
+    progress: bool,
+) -> Result<(ModelSpec, Vec<Tensor>, TrainReport), TrainError> {
+    let started = Instant::now();
+    if !(cfg.bootstrap_fraction > 0.0 && cfg.bootstrap_fraction < 1.0) {
+        return Err(TrainError::Config(format!(
+            "bootstrap_fraction must be in (0, 1), got {}",
+            cfg.bootstrap_fraction
+        )));
+    }
+    if cfg.batch_size == 0 || cfg.max_epochs == 0 {
+        return Err(TrainError::Config(
+            "batch_size and max_epochs must be ≥ 1".into(),
+        ));
+    }
+    let lr = match cfg.optimizer {
+        OptimizerConfig::Sgd { lr } | OptimizerConfig::AdamW { lr, .. } => lr,
+    };
+    if !(lr.is_finite() && lr > 0.0) {
+        return Err(TrainError::Config(format!(
+            "optimizer.lr must be > 0, got {lr}"
+        )));
+    }
+    let spec = ModelSpec {
+        bins: ds.bins,
+        classes: ds.classes,
+        members: cfg.members,
+        input_height: ds.image_height as usize,
+        input_width: ds.slice_px as usize,
+        layers: cfg.layers.clone(),
+    };
+    spec.validate()?;
+    for s in &ds.samples {
+        let f = log.frames.get(s.frame as usize).ok_or_else(|| {
+            TrainError::Data(format!(
+                "sample refers to frame {} but the drive log has {}",
+                s.frame,
+                log.frames.len()
+            ))
+        })?;
+        if f.image.height != ds.image_height || s.column + ds.slice_px > f.image.width {
+            return Err(TrainError::Data(format!(
+                "sample at frame {} column {} does not fit the {} × {} frame",
+                s.frame, s.column, f.image.width, f.image.height
+            )));
+        }
+    }
+    let samples_per_bin: Vec<usize> = (0..ds.bins).map(|k| ds.bin_samples(k).count()).collect();
+    if let Some(k) = samples_per_bin.iter().position(|&n| n < 2) {
+        return Err(TrainError::Data(format!(
+            "bin {k} has {} samples; each bin needs at least 2 (one to train, one to validate)",
+            samples_per_bin[k]
+        )));
+    }
+
+    let plan = make_plan(ds, cfg);
+    let mut missing = Vec::new();
+    for (k, per_member) in plan.gamma.iter().enumerate() {
+        for (m, g) in per_member.iter().enumerate() {
+            for (c, &w) in g.iter().enumerate() {
+                if w == 0.0 {
+                    missing.push((k, m, c));
+                }
+            }
+        }
+    }
+
+    let device = Device::Cpu;
+    let vars: Vec<Var> = spec
+        .init(cfg.seed, &device)?
+        .into_iter()
+        .map(|(_, t)| Var::from_tensor(&t))
+        .collect::<Result<_, _>>()?;
+    let mut opt = Opt::new(&cfg.optimizer, vars.clone())?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed);
+    let mut order: Vec<usize> = (0..ds.samples.len()).collect();
+    let mut history = Vec::new();
+    let mut best: Option<(f64, usize, Vec<Tensor>)> = None;
+    let mut since_best = 0;
+
+    let batches = ds.samples.len().div_ceil(cfg.batch_size);
+    let bar = if progress {
+        let b = ProgressBar::new((batches * cfg.max_epochs) as u64);
+        b.set_style(
+            ProgressStyle::with_template(
+                "training {bar:30} {pos}/{len} batches  {msg}  [{elapsed_precise} < {eta}]",
+            )
+            .expect("valid template"),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    for epoch in 1..=cfg.max_epochs {
+        let t0 = Instant::now();
+        order.shuffle(&mut rng);
+        let mut train_sum = 0.0;
+        let mut train_n = 0usize;
+        for chunk in order.chunks(cfg.batch_size) {
+            let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+            let net = Network::new(&spec, &tensors)?;
+            let Some(loss) = batch_loss(&net, &spec, ds, log, &plan, chunk, true, &device)? else {
+                bar.inc(1);
+                continue;
+            };
+            opt.backward_step(&loss)?;
+            train_sum += loss.to_scalar::<f32>()? as f64;
+            train_n += 1;
+            bar.inc(1);
+        }
+        let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().detach()).collect();
+        let val = validation_loss(&spec, &tensors, ds, log, &plan, cfg.batch_size, &device)?;
+        let stats = EpochStats {
+            epoch,
+            train_loss: train_sum / train_n.max(1) as f64,
+            val_loss: val,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        bar.set_message(format!(
+            "epoch {epoch}: train {:.4} val {:.4}",
+            stats.train_loss, stats.val_loss
+        ));
+        history.push(stats);
+        if !val.is_finite() {
+            return Err(TrainError::Data(format!(
+                "validation loss became {val} at epoch {epoch}; lower optimizer.lr"
+            )));
+        }
+        if best.as_ref().is_none_or(|(b, _, _)| val < *b) {
+            let snapshot = tensors
+                .iter()
+                .map(|t| t.copy())
+                .collect::<Result<Vec<_>, _>>()?;
+            best = Some((val, epoch, snapshot));
+            since_best = 0;
+        } else {
+            since_best += 1;
+            if since_best >= cfg.patience {
+                break;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let (best_val_loss, best_epoch, weights) = best.expect("at least one epoch ran");
+    let report = TrainReport {
+        config: cfg.clone(),
+        samples_per_bin,
+        history,
+        best_epoch,
+        best_val_loss,
+        class_weights: plan.gamma,
+        missing_classes: missing,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    Ok((spec, weights, report))
+}
+
+fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
+    let m_count = cfg.members;
+    let mut inbag = vec![false; ds.samples.len() * m_count];
+    let mut gamma = vec![vec![vec![0.0f32; ds.classes]; m_count]; ds.bins];
+    for k in 0..ds.bins {
+        let idx: Vec<usize> = (0..ds.samples.len())
+            .filter(|&s| ds.samples[s].bin as usize == k)
+            .collect();
+        let n_train = ((idx.len() as f32 * cfg.bootstrap_fraction).round() as usize)
+            .clamp(1, idx.len() - 1);
+        for m in 0..m_count {
+            // The reference seeds each member's split with 42 + m.
+            let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed + m as u64 + 1000 * k as u64);
+            let mut shuffled = idx.clone();
+            shuffled.shuffle(&mut rng);
+            let mut counts = vec![0usize; ds.classes];
+            for &s in &shuffled[..n_train] {
+                inbag[s * m_count + m] = true;
+                counts[ds.samples[s].label as usize] += 1;
+            }
+            for c in 0..ds.classes {
+                if counts[c] > 0 {
+                    gamma[k][m][c] = n_train as f32 / (ds.classes as f32 * counts[c] as f32);
+                }
+            }
+        }
+    }
+    Plan { inbag, gamma }
+}
+
+/// Input tensor of a batch of samples.
+fn batch_input(
+    ds: &Dataset,
+    log: &DriveLog,
+    samples: &[Sample],
+    device: &Device,
+) -> Result<Tensor, ModelError> {
+    let mut data =
+        Vec::with_capacity(samples.len() * 3 * ds.image_height as usize * ds.slice_px as usize);
+    for s in samples {
+        append_slices(
+            &log.frames[s.frame as usize].image,
+            &[s.column],
+            ds.slice_px,
+            &mut data,
+        )?;
+    }
+    Ok(Tensor::from_vec(
+        data,
+        (
+            samples.len(),
+            ds.image_height as usize,
+            ds.slice_px as usize,
+            3,
+        ),
+        device,
+    )?)
+}
+
+/// Weighted loss of a batch over the (sample, member) pairs of the training subsets
+/// (`train`) or of the validation sets; None when the batch has no such pair.
+#[allow(clippy::too_many_arguments)]
+fn batch_loss(
+    net: &Network<'_>,
+    spec: &ModelSpec,
+    ds: &Dataset,
+    log: &DriveLog,
+    plan: &Plan,
+    chunk: &[usize],
+    train: bool,
+    device: &Device,
+) -> Result<Option<Tensor>, TrainError> {
+    let (sum, count) = weighted_nll_sum(net, spec, ds, log, plan, chunk, train, device)?;
+    if count == 0 {
+        return Ok(None);
+    }
+    Ok(Some((sum / count as f64)?))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn weighted_nll_sum(
+    net: &Network<'_>,
+    spec: &ModelSpec,
+    ds: &Dataset,
+    log: &DriveLog,
+    plan: &Plan,
+    chunk: &[usize],
+    train: bool,
+    device: &Device,
+) -> Result<(Tensor, usize), TrainError> {
+    let (b, m, g) = (spec.bins, spec.members, spec.classes);
+    let n = chunk.len();
+    let samples: Vec<Sample> = chunk.iter().map(|&s| ds.samples[s]).collect();
+    let mut mask = vec![0f32; n * b * m];
+    let mut onehot = vec![0f32; n * g];
+    let mut count = 0;
+    for (i, (&si, s)) in chunk.iter().zip(&samples).enumerate() {
+        let k = s.bin as usize;
+        onehot[i * g + s.label as usize] = 1.0;
+        for mm in 0..m {
+            if plan.inbag[si * m + mm] == train {
+                mask[(i * b + k) * m + mm] =
+                    s.weight * plan.gamma[k][mm][s.label as usize];
+                count += 1;
+            }
+        }
+    }
+    let x = batch_input(ds, log, &samples, device)?;
+    let logits = net.head_logits(&net.features(&x)?)?;
+    let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    let onehot = Tensor::from_vec(onehot, (n, 1, 1, g), device)?;
+    let nll = logp.broadcast_mul(&onehot)?.sum(D::Minus1)?.neg()?;
+    let mask = Tensor::from_vec(mask, (n, b, m), device)?;
+    Ok(((nll * mask)?.sum_all()?, count))
+}
+
+fn validation_loss(
+    spec: &ModelSpec,
+    tensors: &[Tensor],
+    ds: &Dataset,
+    log: &DriveLog,
+    plan: &Plan,
+    batch: usize,
+    device: &Device,
+) -> Result<f64, TrainError> {
+    let net = Network::new(spec, tensors)?;
+    let all: Vec<usize> = (0..ds.samples.len()).collect();
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for chunk in all.chunks(batch) {
+        let (s, c) = weighted_nll_sum(&net, spec, ds, log, plan, chunk, false, device)?;
+        sum += s.to_scalar::<f32>()? as f64;
+        count += c;
+    }
+    Ok(sum / count.max(1) as f64)
+}
+
+enum Opt {
+    Sgd(candle_nn::SGD),
+    AdamW(candle_nn::AdamW),
+}
+
+impl Opt {
+    fn new(cfg: &OptimizerConfig, vars: Vec<Var>) -> Result<Self, candle_core::Error> {
+        Ok(match *cfg {
+            OptimizerConfig::Sgd { lr } => Opt::Sgd(candle_nn::SGD::new(vars, lr)?),
+            OptimizerConfig::AdamW { lr, weight_decay } => Opt::AdamW(candle_nn::AdamW::new(
+                vars,
+                candle_nn::ParamsAdamW {
+                    lr,
+                    weight_decay,
+                    ..Default::default()
+                },
+            )?),
+        })
+    }
+
+    fn backward_step(&mut self, loss: &Tensor) -> Result<(), candle_core::Error> {
+        match self {
+            Opt::Sgd(o) => o.backward_step(loss),
+            Opt::AdamW(o) => o.backward_step(loss),
+        }
+    }
+}

@@ -1,0 +1,208 @@
+//! `fitam demo`: the whole experiment on an embedded default — a training world, a No-FF
+//! robot's exploration, hindsight labels and balanced datasets, the ensemble trained on them,
+//! its held-out scores, and the closed-loop evaluation of No FF, FITAM, GT FF and Perfect
+//! Vision on held-out worlds.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use fitam_runtime::{Dataset, DatasetConfig, FarFieldModel, ModelCard, TrainConfig};
+use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy, TrialRecord};
+use fitam_sim::explore::{ExploreConfig, explore};
+use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
+use fitam_sim::worldgen::{WorldConfig, generate};
+use serde::{Deserialize, Serialize};
+
+use crate::learning::{FitamFarField, drive_log, heldout_metrics};
+
+/// Everything the demo does, with its defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemoConfig {
+    /// The training world (its seed differs from every test world's).
+    pub train_world: WorldConfig,
+    /// The exploration that collects experience in it.
+    pub explore: ExploreConfig,
+    /// Labels and balancing.
+    pub dataset: DatasetConfig,
+    /// The ensemble and its training.
+    pub train: TrainConfig,
+    /// The held-out evaluation (worlds, queries, loop).
+    pub eval: EvalConfig,
+    /// Held-out panoramas per test world for the AUC and confidence figures.
+    pub heldout_poses: usize,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self {
+            train_world: WorldConfig::square(800.0, 1_000_003),
+            explore: ExploreConfig::default(),
+            dataset: DatasetConfig::default(),
+            train: TrainConfig::default(),
+            eval: EvalConfig::default(),
+            heldout_poses: 20,
+        }
+    }
+}
+
+/// What the demo produced.
+pub struct DemoResult {
+    /// The trained model (with its card's metrics filled in).
+    pub model: Arc<FarFieldModel>,
+    /// The dataset it was trained on.
+    pub dataset: Dataset,
+    /// Every trial.
+    pub records: Vec<TrialRecord>,
+    /// The Table-I-style summary, Markdown.
+    pub table: String,
+    /// Wall time of each stage, seconds.
+    pub stage_seconds: Vec<(String, f64)>,
+}
+
+/// Runs the demo, writing its artefacts into `out` when given.
+pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoResult> {
+    let fitam = &cfg.eval.trial.fitam;
+    fitam.validate().context("eval.trial.fitam")?;
+    let panorama = PanoramaConfig::default();
+    let mut stages = Vec::new();
+    let mut t = Instant::now();
+    let mut stage = |name: &str, t: &mut Instant| {
+        let s = t.elapsed().as_secs_f64();
+        if progress {
+            eprintln!("  {name}: {s:.1} s");
+        }
+        stages.push((name.to_string(), s));
+        *t = Instant::now();
+    };
+    if let Some(out) = out {
+        std::fs::create_dir_all(out)
+            .with_context(|| format!("cannot create output folder {}", out.display()))?;
+        std::fs::write(out.join("demo-config.json"), serde_json::to_string_pretty(cfg)?)?;
+    }
+
+    if progress {
+        eprintln!(
+            "1/5 exploring a {}×{} training world for {:.0} s of drive time…",
+            cfg.train_world.width, cfg.train_world.height, cfg.explore.duration_s
+        );
+    }
+    let world = generate(&cfg.train_world).context("training world")?;
+    let scene = Scene::new(&world)?;
+    let renderer = Renderer::new(panorama)?;
+    let exploration = explore(&world, &scene, &renderer, fitam, &cfg.explore)?;
+    if progress {
+        eprintln!(
+            "  {} panoramas over {:.0} m, {} of {} waypoints reached",
+            exploration.frames.len(),
+            exploration.distance_m,
+            exploration.waypoints_reached,
+            exploration.waypoints_tried
+        );
+    }
+    let log = drive_log(&world, exploration);
+    drop(scene);
+    stage("explore", &mut t);
+
+    if progress {
+        eprintln!("2/5 labelling and balancing…");
+    }
+    let dataset = Dataset::build(&log, fitam, &cfg.dataset)?;
+    if progress {
+        eprint!("{}", dataset.summary_table());
+    }
+    if let Some(out) = out {
+        dataset.save(out.join("dataset"))?;
+    }
+    stage("dataset", &mut t);
+
+    if progress {
+        eprintln!(
+            "3/5 training {} samples, M = {} members per bin…",
+            dataset.samples.len(),
+            cfg.train.members
+        );
+    }
+    let (spec, weights, report) = fitam_runtime::train(&dataset, &log, &cfg.train, progress)?;
+    drop(log);
+    if progress {
+        eprintln!(
+            "  best epoch {} of {}, validation loss {:.4}, {:.0} s",
+            report.best_epoch,
+            report.history.len(),
+            report.best_val_loss,
+            report.seconds
+        );
+    }
+    let mut card = ModelCard::new(spec, fitam, panorama.width);
+    card.training = Some(report);
+    let mut model = FarFieldModel::new(card, weights)?;
+    stage("train", &mut t);
+
+    if progress {
+        eprintln!("4/5 generating held-out worlds and scoring the model…");
+    }
+    let worlds = eval::prepare_worlds(&cfg.eval)?;
+    let refs: Vec<&fitam_sim::world::World> = worlds.iter().map(|w| &w.world).collect();
+    let metrics = heldout_metrics(
+        &model,
+        &refs,
+        panorama,
+        fitam,
+        cfg.heldout_poses,
+        cfg.eval.seed ^ 0xa0c,
+    )?;
+    model.card_mut().metrics = metrics;
+    if let Some(out) = out {
+        model.save(out.join("model"))?;
+    }
+    let model = Arc::new(model);
+    stage("score", &mut t);
+
+    if progress {
+        eprintln!("5/5 evaluating No FF, FITAM, GT FF and Perfect Vision…");
+    }
+    let policies = vec![
+        Policy::NoFarField,
+        Policy::FarField(Arc::new(FitamFarField::new(
+            model.clone(),
+            panorama,
+            fitam,
+        )?)),
+        Policy::FarField(Arc::new(GroundTruthFarField)),
+        Policy::PerfectVision,
+    ];
+    let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
+    let pb = crate::bar(if progress { total as u64 } else { 0 }, "trials");
+    let (records, outcomes) = eval::run_trials(&cfg.eval, &worlds, &policies, &|| pb.inc(1))?;
+    pb.finish_and_clear();
+    let summaries = eval::summarize(&records, BASELINE);
+    let table = eval::markdown_table(&summaries, BASELINE);
+    if let Some(out) = out {
+        let dir = out.join("eval");
+        std::fs::create_dir_all(&dir)?;
+        eval::write_results(&dir, &records, &summaries)?;
+        let names: Vec<String> = policies.iter().map(Policy::name).collect();
+        eval::plot::scatter_png(&dir.join("scatter.png"), &records, &names, BASELINE)
+            .map_err(anyhow::Error::msg)?;
+        let paths: Vec<_> = records
+            .iter()
+            .zip(&outcomes)
+            .filter(|(r, _)| r.world == 0 && r.query == 0)
+            .map(|(r, o)| (r.policy.clone(), o.path.clone()))
+            .collect();
+        let q = worlds[0].queries[0].query;
+        eval::plot::paths_png(&dir.join("paths.png"), &worlds[0].world, &paths, q.start, q.goal)
+            .map_err(anyhow::Error::msg)?;
+    }
+    stage("evaluate", &mut t);
+    Ok(DemoResult {
+        model,
+        dataset,
+        records,
+        table,
+        stage_seconds: stages,
+    })
+}

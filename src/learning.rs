@@ -1,0 +1,246 @@
+//! Where the simulator meets the runtime: the simulated robot's exploration becomes a drive
+//! log (exactly what a robot's recorder writes), the runtime's ensemble becomes the
+//! simulator's FITAM far-field predictor, and held-out worlds score the model.
+
+use std::sync::Arc;
+
+use fitam_core::config::FitamConfig;
+use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
+use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
+use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_runtime::{FarFieldModel, ModelMetrics, weighted_auc};
+use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError};
+use fitam_sim::explore::Exploration;
+use fitam_sim::render::{Image, PanoramaConfig, Renderer, Scene};
+use fitam_sim::world::{LandCover, World};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The drive log of an exploration of `world`.
+pub fn drive_log(world: &World, exploration: Exploration) -> DriveLog {
+    let frames = exploration
+        .frames
+        .into_iter()
+        .map(|f| LoggedFrame {
+            x: f.pose.x,
+            y: f.pose.y,
+            left_yaw: f.pose.yaw,
+            time_s: f.time_s,
+            image: to_rgb(f.image),
+        })
+        .collect();
+    DriveLog {
+        frames,
+        map: ObservedMap {
+            width: world.width,
+            height: world.height,
+            resolution: world.resolution,
+            origin: CellIndex::new(0, 0),
+            cost: exploration.observed_cost,
+            cover: Some(exploration.observed_cover),
+            cover_names: LandCover::ALL.iter().map(|c| c.name().to_string()).collect(),
+        },
+    }
+}
+
+fn to_rgb(image: Image) -> RgbImage {
+    RgbImage {
+        width: image.width,
+        height: image.height,
+        data: image.rgb,
+    }
+}
+
+/// FITAM's far-field predictor: renders the panorama at the frame's pose, runs the ensemble
+/// on its K slices in one batch and decodes each (slice, bin) distribution into (z, R).
+pub struct FitamFarField {
+    model: Arc<FarFieldModel>,
+    renderer: Renderer,
+    columns: Vec<u32>,
+    name: String,
+}
+
+impl FitamFarField {
+    /// A predictor for `model`, rendering panoramas with `panorama` (which must be what the
+    /// model was trained on) under `fitam`'s bins and classes.
+    pub fn new(
+        model: Arc<FarFieldModel>,
+        panorama: PanoramaConfig,
+        fitam: &FitamConfig,
+    ) -> anyhow::Result<Self> {
+        model
+            .card()
+            .check_against(fitam)
+            .map_err(anyhow::Error::msg)?;
+        if panorama.width != model.card().panorama_width
+            || panorama.height as usize != model.card().spec.input_height
+        {
+            anyhow::bail!(
+                "panorama is {} × {} but the model was trained on {} × {}",
+                panorama.width,
+                panorama.height,
+                model.card().panorama_width,
+                model.card().spec.input_height
+            );
+        }
+        let columns = model.frame_columns();
+        if columns.len() != fitam.polar.slice_count() {
+            anyhow::bail!(
+                "the model cuts {} slices from a panorama but the configuration has K = {}",
+                columns.len(),
+                fitam.polar.slice_count()
+            );
+        }
+        Ok(Self {
+            model,
+            renderer: Renderer::new(panorama)?,
+            columns,
+            name: "FITAM".into(),
+        })
+    }
+}
+
+impl FarFieldPredictor for FitamFarField {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn needs_scene(&self) -> bool {
+        true
+    }
+
+    fn predict(
+        &self,
+        ctx: &FrameContext<'_>,
+        out: &mut Vec<Option<Measurement>>,
+    ) -> Result<(), PredictError> {
+        out.clear();
+        let err = |reason: String| PredictError {
+            predictor: self.name.clone(),
+            reason,
+        };
+        let scene = ctx
+            .scene
+            .ok_or_else(|| err("no scene to render the frame from".into()))?;
+        let pose = Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw);
+        let image = self
+            .renderer
+            .render(scene, pose, ctx.frame_seed)
+            .map_err(|e| err(e.to_string()))?;
+        let p = self
+            .model
+            .predict(&to_rgb(image), &self.columns, None)
+            .map_err(|e| err(e.to_string()))?;
+        let classes = &ctx.config.classes;
+        let g = classes.class_count();
+        for dist in p.chunks_exact(g) {
+            let m = classes
+                .decode(dist, classes.variance_model)
+                .map_err(|e| err(e.to_string()))?;
+            out.push(Some(m));
+        }
+        Ok(())
+    }
+}
+
+/// The true map as a fully observed costmap.
+struct TrueMap<'a>(&'a World);
+
+impl LocalCostmap for TrueMap<'_> {
+    fn observation(&self, cell: CellIndex) -> Option<CellObservation> {
+        self.0.cost_at(cell).map(CellObservation::Known)
+    }
+}
+
+/// Channel rotation RGB → GBR: vegetation turns red and sky green — imagery unlike any
+/// training world, for the out-of-distribution check.
+pub fn out_of_distribution(image: &mut RgbImage) {
+    for px in image.data.chunks_exact_mut(3) {
+        px.rotate_left(1);
+    }
+}
+
+/// Scores `model` on held-out worlds: at `poses_per_world` random traversable poses each, a
+/// panorama's K slices are labelled from the true map by the label rule and predicted; the
+/// per-bin class-weighted ROC AUC follows (paper Table IV), and the mean ensemble confidence
+/// in distribution and on channel-rotated panoramas for all members and for one (paper: the
+/// ensemble's confidence drops more out of distribution).
+pub fn heldout_metrics(
+    model: &FarFieldModel,
+    worlds: &[&World],
+    panorama: PanoramaConfig,
+    fitam: &FitamConfig,
+    poses_per_world: usize,
+    seed: u64,
+) -> anyhow::Result<ModelMetrics> {
+    let renderer = Renderer::new(panorama)?;
+    let geometry = PolarGeometry::new(&fitam.polar, fitam.map.resolution)?;
+    let (b, g) = (geometry.bin_count(), fitam.classes.class_count());
+    let columns = model.frame_columns();
+    let mut probs: Vec<Vec<f32>> = vec![Vec::new(); b];
+    let mut labels: Vec<Vec<u8>> = vec![Vec::new(); b];
+    let (mut conf_in, mut conf_ood_all, mut conf_ood_one, mut n_conf) = (0.0, 0.0, 0.0, 0usize);
+    let mean_conf = |p: &[f32]| -> f64 {
+        p.chunks_exact(g)
+            .map(|d| d.iter().copied().fold(0.0f32, f32::max) as f64)
+            .sum::<f64>()
+    };
+    for (wi, world) in worlds.iter().enumerate() {
+        let scene = Scene::new(world)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(wi as u64));
+        let margin = 110.0;
+        let mut taken = 0;
+        for _ in 0..poses_per_world * 50 {
+            if taken == poses_per_world {
+                break;
+            }
+            let (wm, hm) = (
+                world.width as f32 * world.resolution,
+                world.height as f32 * world.resolution,
+            );
+            if wm <= 2.0 * margin || hm <= 2.0 * margin {
+                anyhow::bail!("held-out world is too small for 100 m of far field");
+            }
+            let x = rng.random_range(margin..wm - margin);
+            let y = rng.random_range(margin..hm - margin);
+            let robot = CellIndex::containing(x, y, world.resolution)?;
+            if !world.cost_at(robot).is_some_and(f32::is_finite) {
+                continue;
+            }
+            taken += 1;
+            let (px, py) = robot.centre(world.resolution);
+            let left_yaw = rng.random_range(0.0..std::f32::consts::TAU);
+            let image = to_rgb(renderer.render(&scene, Pose::new(px, py, left_yaw), 0)?);
+            let p = model.predict(&image, &columns, None)?;
+            for (slice, _) in columns.iter().enumerate() {
+                let wedge = geometry.slice_wedge(left_yaw, slice)?;
+                for bin in 0..b {
+                    let swath = geometry.swath_in_wedge(robot, wedge, bin)?;
+                    if let Some(l) =
+                        label_bin(&swath, &TrueMap(world), &fitam.classes, &fitam.label)?
+                    {
+                        let at = (slice * b + bin) * g;
+                        probs[bin].extend_from_slice(&p[at..at + g]);
+                        labels[bin].push(l.class);
+                    }
+                }
+            }
+            let mut ood = image.clone();
+            out_of_distribution(&mut ood);
+            conf_in += mean_conf(&p);
+            conf_ood_all += mean_conf(&model.predict(&ood, &columns, None)?);
+            conf_ood_one += mean_conf(&model.predict(&ood, &columns, Some(1))?);
+            n_conf += p.len() / g;
+        }
+    }
+    let n = n_conf.max(1) as f64;
+    Ok(ModelMetrics {
+        auc_per_bin: (0..b)
+            .map(|k| weighted_auc(&probs[k], &labels[k], g))
+            .collect(),
+        samples_per_bin: labels.iter().map(Vec::len).collect(),
+        confidence_in_distribution: Some(conf_in / n),
+        confidence_ood_all_members: Some(conf_ood_all / n),
+        confidence_ood_one_member: Some(conf_ood_one / n),
+    })
+}
