@@ -239,6 +239,16 @@ pub fn heldout_metrics(
             .map(|k| weighted_auc(&probs[k], &labels[k], g))
             .collect(),
         samples_per_bin: labels.iter().map(Vec::len).collect(),
+        confusion_per_bin: (0..b)
+            .map(|k| {
+                let mut m = vec![vec![0usize; g]; g];
+                for (d, &l) in probs[k].chunks_exact(g).zip(&labels[k]) {
+                    let pred = (0..g).fold(0, |best, c| if d[c] > d[best] { c } else { best });
+                    m[l as usize][pred] += 1;
+                }
+                m
+            })
+            .collect(),
         confidence_in_distribution: Some(conf_in / n),
         confidence_ood_all_members: Some(conf_ood_all / n),
         confidence_ood_one_member: Some(conf_ood_one / n),

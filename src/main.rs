@@ -13,6 +13,8 @@ use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::world;
 use fitam_sim::worldgen::{WorldConfig, generate};
 use fitam::bar;
+use fitam::learning::FitamFarField;
+use fitam_runtime::FarFieldModel;
 use fitam::demo::{self, DemoConfig};
 
 #[derive(Parser)]
@@ -53,6 +55,15 @@ enum Command {
     },
     /// Print the default demo configuration as JSON (a starting point for `demo --config`).
     DemoConfig,
+    /// Score a trained model on the held-out evaluation worlds: per-bin ROC AUC, confusion,
+    /// confidence in and out of distribution.
+    Score {
+        /// Model folder (model.safetensors + model.json, as `fitam demo` writes).
+        model: PathBuf,
+        /// Panoramas per world.
+        #[arg(long, default_value_t = 20)]
+        poses: usize,
+    },
     /// Run the simulated evaluation (No FF, GT FF, Perfect Vision) and write its reports.
     Eval {
         /// Evaluation config (JSON); default: the embedded small evaluation.
@@ -70,6 +81,9 @@ enum Command {
         /// Override the worker thread count.
         #[arg(long)]
         threads: Option<usize>,
+        /// Also evaluate FITAM with this trained model folder.
+        #[arg(long)]
+        model: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "out/eval")]
         out: PathBuf,
@@ -130,7 +144,7 @@ fn load_config(path: &Path) -> Result<FitamConfig> {
     Ok(cfg)
 }
 
-fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
+fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
     if cfg.worlds == 0 || cfg.queries.count == 0 {
         bail!(
             "evaluation needs at least one world and one query (worlds = {}, queries = {})",
@@ -147,11 +161,18 @@ fn run_eval(cfg: EvalConfig, out: &Path) -> Result<()> {
         cfg.worlds, cfg.world.width, cfg.world.height, cfg.queries.count, cfg.threads
     );
     let worlds = eval::prepare_worlds(&cfg)?;
-    let policies = vec![
-        Policy::NoFarField,
-        Policy::FarField(Arc::new(GroundTruthFarField)),
-        Policy::PerfectVision,
-    ];
+    let mut policies = vec![Policy::NoFarField];
+    if let Some(dir) = model {
+        let m = FarFieldModel::load(dir)
+            .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+        policies.push(Policy::FarField(Arc::new(FitamFarField::new(
+            Arc::new(m),
+            PanoramaConfig::default(),
+            &cfg.trial.fitam,
+        )?)));
+    }
+    policies.push(Policy::FarField(Arc::new(GroundTruthFarField)));
+    policies.push(Policy::PerfectVision);
     let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
     let pb = bar(total as u64, "trials");
     let t1 = Instant::now();
@@ -248,6 +269,22 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
+        Command::Score { model, poses } => {
+            let m = FarFieldModel::load(&model)
+                .with_context(|| format!("cannot load the model in {}", model.display()))?;
+            let cfg = EvalConfig::default();
+            let worlds = eval::prepare_worlds(&cfg)?;
+            let refs: Vec<_> = worlds.iter().map(|w| &w.world).collect();
+            let metrics = fitam::learning::heldout_metrics(
+                &m,
+                &refs,
+                PanoramaConfig::default(),
+                &cfg.trial.fitam,
+                poses,
+                cfg.seed ^ 0xa0c,
+            )?;
+            println!("{}", serde_json::to_string_pretty(&metrics)?);
+        }
         Command::DemoConfig => {
             println!("{}", serde_json::to_string_pretty(&DemoConfig::default())?)
         }
@@ -257,6 +294,7 @@ fn run(cli: Cli) -> Result<()> {
             worlds,
             queries,
             threads,
+            model,
             out,
         } => {
             let mut cfg = match (config, paper_scale) {
@@ -273,7 +311,7 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(t) = threads {
                 cfg.threads = t;
             }
-            run_eval(cfg, &out)?;
+            run_eval(cfg, model.as_deref(), &out)?;
         }
         Command::EvalConfig => {
             println!("{}", serde_json::to_string_pretty(&EvalConfig::default())?)

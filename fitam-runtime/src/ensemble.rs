@@ -24,12 +24,15 @@ pub const CARD_FILE: &str = "model.json";
 
 /// Scores on held-out data.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ModelMetrics {
     /// Class-weighted one-vs-rest ROC AUC per range bin (None where a bin's held-out labels
     /// have a single class).
     pub auc_per_bin: Vec<Option<f64>>,
     /// Held-out samples per bin.
     pub samples_per_bin: Vec<usize>,
+    /// Confusion counts per bin, `[bin][true class][predicted class]` (prediction = argmax p̄).
+    pub confusion_per_bin: Vec<Vec<Vec<usize>>>,
     /// Mean ensemble confidence (max p̄) on imagery like the training worlds, all members.
     pub confidence_in_distribution: Option<f64>,
     /// Mean confidence on out-of-distribution imagery, all M members.

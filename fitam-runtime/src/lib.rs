@@ -16,4 +16,4 @@ pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
 pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap, RgbImage};
 pub use ensemble::{FarFieldModel, ModelCard, ModelDirError, ModelMetrics, weighted_auc};
 pub use model::{ConvLayer, ModelError, ModelSpec, Network};
-pub use train::{OptimizerConfig, TrainConfig, TrainError, TrainReport, train};
+pub use train::{ClassWeighting, OptimizerConfig, TrainConfig, TrainError, TrainReport, train};

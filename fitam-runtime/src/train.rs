@@ -62,6 +62,19 @@ pub struct TrainConfig {
     pub patience: usize,
     /// Seed of the initial weights, subsets and batch order.
     pub seed: u64,
+    /// Per-class loss weights γ.
+    pub class_weighting: ClassWeighting,
+}
+
+/// How the loss weights classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClassWeighting {
+    /// γ_c = N / (G · n_c) from the member's subset (the reference, scikit-learn's
+    /// "balanced").
+    Balanced,
+    /// γ = 1: the dataset's class frequencies are the model's prior.
+    None,
 }
 
 impl Default for TrainConfig {
@@ -85,6 +98,7 @@ impl Default for TrainConfig {
             max_epochs: 30,
             patience: 10,
             seed: 42,
+            class_weighting: ClassWeighting::Balanced,
         }
     }
 }
@@ -335,7 +349,12 @@ fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
             }
             for c in 0..ds.classes {
                 if counts[c] > 0 {
-                    gamma[k][m][c] = n_train as f32 / (ds.classes as f32 * counts[c] as f32);
+                    gamma[k][m][c] = match cfg.class_weighting {
+                        ClassWeighting::Balanced => {
+                            n_train as f32 / (ds.classes as f32 * counts[c] as f32)
+                        }
+                        ClassWeighting::None => 1.0,
+                    };
                 }
             }
         }

@@ -1,0 +1,99 @@
+//! Wall time of the far-field ensemble on one frame: the K = 32 slices of a default 1024 × 64
+//! panorama through the backbone and all B · M = 45 heads in one batch, softmax and mean over
+//! members (`FarFieldModel::predict`), for the default model and a heavier backbone, and the
+//! same frame through candle's general 3 × 3 stride-2 convolution stack the first version
+//! used. Weights are seeded (latency does not depend on their values). candle runs on 2
+//! threads: run with `RAYON_NUM_THREADS=2` (set here if unset).
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use candle_core::{Device, Tensor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use fitam_core::config::FitamConfig;
+use fitam_runtime::drivelog::RgbImage;
+use fitam_runtime::model::{ConvLayer, ModelSpec};
+use fitam_runtime::{FarFieldModel, ModelCard};
+
+fn model(layers: Vec<ConvLayer>) -> FarFieldModel {
+    let spec = ModelSpec {
+        bins: 3,
+        classes: 3,
+        members: 15,
+        input_height: 64,
+        input_width: 32,
+        layers,
+    };
+    let tensors = spec
+        .init(1, &Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .map(|(_, t)| t)
+        .collect();
+    FarFieldModel::new(ModelCard::new(spec, &FitamConfig::default(), 1024), tensors).unwrap()
+}
+
+fn frame(c: &mut Criterion) {
+    let image = RgbImage::new(
+        1024,
+        64,
+        (0..1024 * 64 * 3).map(|i| ((i * 131) % 251) as u8).collect(),
+    )
+    .unwrap();
+    let mut group = c.benchmark_group("ensemble_frame");
+    let default = model(fitam_runtime::TrainConfig::default().layers);
+    let columns = default.frame_columns();
+    group.bench_function("default_32x64x32_M15", |b| {
+        b.iter(|| black_box(default.predict(&image, &columns, None).unwrap()))
+    });
+    let heavy = model(vec![
+        ConvLayer::new(2, 32),
+        ConvLayer::new(2, 64),
+        ConvLayer::new(2, 128),
+        ConvLayer::new(1, 128),
+    ]);
+    group.bench_function("heavy_32x64x32_M15", |b| {
+        b.iter(|| black_box(heavy.predict(&image, &columns, None).unwrap()))
+    });
+    // candle's general convolution (3 × 3, stride 2, padding 1; 16/32/64/64 filters) on the
+    // same batch, forward only: the backbone this project started with.
+    let dev = Device::Cpu;
+    let x = Tensor::zeros((32, 3, 64, 32), candle_core::DType::F32, &dev).unwrap();
+    let mut c_in = 3;
+    let convs: Vec<Tensor> = [16, 32, 64, 64]
+        .iter()
+        .map(|&c| {
+            let w = Tensor::ones((c, c_in, 3, 3), candle_core::DType::F32, &dev).unwrap();
+            c_in = c;
+            (w * 0.01).unwrap()
+        })
+        .collect();
+    group.bench_function("candle_conv3x3_stack_backbone_only", |b| {
+        b.iter(|| {
+            let mut y = x.clone();
+            for w in &convs {
+                y = y.conv2d(w, 1, 2, 1, 1).unwrap().relu().unwrap();
+            }
+            black_box(y)
+        })
+    });
+    group.finish();
+}
+
+fn config() -> Criterion {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: set before any other thread exists (criterion's main calls this first).
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "2") };
+    }
+    Criterion::default()
+        .sample_size(30)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4))
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = frame
+}
+criterion_main!(benches);

@@ -1,0 +1,329 @@
+//! The learning path: drive logs on disk, datasets by the core's label rule, the ensemble's
+//! layers against candle's reference convolution, weight-file checks, and training that learns.
+
+use std::f32::consts::TAU;
+
+use candle_core::{Device, Tensor};
+use fitam_core::config::FitamConfig;
+use fitam_core::label::label_bin;
+use fitam_core::{CellIndex, PolarGeometry};
+use fitam_runtime::dataset::sample_columns;
+use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_runtime::model::{ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor};
+use fitam_runtime::{
+    Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel, ModelCard, TrainConfig,
+    train,
+};
+
+/// A 300 × 300 m log: the west half fast (field, 0.333 s/m), the east half slow (forest,
+/// 2 s/m), every cell observed; frames at the centre whose columns are coloured by the half
+/// they look at (yellow west, dark green east), so a model can learn the label from colour.
+fn synthetic_log(frames: usize) -> DriveLog {
+    let (w, h) = (300usize, 300usize);
+    let mut cost = vec![0.0f32; w * h];
+    let mut cover = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let east = x >= w / 2;
+            cost[y * w + x] = if east { 2.0 } else { 0.333 };
+            cover[y * w + x] = if east { 1 } else { 0 };
+        }
+    }
+    let (iw, ih) = (1024u32, 16u32);
+    let frames = (0..frames)
+        .map(|i| {
+            let left_yaw = i as f32 * 0.37;
+            let mut data = vec![0u8; (iw * ih * 3) as usize];
+            for c in 0..iw {
+                let yaw = left_yaw - TAU * (c as f32 + 0.5) / iw as f32;
+                let east = yaw.cos() > 0.0;
+                let rgb = if east { [20, 90, 30] } else { [200, 190, 60] };
+                for r in 0..ih {
+                    let at = ((r * iw + c) * 3) as usize;
+                    data[at..at + 3].copy_from_slice(&rgb);
+                }
+            }
+            LoggedFrame {
+                x: 150.0,
+                y: 150.0,
+                left_yaw,
+                time_s: i as f64,
+                image: RgbImage::new(iw, ih, data).unwrap(),
+            }
+        })
+        .collect();
+    DriveLog {
+        frames,
+        map: ObservedMap {
+            width: w,
+            height: h,
+            resolution: 1.0,
+            origin: CellIndex::new(0, 0),
+            cost,
+            cover: Some(cover),
+            cover_names: vec!["field".into(), "forest".into()],
+        },
+    }
+}
+
+#[test]
+fn drive_log_round_trips_through_disk_and_rejects_bad_poses() {
+    let mut log = synthetic_log(3);
+    log.map.cost[5] = f32::NAN; // never observed
+    log.map.cost[6] = f32::INFINITY; // impassable
+    let dir = tempdir("drivelog");
+    log.save(&dir).unwrap();
+    let back = DriveLog::load(&dir).unwrap();
+    assert_eq!(back.frames, log.frames);
+    assert!(back.map.cost[5].is_nan());
+    assert_eq!(back.map.cost[6], f32::INFINITY);
+    assert_eq!(back.map.cover, log.map.cover);
+
+    log.frames[1].x = f32::NAN;
+    let err = log.save(&dir).unwrap_err().to_string();
+    assert!(err.contains("frame 1") && err.contains("not finite"), "{err}");
+}
+
+#[test]
+fn dataset_labels_follow_the_core_rule_and_round_trip() {
+    let log = synthetic_log(4);
+    let fitam = FitamConfig::default();
+    let cfg = DatasetConfig {
+        balancing: Balancing::None,
+        ..DatasetConfig::default()
+    };
+    let ds = Dataset::build(&log, &fitam, &cfg).unwrap();
+    assert_eq!(ds.slice_px, 32);
+    let cols = sample_columns(1024, 32, 32, 1.5);
+    assert_eq!(cols.len(), 48);
+    // Every (frame, slice, bin) is fully observed, so every one is labelled.
+    assert_eq!(ds.samples.len(), 4 * 48 * 3);
+    let geometry = PolarGeometry::new(&fitam.polar, 1.0).unwrap();
+    for s in ds.samples.iter().step_by(17) {
+        let f = &log.frames[s.frame as usize];
+        let left = f.left_yaw - s.column as f32 * TAU / 1024.0;
+        let wedge = geometry.slice_wedge(left, 0).unwrap();
+        let swath = geometry
+            .swath_in_wedge(CellIndex::new(150, 150), wedge, s.bin as usize)
+            .unwrap();
+        let l = label_bin(&swath, &log.map, &fitam.classes, &fitam.label)
+            .unwrap()
+            .unwrap();
+        assert_eq!((s.label, s.weight), (l.class, l.weight));
+    }
+    // Both classes occur: field (class 1) looking west, forest (class 0) looking east.
+    let s0 = &ds.summary[0];
+    assert!(s0.labelled_per_class[0] > 0 && s0.labelled_per_class[1] > 0);
+
+    let dir = tempdir("dataset");
+    ds.save(&dir).unwrap();
+    assert_eq!(Dataset::load(&dir).unwrap(), ds);
+
+    // Land-cover balancing keeps the same number of each dominant cover per bin.
+    let lc = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::LandCover {
+                classes: vec!["field".into(), "forest".into()],
+                min_weight: 0.5,
+                min_dominance: 0.5,
+                max_imbalance_ratio: 1.0,
+                min_class_samples: 0,
+            },
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap();
+    for s in &lc.summary {
+        let counts: Vec<usize> = s.kept_per_cover.values().copied().collect();
+        assert_eq!(counts.len(), 2);
+        assert_eq!(counts[0], counts[1]);
+    }
+    // A cover class the log does not know is a configuration error naming it.
+    let err = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::reference_land_cover(),
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("young_forest"), "{err}");
+}
+
+#[test]
+fn patchify_layers_equal_candles_strided_convolution() {
+    // The layers run as reshape + matmul; they must equal nn.Conv2d(k, stride = k) on NCHW.
+    let spec = ModelSpec {
+        bins: 2,
+        classes: 3,
+        members: 2,
+        input_height: 16,
+        input_width: 8,
+        layers: vec![ConvLayer::new(4, 5), ConvLayer::new(2, 6), ConvLayer::new(1, 4)],
+    };
+    let dev = Device::Cpu;
+    let tensors: Vec<Tensor> = spec
+        .init(3, &dev)
+        .unwrap()
+        .into_iter()
+        .map(|(n, t)| {
+            if n.ends_with("bias") {
+                // Non-zero biases so they are checked too.
+                (t + 0.1).unwrap()
+            } else {
+                t
+            }
+        })
+        .collect();
+    let net = Network::new(&spec, &tensors).unwrap();
+    let img = RgbImage::new(
+        40,
+        16,
+        (0..40 * 16 * 3).map(|i| ((i * 37) % 251) as u8).collect(),
+    )
+    .unwrap();
+    let nhwc = slices_tensor(&img, &[0, 13, 32], 8, &dev).unwrap();
+    let ours = net.features(&nhwc).unwrap();
+
+    let mut x = nhwc.permute((0, 3, 1, 2)).unwrap().contiguous().unwrap();
+    for (i, l) in spec.layers.iter().enumerate() {
+        let (w, b) = (&tensors[2 * i], &tensors[2 * i + 1]);
+        x = x
+            .conv2d(w, 0, l.kernel, 1, 1)
+            .unwrap()
+            .broadcast_add(&b.reshape((1, l.channels, 1, 1)).unwrap())
+            .unwrap()
+            .relu()
+            .unwrap();
+    }
+    // NCHW [N, C, H', W'] → mean over W' → [N, H', C] row-major.
+    let reference = x
+        .mean(3)
+        .unwrap()
+        .permute((0, 2, 1))
+        .unwrap()
+        .contiguous()
+        .unwrap()
+        .reshape((3, spec.feature_dim()))
+        .unwrap();
+    let diff = (ours - reference)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(diff < 1e-5, "max difference {diff}");
+}
+
+#[test]
+fn weight_files_are_checked_against_the_card() {
+    let spec = ModelSpec {
+        bins: 3,
+        classes: 3,
+        members: 2,
+        input_height: 16,
+        input_width: 32,
+        layers: vec![ConvLayer::new(4, 4), ConvLayer::new(2, 4)],
+    };
+    let dev = Device::Cpu;
+    let tensors: Vec<Tensor> = spec.init(1, &dev).unwrap().into_iter().map(|(_, t)| t).collect();
+    let dir = tempdir("weights");
+    let path = dir.join("w.safetensors");
+    save_weights(&spec, &tensors, &path).unwrap();
+    let back = load_weights(&spec, &path, &dev).unwrap();
+    assert_eq!(back.len(), tensors.len());
+
+    // A model with other layers does not load these weights.
+    let other = ModelSpec {
+        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 4)],
+        ..spec.clone()
+    };
+    let err = load_weights(&other, &path, &dev).unwrap_err().to_string();
+    assert!(err.contains("backbone.conv0.weight"), "{err}");
+    // NaN weights are refused.
+    let mut bad = tensors.clone();
+    bad[0] = (&bad[0] * f64::NAN).unwrap();
+    save_weights(&spec, &bad, &path).unwrap();
+    let err = load_weights(&spec, &path, &dev).unwrap_err().to_string();
+    assert!(err.contains("NaN"), "{err}");
+    // A truncated file is refused with its path.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let err = load_weights(&spec, &path, &dev).unwrap_err().to_string();
+    assert!(err.contains("w.safetensors"), "{err}");
+}
+
+#[test]
+fn training_learns_the_colour_rule_deterministically() {
+    let log = synthetic_log(12);
+    let fitam = FitamConfig::default();
+    let ds = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::CostClass {
+                max_imbalance_ratio: 1.0,
+            },
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap();
+    let cfg = TrainConfig {
+        members: 3,
+        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
+        batch_size: 64,
+        max_epochs: 8,
+        patience: 3,
+        class_weighting: ClassWeighting::Balanced,
+        ..TrainConfig::default()
+    };
+    let (spec, weights, report) = train(&ds, &log, &cfg, false).unwrap();
+    let first = report.history[0].val_loss;
+    assert!(
+        report.best_val_loss < 0.5 * first,
+        "validation loss {first} → {}",
+        report.best_val_loss
+    );
+    let (_, again, report2) = train(&ds, &log, &cfg, false).unwrap();
+    assert_eq!(report.history, report2.history.iter().map(|e| {
+        let mut e = e.clone();
+        e.seconds = report.history[e.epoch - 1].seconds;
+        e
+    }).collect::<Vec<_>>());
+    for (a, b) in weights.iter().zip(&again) {
+        let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert_eq!(d, 0.0, "same seed, same weights");
+    }
+
+    // The saved model predicts the rule: a slice looking due west is field, due east forest.
+    let model = FarFieldModel::new(ModelCard::new(spec, &fitam, 1024), weights).unwrap();
+    let dir = tempdir("model");
+    model.save(&dir).unwrap();
+    let model = FarFieldModel::load(&dir).unwrap();
+    let frame = &log.frames[0].image; // left yaw 0: column c looks along −2π(c + ½)/W
+    let west = 512 - 16; // centre column 512 looks along −π (west)
+    let p = model.predict(frame, &[0, west], None).unwrap();
+    let (b, g) = (3, 3);
+    for bin in 0..b {
+        let east = &p[bin * g..bin * g + g];
+        let westp = &p[(b + bin) * g..(b + bin) * g + g];
+        assert!(east[0] > 0.5, "bin {bin}: east (forest) {east:?}");
+        assert!(westp[1] > 0.5, "bin {bin}: west (field) {westp:?}");
+    }
+    // A frame of the wrong size is refused.
+    let small = RgbImage::new(512, 16, vec![0; 512 * 16 * 3]).unwrap();
+    assert!(model.predict(&small, &[0], None).is_err());
+}
+
+fn tempdir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("fitam-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
