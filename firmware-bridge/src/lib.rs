@@ -1,9 +1,26 @@
-//! The speed-limit protocol between FITAM and the vehicle: a no_std frame codec for the
-//! firmware side and a SocketCAN sender with a watchdog for the robot computer.
-//!
-//! This crate is being built; see the project's issues for what lands next. The speed-limit
-//! message itself is [`fitam_core::message::SpeedLimitCommand`].
+#![doc = include_str!("../README.md")]
+#![cfg_attr(not(feature = "std"), no_std)]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
 
-#![no_std]
+pub mod limit;
+pub mod protocol;
+pub mod rx;
 
-pub use fitam_core::message::{SpeedLimitCommand, SpeedLimitSource};
+#[cfg(feature = "std")]
+pub mod clock;
+#[cfg(feature = "std")]
+pub mod input;
+#[cfg(feature = "std")]
+pub mod sender;
+#[cfg(all(feature = "socketcan", target_os = "linux"))]
+pub mod socketcan_bus;
+#[cfg(feature = "std")]
+pub mod transport;
+
+pub use limit::{CostView, LimitConfig, LimitDecision, speed_limit};
+pub use protocol::{
+    DecodeError, HeartbeatFrame, LimitReasons, LimitSource, SpeedLimit, SpeedLimitFrame,
+    VehicleStatusFrame, WireFrame,
+};
+pub use rx::{RxConfig, RxError, SpeedLimitReceiver};
