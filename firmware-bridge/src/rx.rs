@@ -2,18 +2,24 @@
 //! timeout to the safe speed. no_std, no alloc, fixed size (a C controller keeps one in a
 //! static through `fitam_bridge.h`).
 //!
-//! Counter rule (per frame id): the first frame sets the reference. Then with
-//! `delta = (received − last) mod 16`:
+//! Counter rule (per frame id): the first frame, and the first after a timeout, sets the
+//! reference. Then with `delta = (received − last) mod 16`:
 //! - `delta == 0` → [`SequenceError::Repeated`] (a replay or a stuck sender); the reference
 //!   stays;
 //! - `1 ≤ delta ≤ max_counter_delta` → accepted; `delta − 1` frames were lost;
-//! - otherwise → [`SequenceError::Skipped`] (too many lost, or an old frame out of order);
-//!   rejected, and the reference moves to the received counter so that a sender that really
-//!   continued from there is accepted from its next frame on.
+//! - `max_counter_delta < delta < 8` → [`SequenceError::Skipped`] (too many lost): rejected,
+//!   and the reference moves to the received counter, so a sender that really continued from
+//!   there is accepted from its next frame on;
+//! - `delta ≥ 8` → [`SequenceError::Skipped`] too, but the frame is taken as older than the
+//!   reference (out of order, or replayed) and the reference stays.
 //!
 //! Timeout rule: the commanded limit applies for `timeout_ms` after the last **accepted**
 //! frame; afterwards, or before any frame, the safe speed applies. Rejected frames never
 //! refresh it. Times are a wrapping `u32` millisecond tick, as firmware timers are.
+//!
+//! Limits of a 4-bit counter without a key: a frame replayed 16 frames later, or the first
+//! frame after a timeout, cannot be told from a fresh one. The protection is against faults
+//! (repetition, loss, reordering, corruption, a stuck or restarted sender), not an attacker.
 
 use core::fmt;
 
@@ -64,12 +70,12 @@ pub struct SequenceTracker {
 
 impl SequenceTracker {
     /// A tracker that accepts jumps of up to `max_delta` (1 = no frame may be lost; clamped to
-    /// 1…14 so that a repeat and a reorder are always caught).
+    /// 1…7 so that a reorder is always caught).
     pub const fn new(max_delta: u8) -> Self {
         let max_delta = if max_delta < 1 {
             1
-        } else if max_delta > 14 {
-            14
+        } else if max_delta > 7 {
+            7
         } else {
             max_delta
         };
@@ -86,10 +92,13 @@ impl SequenceTracker {
         if delta == 0 {
             return Err(SequenceError::Repeated { counter: counter.get() });
         }
-        self.last = Some(counter);
         if delta > self.max_delta {
+            if delta < 8 {
+                self.last = Some(counter);
+            }
             return Err(SequenceError::Skipped { expected: last.next().get(), received: counter.get() });
         }
+        self.last = Some(counter);
         Ok(delta - 1)
     }
 
@@ -215,6 +224,8 @@ impl SpeedLimitReceiver {
     /// Feeds one received frame (call it only for [`SPEED_LIMIT_ID`](crate::protocol::SPEED_LIMIT_ID),
     /// or let it reject other ids).
     pub fn on_frame(&mut self, frame: &WireFrame, now_ms: u32) -> Result<Accepted, RxError> {
+        // Let a timeout that expired since the last call reset the sequence first.
+        self.limit(now_ms);
         let result = self.check(frame);
         match result {
             Ok(a) => {
@@ -246,6 +257,10 @@ impl SpeedLimitReceiver {
             }
             Some(_) => {
                 // Latched, so that the tick wrapping after 49 days cannot revive an old command.
+                // A restarted or recovered sender is accepted at once, whatever its counter.
+                if !self.timed_out {
+                    self.sequence.reset();
+                }
                 self.timed_out = true;
                 AppliedLimit { limit: safe, state: VehicleRxState::TimedOut }
             }
@@ -300,10 +315,12 @@ mod tests {
         assert_eq!(s.check(Counter4::wrapping(15)), Ok(0));
         assert_eq!(s.check(Counter4::wrapping(1)), Ok(1)); // wraps, one lost
         assert_eq!(s.check(Counter4::wrapping(1)), Err(SequenceError::Repeated { counter: 1 }));
+        // 0 is behind 1 (out of order): rejected, the reference stays at 1.
         assert_eq!(s.check(Counter4::wrapping(0)), Err(SequenceError::Skipped { expected: 2, received: 0 }));
-        // Resynchronised on 0: its successor is accepted.
-        assert_eq!(s.check(Counter4::wrapping(1)), Ok(0));
-        assert_eq!(s.check(Counter4::wrapping(5)), Err(SequenceError::Skipped { expected: 2, received: 5 }));
+        assert_eq!(s.check(Counter4::wrapping(2)), Ok(0));
+        // A forward jump of 4: rejected, resynchronised on 6, so 7 is accepted.
+        assert_eq!(s.check(Counter4::wrapping(6)), Err(SequenceError::Skipped { expected: 3, received: 6 }));
+        assert_eq!(s.check(Counter4::wrapping(7)), Ok(0));
         let mut strict = SequenceTracker::new(1);
         strict.check(Counter4::ZERO).unwrap();
         assert!(strict.check(Counter4::wrapping(2)).is_err());
