@@ -1,4 +1,4 @@
-//! Links fitam-core's public API into a freestanding binary (see Cargo.toml). Running it is
+//! Links fitam-core's and firmware-bridge's (protocol, receiver, limit) public API into a freestanding binary (see Cargo.toml). Running it is
 //! optional; `.ci/run` runs it on Linux and checks its exit status.
 
 #![no_std]
@@ -11,6 +11,9 @@ use fitam_core::config::FitamConfig;
 use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
 use fitam_core::message::{FusedMap, MapStamp, SpeedLimitCommand, SpeedLimitSource};
 use fitam_core::{CellIndex, KalmanGrid, PolarGeometry, Pose, SliceLayout};
+use firmware_bridge::limit::{GridView, LimitConfig, speed_limit};
+use firmware_bridge::protocol::{Counter4, LimitSource, SpeedLimit, SpeedLimitFrame};
+use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 
 type Grid = KalmanGrid<128, 128>;
 
@@ -53,9 +56,26 @@ fn run() -> Result<i32, ()> {
     let mut buf = [0u8; fitam_core::message::SPEED_LIMIT_MAX_ENCODED];
     let n = cmd.encode(&mut buf).map_err(|_| ())?.len();
     let back = SpeedLimitCommand::decode(&buf[..n]).map_err(|_| ())?;
-    // Exit 0 only if the road ahead became confident and cheap and the wire round-trip held.
+    // The bridge: limit from the map, CAN frame encode, vehicle-side decode and timeout.
+    let decision = speed_limit(map, &pose, &LimitConfig::default()).map_err(|_| ())?;
+    let from_grid = speed_limit(&GridView { grid, resolution_m: 1.0 }, &pose, &LimitConfig::default()).map_err(|_| ())?;
+    let frame = SpeedLimitFrame {
+        limit: SpeedLimit::from_mps(decision.limit_mps).map_err(|_| ())?,
+        source: LimitSource::Map,
+        reasons: decision.reasons,
+        input_age_ms: 12,
+        counter: Counter4::ZERO,
+    };
+    let mut rx = SpeedLimitReceiver::new(RxConfig::default());
+    let got = rx.on_frame(&frame.encode(), 1000).map_err(|_| ())?.command;
+    let replay_rejected = rx.on_frame(&frame.encode(), 1010).is_err();
+    let applied = rx.limit(1100).limit;
+    let timed_out = rx.limit(1201).limit == SpeedLimit::ZERO;
+    let bridge_ok = got == frame && replay_rejected && applied == frame.limit && timed_out
+        && decision.limit_mps == from_grid.limit_mps && decision.limit_mps > 0.0;
+    // Exit 0 only if the road ahead became confident and cheap and the wire round-trips held.
     let ahead = grid.planning_cost(robot.offset(60, 0)).ok_or(())?;
-    Ok(if back == cmd && ahead < 0.5 && map.costmap[64][64 + 60] < 100 { 0 } else { 1 })
+    Ok(if back == cmd && ahead < 0.5 && map.costmap[64][64 + 60] < 100 && bridge_ok { 0 } else { 1 })
 }
 
 unsafe extern "C" {
