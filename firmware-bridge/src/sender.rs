@@ -9,7 +9,8 @@
 //! Bus errors: a full transmit queue (error-passive, nobody acknowledging) drops that
 //! period's frame and goes on: the next period sends a fresh value, never a backlog. Bus-off,
 //! a vanished or downed interface, or a kernel without CAN close the socket and reopen it with
-//! exponential backoff (initial, doubling, capped); the command keeps being computed meanwhile,
+//! exponential backoff (initial, doubling per failure, capped, reset by the first frame that
+//! gets through); the command keeps being computed meanwhile,
 //! so the first frame after recovery is current. The rolling counter advances only for frames
 //! the kernel accepted, so the vehicle sees no gap for a frame that never reached the bus.
 
@@ -175,7 +176,7 @@ pub struct CycleReport {
 #[derive(Debug, Clone)]
 enum Link {
     Up,
-    Down { retry_at: Duration, backoff: Duration, attempts: u32, last_error: Option<TransportError> },
+    Down { retry_at: Duration, attempts: u32, last_error: Option<TransportError> },
 }
 
 /// The cyclic speed-limit sender.
@@ -187,6 +188,10 @@ pub struct SpeedLimitSender<T, M, P, C> {
     poses: P,
     clock: C,
     link: Link,
+    /// Delay before the next reopen attempt; doubles per failure (a failed open, or a link
+    /// that fails again before any frame got through), back to the initial value once a frame
+    /// is sent, so an interface that opens but cannot send is not hammered.
+    backoff: Duration,
     limit_counter: Counter4,
     heartbeat_counter: Counter4,
     next_heartbeat: Duration,
@@ -212,7 +217,8 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             maps,
             poses,
             clock,
-            link: Link::Down { retry_at: now, backoff: cfg.backoff_initial, attempts: 0, last_error: None },
+            link: Link::Down { retry_at: now, attempts: 0, last_error: None },
+            backoff: cfg.backoff_initial,
             limit_counter: Counter4::ZERO,
             heartbeat_counter: Counter4::ZERO,
             next_heartbeat: now,
@@ -393,7 +399,8 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
     }
 
     fn try_open(&mut self, now: Duration) {
-        let Link::Down { backoff, attempts, last_error, .. } = self.link.clone() else { return };
+        let Link::Down { attempts, last_error, .. } = self.link.clone() else { return };
+        let backoff = self.backoff;
         match self.transport.open() {
             Ok(()) => {
                 self.stats.opens += 1;
@@ -412,12 +419,8 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
                 } else if attempts.is_power_of_two() {
                     warn!("CAN link still down after {attempts} attempts: {e}; next retry in {backoff:?}");
                 }
-                self.link = Link::Down {
-                    retry_at: now + backoff,
-                    backoff: (backoff * 2).min(self.cfg.backoff_max),
-                    attempts,
-                    last_error: Some(e),
-                };
+                self.link = Link::Down { retry_at: now + backoff, attempts, last_error: Some(e) };
+                self.backoff = (backoff * 2).min(self.cfg.backoff_max);
             }
         }
     }
@@ -428,18 +431,15 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
         if e == TransportError::BusOff {
             self.stats.bus_off += 1;
         }
-        error!("{e}; closing the CAN socket, reopening in {:?}", self.cfg.backoff_initial);
-        self.link = Link::Down {
-            retry_at: now + self.cfg.backoff_initial,
-            backoff: (self.cfg.backoff_initial * 2).min(self.cfg.backoff_max),
-            attempts: 0,
-            last_error: Some(e),
-        };
+        error!("{e}; closing the CAN socket, reopening in {:?}", self.backoff);
+        self.link = Link::Down { retry_at: now + self.backoff, attempts: 0, last_error: Some(e) };
+        self.backoff = (self.backoff * 2).min(self.cfg.backoff_max);
     }
 
     fn transmit(&mut self, now: Duration, frame: &WireFrame) -> Result<(), TransportError> {
         match self.transport.send(frame) {
             Ok(()) => {
+                self.backoff = self.cfg.backoff_initial;
                 if self.drop_streak > 0 {
                     info!("CAN transmit recovered after {} dropped frame(s)", self.drop_streak);
                     self.drop_streak = 0;
