@@ -12,18 +12,28 @@ fn hex(f: &WireFrame) -> String {
 }
 
 fn bits(v: u8, names: &[&str]) -> String {
-    names.iter().enumerate().map(|(i, n)| format!(",\"{n}\":{}", (v >> i) & 1)).collect()
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| format!(",\"{n}\":{}", (v >> i) & 1))
+        .collect()
 }
 
 fn main() {
     let mut seed = 0x2A0_u64;
     let mut next = move || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (seed >> 33) as u32
     };
     let edges = [0u16, 1, 99, 100, 425, 5999, 6000];
     for i in 0..400u32 {
-        let raw = if (i as usize) < edges.len() { edges[i as usize] } else { (next() % 6001) as u16 };
+        let raw = if (i as usize) < edges.len() {
+            edges[i as usize]
+        } else {
+            (next() % 6001) as u16
+        };
         let c = SpeedLimitFrame {
             limit: SpeedLimit::from_raw(raw).unwrap(),
             source: LimitSource::from_u8((next() % 5) as u8).unwrap(),
@@ -41,7 +51,17 @@ fn main() {
             c.input_age_ms,
             c.counter.get(),
             f.data[7],
-            bits(c.reasons.bits(), &["ReasonVehicleMax", "ReasonFootprint", "ReasonLookahead", "ReasonUnknownTerrain", "ReasonImpassable", "ReasonOutsideMap"]),
+            bits(
+                c.reasons.bits(),
+                &[
+                    "ReasonVehicleMax",
+                    "ReasonFootprint",
+                    "ReasonLookahead",
+                    "ReasonUnknownTerrain",
+                    "ReasonImpassable",
+                    "ReasonOutsideMap"
+                ]
+            ),
         );
     }
     for i in 0..100u32 {
@@ -62,7 +82,17 @@ fn main() {
             h.bus_problems,
             h.counter.get(),
             f.data[7],
-            bits(h.faults.bits(), &["FaultMapStale", "FaultPoseStale", "FaultNoMap", "FaultNoPose", "FaultBusErrors", "FaultTxDropped"]),
+            bits(
+                h.faults.bits(),
+                &[
+                    "FaultMapStale",
+                    "FaultPoseStale",
+                    "FaultNoMap",
+                    "FaultNoPose",
+                    "FaultBusErrors",
+                    "FaultTxDropped"
+                ]
+            ),
         );
     }
     for i in 0..100u32 {

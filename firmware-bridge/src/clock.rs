@@ -21,7 +21,9 @@ pub struct MonotonicClock {
 impl MonotonicClock {
     /// A clock whose origin is now.
     pub fn new() -> Self {
-        Self { origin: Instant::now() }
+        Self {
+            origin: Instant::now(),
+        }
     }
 }
 
@@ -61,7 +63,8 @@ impl ManualClock {
 
     /// Sets the time (it may go backwards: a test of a misbehaving clock may want that).
     pub fn set(&self, t: Duration) {
-        self.nanos.store(t.as_nanos().min(u64::MAX as u128) as u64, Ordering::SeqCst);
+        self.nanos
+            .store(t.as_nanos().min(u64::MAX as u128) as u64, Ordering::SeqCst);
     }
 
     /// Moves the time forward by `d`.

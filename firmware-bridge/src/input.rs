@@ -34,13 +34,17 @@ pub struct Latest<T> {
 
 impl<T> Clone for Latest<T> {
     fn clone(&self) -> Self {
-        Self { slot: Arc::clone(&self.slot) }
+        Self {
+            slot: Arc::clone(&self.slot),
+        }
     }
 }
 
 impl<T> Default for Latest<T> {
     fn default() -> Self {
-        Self { slot: Arc::new(Mutex::new(None)) }
+        Self {
+            slot: Arc::new(Mutex::new(None)),
+        }
     }
 }
 

@@ -47,7 +47,10 @@ impl<const W: usize, const H: usize> CostView for FusedMap<W, H> {
         let col = usize::try_from(i64::from(cell.x) - i64::from(self.header.origin_cell_x)).ok()?;
         let row = usize::try_from(i64::from(cell.y) - i64::from(self.header.origin_cell_y)).ok()?;
         let cost = *self.cost.get(row)?.get(col)?;
-        Some(CellCost { cost, known: self.costmap[row][col] != nav2::UNKNOWN })
+        Some(CellCost {
+            cost,
+            known: self.costmap[row][col] != nav2::UNKNOWN,
+        })
     }
 
     fn unknown_cost(&self) -> f32 {
@@ -70,7 +73,10 @@ impl<const W: usize, const H: usize> CostView for GridView<'_, W, H> {
 
     fn cell_cost(&self, cell: CellIndex) -> Option<CellCost> {
         let e = self.grid.estimate(cell)?;
-        Some(CellCost { cost: self.grid.planning_cost_of(&e), known: self.grid.is_confident(&e) })
+        Some(CellCost {
+            cost: self.grid.planning_cost_of(&e),
+            known: self.grid.is_confident(&e),
+        })
     }
 
     fn unknown_cost(&self) -> f32 {
@@ -156,10 +162,16 @@ impl LimitConfig {
         positive("footprint_width_m", self.footprint_width_m)?;
         positive("decel_mps2", self.decel_mps2)?;
         if !(self.lookahead_m.is_finite() && self.lookahead_m >= 0.0) {
-            return Err(LimitConfigError::InvalidField { field: "lookahead_m", value: self.lookahead_m });
+            return Err(LimitConfigError::InvalidField {
+                field: "lookahead_m",
+                value: self.lookahead_m,
+            });
         }
         if self.vehicle_max_mps > 60.0 {
-            return Err(LimitConfigError::InvalidField { field: "vehicle_max_mps", value: self.vehicle_max_mps });
+            return Err(LimitConfigError::InvalidField {
+                field: "vehicle_max_mps",
+                value: self.vehicle_max_mps,
+            });
         }
         Ok(())
     }
@@ -197,12 +209,19 @@ pub struct LimitDecision {
 }
 
 /// The speed limit `map` allows at `pose`.
-pub fn speed_limit(map: &impl CostView, pose: &Pose, cfg: &LimitConfig) -> Result<LimitDecision, LimitError> {
+pub fn speed_limit(
+    map: &impl CostView,
+    pose: &Pose,
+    cfg: &LimitConfig,
+) -> Result<LimitDecision, LimitError> {
     cfg.validate().map_err(LimitError::Config)?;
     pose.validate().map_err(|_| LimitError::PoseNotFinite)?;
     let res = map.resolution_m();
     if !(res.is_finite() && res > 0.0) {
-        return Err(LimitError::Config(LimitConfigError::InvalidField { field: "map resolution_m", value: res }));
+        return Err(LimitError::Config(LimitConfigError::InvalidField {
+            field: "map resolution_m",
+            value: res,
+        }));
     }
     let (sin, cos) = libm::sincosf(pose.yaw);
     let (ac, as_) = (cos.abs(), sin.abs());
@@ -227,11 +246,23 @@ pub fn speed_limit(map: &impl CostView, pose: &Pose, cfg: &LimitConfig) -> Resul
     let hi_y = libm::floorf((rcy + ey) / res + 0.5);
     let cells = (hi_x - lo_x + 1.0) as f64 * (hi_y - lo_y + 1.0) as f64;
     let lim = fitam_core::geometry::MAX_CELL_INDEX as f32;
-    if !(cells <= MAX_CELLS as f64) || lo_x.abs() > lim || hi_x.abs() > lim || lo_y.abs() > lim || hi_y.abs() > lim {
-        return Err(LimitError::Config(LimitConfigError::TooManyCells { cells: cells.min(u64::MAX as f64) as u64 }));
+    if cells.is_nan()
+        || cells > MAX_CELLS as f64
+        || lo_x.abs() > lim
+        || hi_x.abs() > lim
+        || lo_y.abs() > lim
+        || hi_y.abs() > lim
+    {
+        return Err(LimitError::Config(LimitConfigError::TooManyCells {
+            cells: cells.min(u64::MAX as f64) as u64,
+        }));
     }
 
-    let mut best = LimitDecision { limit_mps: cfg.vehicle_max_mps, reasons: LimitReasons::NONE, binding_cell: None };
+    let mut best = LimitDecision {
+        limit_mps: cfg.vehicle_max_mps,
+        reasons: LimitReasons::NONE,
+        binding_cell: None,
+    };
     let mut seen = LimitReasons::NONE;
     let mut bound_by = LimitReasons::VEHICLE_MAX;
     for j in lo_y as i32..=hi_y as i32 {
@@ -273,7 +304,11 @@ pub fn speed_limit(map: &impl CostView, pose: &Pose, cfg: &LimitConfig) -> Resul
             if allowed < best.limit_mps {
                 best.limit_mps = allowed;
                 best.binding_cell = Some(cell);
-                bound_by = if ahead > 0.0 { LimitReasons::LOOKAHEAD } else { LimitReasons::FOOTPRINT };
+                bound_by = if ahead > 0.0 {
+                    LimitReasons::LOOKAHEAD
+                } else {
+                    LimitReasons::FOOTPRINT
+                };
             }
         }
     }
@@ -296,7 +331,13 @@ mod tests {
 
     impl TestMap {
         fn uniform(cost: f32) -> Self {
-            Self { res: 1.0, base: cost, cells: [(CellIndex::new(0, 0), 0.0, true); 4], n: 0, half_extent: 100 }
+            Self {
+                res: 1.0,
+                base: cost,
+                cells: [(CellIndex::new(0, 0), 0.0, true); 4],
+                n: 0,
+                half_extent: 100,
+            }
         }
         fn with(mut self, cell: CellIndex, cost: f32, known: bool) -> Self {
             self.cells[self.n] = (cell, cost, known);
@@ -318,7 +359,10 @@ mod tests {
                     return Some(CellCost { cost, known });
                 }
             }
-            Some(CellCost { cost: self.base, known: true })
+            Some(CellCost {
+                cost: self.base,
+                known: true,
+            })
         }
         fn unknown_cost(&self) -> f32 {
             1.0
@@ -357,12 +401,23 @@ mod tests {
         let map = TestMap::uniform(0.25).with(CellIndex::new(4, 0), 2.0, true);
         let d = speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap();
         let want = libm::sqrtf(0.25 + 2.0 * 2.9);
-        assert!((d.limit_mps - want).abs() < 1e-5, "{} vs {want}", d.limit_mps);
+        assert!(
+            (d.limit_mps - want).abs() < 1e-5,
+            "{} vs {want}",
+            d.limit_mps
+        );
         assert_eq!(d.reasons, LimitReasons::LOOKAHEAD);
         assert_eq!(d.binding_cell, Some(CellIndex::new(4, 0)));
         // Beyond the lookahead, or behind the vehicle, it does not count.
-        let far = TestMap::uniform(0.25).with(CellIndex::new(7, 0), 2.0, true).with(CellIndex::new(-2, 0), 2.0, true);
-        assert_eq!(speed_limit(&far, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap().limit_mps, 4.0);
+        let far = TestMap::uniform(0.25)
+            .with(CellIndex::new(7, 0), 2.0, true)
+            .with(CellIndex::new(-2, 0), 2.0, true);
+        assert_eq!(
+            speed_limit(&far, &Pose::new(0.0, 0.0, 0.0), &CFG)
+                .unwrap()
+                .limit_mps,
+            4.0
+        );
         // Turned around, the cell behind is now ahead.
         let d = speed_limit(&far, &Pose::new(0.0, 0.0, core::f32::consts::PI), &CFG).unwrap();
         assert!(d.limit_mps < 4.0);
@@ -383,23 +438,60 @@ mod tests {
         let map = TestMap::uniform(0.25).with(CellIndex::new(0, 0), f32::INFINITY, true);
         let d = speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap();
         assert_eq!(d.limit_mps, 0.0);
-        assert!(d.reasons.contains(LimitReasons::IMPASSABLE | LimitReasons::FOOTPRINT));
+        assert!(
+            d.reasons
+                .contains(LimitReasons::IMPASSABLE | LimitReasons::FOOTPRINT)
+        );
         let map = TestMap::uniform(0.25).with(CellIndex::new(3, 0), f32::NAN, true);
-        assert!(speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap().reasons.contains(LimitReasons::IMPASSABLE));
+        assert!(
+            speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG)
+                .unwrap()
+                .reasons
+                .contains(LimitReasons::IMPASSABLE)
+        );
         let map = TestMap::uniform(0.25).with(CellIndex::new(2, 0), 1.0, false);
-        assert!(speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap().reasons.contains(LimitReasons::UNKNOWN_TERRAIN));
-        let edge = TestMap { half_extent: 3, ..TestMap::uniform(0.25) };
+        assert!(
+            speed_limit(&map, &Pose::new(0.0, 0.0, 0.0), &CFG)
+                .unwrap()
+                .reasons
+                .contains(LimitReasons::UNKNOWN_TERRAIN)
+        );
+        let edge = TestMap {
+            half_extent: 3,
+            ..TestMap::uniform(0.25)
+        };
         let d = speed_limit(&edge, &Pose::new(0.0, 0.0, 0.0), &CFG).unwrap();
-        assert!(d.reasons.contains(LimitReasons::OUTSIDE_MAP | LimitReasons::UNKNOWN_TERRAIN));
+        assert!(
+            d.reasons
+                .contains(LimitReasons::OUTSIDE_MAP | LimitReasons::UNKNOWN_TERRAIN)
+        );
     }
 
     #[test]
     fn rejects_bad_inputs() {
         let m = TestMap::uniform(0.5);
-        assert_eq!(speed_limit(&m, &Pose::new(f32::NAN, 0.0, 0.0), &CFG), Err(LimitError::PoseNotFinite));
-        let bad = LimitConfig { decel_mps2: 0.0, ..CFG };
-        assert!(matches!(speed_limit(&m, &Pose::new(0.0, 0.0, 0.0), &bad), Err(LimitError::Config(LimitConfigError::InvalidField { field: "decel_mps2", .. }))));
-        let fine = TestMap { res: 1e-3, ..TestMap::uniform(0.5) };
-        assert!(matches!(speed_limit(&fine, &Pose::new(0.0, 0.0, 0.0), &CFG), Err(LimitError::Config(LimitConfigError::TooManyCells { .. }))));
+        assert_eq!(
+            speed_limit(&m, &Pose::new(f32::NAN, 0.0, 0.0), &CFG),
+            Err(LimitError::PoseNotFinite)
+        );
+        let bad = LimitConfig {
+            decel_mps2: 0.0,
+            ..CFG
+        };
+        assert!(matches!(
+            speed_limit(&m, &Pose::new(0.0, 0.0, 0.0), &bad),
+            Err(LimitError::Config(LimitConfigError::InvalidField {
+                field: "decel_mps2",
+                ..
+            }))
+        ));
+        let fine = TestMap {
+            res: 1e-3,
+            ..TestMap::uniform(0.5)
+        };
+        assert!(matches!(
+            speed_limit(&fine, &Pose::new(0.0, 0.0, 0.0), &CFG),
+            Err(LimitError::Config(LimitConfigError::TooManyCells { .. }))
+        ));
     }
 }

@@ -51,7 +51,11 @@ const fn crc8_table() -> [u8; 256] {
         let mut c = i as u8;
         let mut bit = 0;
         while bit < 8 {
-            c = if c & 0x80 != 0 { (c << 1) ^ CRC8_POLY } else { c << 1 };
+            c = if c & 0x80 != 0 {
+                (c << 1) ^ CRC8_POLY
+            } else {
+                c << 1
+            };
             bit += 1;
         }
         table[i] = c;
@@ -102,7 +106,11 @@ impl WireFrame {
         }
         let mut d = [0u8; FRAME_LEN];
         d[..data.len()].copy_from_slice(data);
-        Some(Self { id, len: data.len() as u8, data: d })
+        Some(Self {
+            id,
+            len: data.len() as u8,
+            data: d,
+        })
     }
 
     /// The data bytes, `len` of them.
@@ -174,7 +182,11 @@ impl SpeedLimit {
 
     /// From raw wire units, None above [`LIMIT_MAX_RAW`].
     pub const fn from_raw(raw: u16) -> Option<Self> {
-        if raw <= LIMIT_MAX_RAW { Some(Self(raw)) } else { None }
+        if raw <= LIMIT_MAX_RAW {
+            Some(Self(raw))
+        } else {
+            None
+        }
     }
 
     /// Rounds **down** to the next 0.01 m/s, so the wire never allows more than was computed.
@@ -189,7 +201,11 @@ impl SpeedLimit {
             return Err(SpeedLimitError::OutOfRange(mps));
         }
         // Never above the request, even where the 1e-3 nudge crossed an integer.
-        let raw = if raw * LIMIT_SCALE_MPS > mps && raw > 0.0 { raw - 1.0 } else { raw };
+        let raw = if raw * LIMIT_SCALE_MPS > mps && raw > 0.0 {
+            raw - 1.0
+        } else {
+            raw
+        };
         Ok(Self(raw as u16))
     }
 
@@ -284,7 +300,10 @@ impl fmt::Display for DecodeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             DecodeError::UnexpectedId { expected, found } => {
-                write!(f, "frame id {found:#05x} is not the expected {expected:#05x}")
+                write!(
+                    f,
+                    "frame id {found:#05x} is not the expected {expected:#05x}"
+                )
             }
             DecodeError::WrongLength { len } => write!(f, "data length {len}, expected 8"),
             DecodeError::BadCrc { computed, received } => write!(
@@ -312,9 +331,15 @@ impl fmt::Display for DecodeError {
 impl core::error::Error for DecodeError {}
 
 /// Checks id, length, CRC and version; returns the data and the counter.
-fn open_frame(expected: u16, frame: &WireFrame) -> Result<(&[u8; FRAME_LEN], Counter4), DecodeError> {
+fn open_frame(
+    expected: u16,
+    frame: &WireFrame,
+) -> Result<(&[u8; FRAME_LEN], Counter4), DecodeError> {
     if frame.id != expected {
-        return Err(DecodeError::UnexpectedId { expected, found: frame.id });
+        return Err(DecodeError::UnexpectedId {
+            expected,
+            found: frame.id,
+        });
     }
     if frame.len as usize != FRAME_LEN {
         return Err(DecodeError::WrongLength { len: frame.len });
@@ -322,7 +347,10 @@ fn open_frame(expected: u16, frame: &WireFrame) -> Result<(&[u8; FRAME_LEN], Cou
     let d = &frame.data;
     let computed = frame_crc(expected, d);
     if computed != d[7] {
-        return Err(DecodeError::BadCrc { computed, received: d[7] });
+        return Err(DecodeError::BadCrc {
+            computed,
+            received: d[7],
+        });
     }
     let version = d[6] >> 4;
     if version != PROTOCOL_VERSION {
@@ -335,7 +363,11 @@ fn open_frame(expected: u16, frame: &WireFrame) -> Result<(&[u8; FRAME_LEN], Cou
 fn seal_frame(id: u16, mut d: [u8; FRAME_LEN], counter: Counter4) -> WireFrame {
     d[6] = (PROTOCOL_VERSION << 4) | counter.get();
     d[7] = frame_crc(id, &d);
-    WireFrame { id, len: FRAME_LEN as u8, data: d }
+    WireFrame {
+        id,
+        len: FRAME_LEN as u8,
+        data: d,
+    }
 }
 
 fn raw_limit(d: &[u8; FRAME_LEN], at: usize) -> Result<SpeedLimit, DecodeError> {
@@ -346,7 +378,10 @@ fn raw_limit(d: &[u8; FRAME_LEN], at: usize) -> Result<SpeedLimit, DecodeError> 
 fn check_reserved(d: &[u8; FRAME_LEN], byte: usize, allowed: u8) -> Result<(), DecodeError> {
     let bits = d[byte] & !allowed;
     if bits != 0 {
-        return Err(DecodeError::ReservedBitsSet { byte: byte as u8, bits });
+        return Err(DecodeError::ReservedBitsSet {
+            byte: byte as u8,
+            bits,
+        });
     }
     Ok(())
 }
@@ -413,7 +448,11 @@ impl LimitReasons {
 
     /// From raw bits, None if reserved bits are set.
     pub const fn from_bits(bits: u8) -> Option<Self> {
-        if bits & !Self::ALL.0 == 0 { Some(Self(bits)) } else { None }
+        if bits & !Self::ALL.0 == 0 {
+            Some(Self(bits))
+        } else {
+            None
+        }
     }
 
     /// Raw bits.
@@ -478,7 +517,10 @@ impl SpeedLimitFrame {
     pub fn decode(frame: &WireFrame) -> Result<Self, DecodeError> {
         let (d, counter) = open_frame(SPEED_LIMIT_ID, frame)?;
         let limit = raw_limit(d, 0)?;
-        let source = LimitSource::from_u8(d[2]).ok_or(DecodeError::UnknownEnumValue { byte: 2, value: d[2] })?;
+        let source = LimitSource::from_u8(d[2]).ok_or(DecodeError::UnknownEnumValue {
+            byte: 2,
+            value: d[2],
+        })?;
         check_reserved(d, 3, LimitReasons::ALL.bits())?;
         Ok(Self {
             limit,
@@ -541,7 +583,11 @@ impl SenderFaults {
 
     /// From raw bits, None if reserved bits are set.
     pub const fn from_bits(bits: u8) -> Option<Self> {
-        if bits & !Self::ALL.0 == 0 { Some(Self(bits)) } else { None }
+        if bits & !Self::ALL.0 == 0 {
+            Some(Self(bits))
+        } else {
+            None
+        }
     }
 
     /// Raw bits.
@@ -606,7 +652,10 @@ impl HeartbeatFrame {
     /// Checks and decodes one frame.
     pub fn decode(frame: &WireFrame) -> Result<Self, DecodeError> {
         let (d, counter) = open_frame(HEARTBEAT_ID, frame)?;
-        let state = SenderState::from_u8(d[0]).ok_or(DecodeError::UnknownEnumValue { byte: 0, value: d[0] })?;
+        let state = SenderState::from_u8(d[0]).ok_or(DecodeError::UnknownEnumValue {
+            byte: 0,
+            value: d[0],
+        })?;
         check_reserved(d, 1, SenderFaults::ALL.bits())?;
         Ok(Self {
             state,
@@ -689,12 +738,24 @@ impl VehicleStatusFrame {
     pub fn decode(frame: &WireFrame) -> Result<Self, DecodeError> {
         let (d, counter) = open_frame(VEHICLE_STATUS_ID, frame)?;
         let applied = raw_limit(d, 0)?;
-        let state = VehicleRxState::from_u8(d[2]).ok_or(DecodeError::UnknownEnumValue { byte: 2, value: d[2] })?;
+        let state = VehicleRxState::from_u8(d[2]).ok_or(DecodeError::UnknownEnumValue {
+            byte: 2,
+            value: d[2],
+        })?;
         if d[4] > MAX_REJECTION_CODE {
-            return Err(DecodeError::UnknownEnumValue { byte: 4, value: d[4] });
+            return Err(DecodeError::UnknownEnumValue {
+                byte: 4,
+                value: d[4],
+            });
         }
         check_reserved(d, 5, 0)?;
-        Ok(Self { applied, state, rejected: d[3], last_rejection: d[4], counter })
+        Ok(Self {
+            applied,
+            state,
+            rejected: d[3],
+            last_rejection: d[4],
+            counter,
+        })
     }
 }
 
@@ -715,11 +776,26 @@ mod tests {
         assert_eq!(SpeedLimit::from_mps(1.239).unwrap().raw(), 123);
         assert_eq!(SpeedLimit::from_mps(2.25).unwrap().raw(), 225);
         assert_eq!(SpeedLimit::from_mps(60.0), Ok(SpeedLimit::MAX));
-        assert!(matches!(SpeedLimit::from_mps(60.02), Err(SpeedLimitError::OutOfRange(_))));
-        assert!(matches!(SpeedLimit::from_mps(f32::INFINITY), Err(SpeedLimitError::OutOfRange(_))));
-        assert!(matches!(SpeedLimit::from_mps(-0.1), Err(SpeedLimitError::Invalid(_))));
-        assert!(matches!(SpeedLimit::from_mps(f32::NAN), Err(SpeedLimitError::Invalid(_))));
-        assert_eq!(SpeedLimit::saturating_from_mps(f32::INFINITY), SpeedLimit::MAX);
+        assert!(matches!(
+            SpeedLimit::from_mps(60.02),
+            Err(SpeedLimitError::OutOfRange(_))
+        ));
+        assert!(matches!(
+            SpeedLimit::from_mps(f32::INFINITY),
+            Err(SpeedLimitError::OutOfRange(_))
+        ));
+        assert!(matches!(
+            SpeedLimit::from_mps(-0.1),
+            Err(SpeedLimitError::Invalid(_))
+        ));
+        assert!(matches!(
+            SpeedLimit::from_mps(f32::NAN),
+            Err(SpeedLimitError::Invalid(_))
+        ));
+        assert_eq!(
+            SpeedLimit::saturating_from_mps(f32::INFINITY),
+            SpeedLimit::MAX
+        );
         assert_eq!(SpeedLimit::saturating_from_mps(f32::NAN), SpeedLimit::ZERO);
         assert_eq!(SpeedLimit::from_raw(6001), None);
         for raw in 0..=LIMIT_MAX_RAW {
@@ -780,21 +856,37 @@ mod tests {
         other_id.id = HEARTBEAT_ID;
         assert_eq!(
             SpeedLimitFrame::decode(&other_id),
-            Err(DecodeError::UnexpectedId { expected: 0x2A0, found: 0x2A1 })
+            Err(DecodeError::UnexpectedId {
+                expected: 0x2A0,
+                found: 0x2A1
+            })
         );
         // The same bytes decoded as if sent under the heartbeat id fail the CRC.
-        assert!(matches!(HeartbeatFrame::decode(&other_id), Err(DecodeError::BadCrc { .. })));
+        assert!(matches!(
+            HeartbeatFrame::decode(&other_id),
+            Err(DecodeError::BadCrc { .. })
+        ));
         let mut short = f;
         short.len = 7;
-        assert_eq!(SpeedLimitFrame::decode(&short), Err(DecodeError::WrongLength { len: 7 }));
+        assert_eq!(
+            SpeedLimitFrame::decode(&short),
+            Err(DecodeError::WrongLength { len: 7 })
+        );
 
         let reseal = |mut d: [u8; 8]| {
             d[7] = frame_crc(SPEED_LIMIT_ID, &d);
-            WireFrame { id: SPEED_LIMIT_ID, len: 8, data: d }
+            WireFrame {
+                id: SPEED_LIMIT_ID,
+                len: 8,
+                data: d,
+            }
         };
         let mut d = f.data;
         d[0..2].copy_from_slice(&6001u16.to_le_bytes());
-        assert_eq!(SpeedLimitFrame::decode(&reseal(d)), Err(DecodeError::LimitOutOfRange { raw: 6001 }));
+        assert_eq!(
+            SpeedLimitFrame::decode(&reseal(d)),
+            Err(DecodeError::LimitOutOfRange { raw: 6001 })
+        );
         let mut d = f.data;
         d[2] = 5;
         assert_eq!(
@@ -805,7 +897,10 @@ mod tests {
         d[3] |= 0x80;
         assert_eq!(
             SpeedLimitFrame::decode(&reseal(d)),
-            Err(DecodeError::ReservedBitsSet { byte: 3, bits: 0x80 })
+            Err(DecodeError::ReservedBitsSet {
+                byte: 3,
+                bits: 0x80
+            })
         );
         let mut d = f.data;
         d[6] = 0x29;

@@ -79,7 +79,10 @@ impl SequenceTracker {
         } else {
             max_delta
         };
-        Self { last: None, max_delta }
+        Self {
+            last: None,
+            max_delta,
+        }
     }
 
     /// Checks `counter`; on success returns how many frames were lost before it.
@@ -90,13 +93,18 @@ impl SequenceTracker {
         };
         let delta = last.delta_to(counter);
         if delta == 0 {
-            return Err(SequenceError::Repeated { counter: counter.get() });
+            return Err(SequenceError::Repeated {
+                counter: counter.get(),
+            });
         }
         if delta > self.max_delta {
             if delta < 8 {
                 self.last = Some(counter);
             }
-            return Err(SequenceError::Skipped { expected: last.next().get(), received: counter.get() });
+            return Err(SequenceError::Skipped {
+                expected: last.next().get(),
+                received: counter.get(),
+            });
         }
         self.last = Some(counter);
         Ok(delta - 1)
@@ -167,7 +175,11 @@ pub struct RxConfig {
 
 impl Default for RxConfig {
     fn default() -> Self {
-        Self { timeout_ms: 200, safe_limit: SpeedLimit::ZERO, max_counter_delta: 2 }
+        Self {
+            timeout_ms: 200,
+            safe_limit: SpeedLimit::ZERO,
+            max_counter_delta: 2,
+        }
     }
 }
 
@@ -250,10 +262,18 @@ impl SpeedLimitReceiver {
     pub fn limit(&mut self, now_ms: u32) -> AppliedLimit {
         let safe = self.config.safe_limit;
         match self.last {
-            None => AppliedLimit { limit: safe, state: VehicleRxState::NoCommand },
-            Some((limit, at)) if !self.timed_out && now_ms.wrapping_sub(at) <= self.config.timeout_ms => {
+            None => AppliedLimit {
+                limit: safe,
+                state: VehicleRxState::NoCommand,
+            },
+            Some((limit, at))
+                if !self.timed_out && now_ms.wrapping_sub(at) <= self.config.timeout_ms =>
+            {
                 // A safe limit above the commanded one never raises it.
-                AppliedLimit { limit, state: VehicleRxState::Tracking }
+                AppliedLimit {
+                    limit,
+                    state: VehicleRxState::Tracking,
+                }
             }
             Some(_) => {
                 // Latched, so that the tick wrapping after 49 days cannot revive an old command.
@@ -262,7 +282,10 @@ impl SpeedLimitReceiver {
                     self.sequence.reset();
                 }
                 self.timed_out = true;
-                AppliedLimit { limit: safe, state: VehicleRxState::TimedOut }
+                AppliedLimit {
+                    limit: safe,
+                    state: VehicleRxState::TimedOut,
+                }
             }
         }
     }
@@ -314,12 +337,27 @@ mod tests {
         assert_eq!(s.check(Counter4::wrapping(14)), Ok(0));
         assert_eq!(s.check(Counter4::wrapping(15)), Ok(0));
         assert_eq!(s.check(Counter4::wrapping(1)), Ok(1)); // wraps, one lost
-        assert_eq!(s.check(Counter4::wrapping(1)), Err(SequenceError::Repeated { counter: 1 }));
+        assert_eq!(
+            s.check(Counter4::wrapping(1)),
+            Err(SequenceError::Repeated { counter: 1 })
+        );
         // 0 is behind 1 (out of order): rejected, the reference stays at 1.
-        assert_eq!(s.check(Counter4::wrapping(0)), Err(SequenceError::Skipped { expected: 2, received: 0 }));
+        assert_eq!(
+            s.check(Counter4::wrapping(0)),
+            Err(SequenceError::Skipped {
+                expected: 2,
+                received: 0
+            })
+        );
         assert_eq!(s.check(Counter4::wrapping(2)), Ok(0));
         // A forward jump of 4: rejected, resynchronised on 6, so 7 is accepted.
-        assert_eq!(s.check(Counter4::wrapping(6)), Err(SequenceError::Skipped { expected: 3, received: 6 }));
+        assert_eq!(
+            s.check(Counter4::wrapping(6)),
+            Err(SequenceError::Skipped {
+                expected: 3,
+                received: 6
+            })
+        );
         assert_eq!(s.check(Counter4::wrapping(7)), Ok(0));
         let mut strict = SequenceTracker::new(1);
         strict.check(Counter4::ZERO).unwrap();
@@ -328,11 +366,26 @@ mod tests {
 
     #[test]
     fn safe_speed_before_first_command_and_after_timeout() {
-        let mut rx = SpeedLimitReceiver::new(RxConfig { safe_limit: SpeedLimit::from_raw(50).unwrap(), ..RxConfig::default() });
-        assert_eq!(rx.limit(0), AppliedLimit { limit: SpeedLimit::from_raw(50).unwrap(), state: VehicleRxState::NoCommand });
+        let mut rx = SpeedLimitReceiver::new(RxConfig {
+            safe_limit: SpeedLimit::from_raw(50).unwrap(),
+            ..RxConfig::default()
+        });
+        assert_eq!(
+            rx.limit(0),
+            AppliedLimit {
+                limit: SpeedLimit::from_raw(50).unwrap(),
+                state: VehicleRxState::NoCommand
+            }
+        );
         rx.on_frame(&cmd(300, 0), 1000).unwrap();
         assert_eq!(rx.limit(1200).limit.raw(), 300);
-        assert_eq!(rx.limit(1201), AppliedLimit { limit: SpeedLimit::from_raw(50).unwrap(), state: VehicleRxState::TimedOut });
+        assert_eq!(
+            rx.limit(1201),
+            AppliedLimit {
+                limit: SpeedLimit::from_raw(50).unwrap(),
+                state: VehicleRxState::TimedOut
+            }
+        );
         // Latched even if the tick were to come back.
         assert_eq!(rx.limit(1100).state, VehicleRxState::TimedOut);
         rx.on_frame(&cmd(250, 1), 1300).unwrap();
@@ -345,11 +398,17 @@ mod tests {
         rx.on_frame(&cmd(300, 3), 0).unwrap();
         // A replay of the same frame keeps being rejected; the timeout still runs from t = 0.
         for t in [50, 100, 150, 200] {
-            assert_eq!(rx.on_frame(&cmd(300, 3), t), Err(RxError::Sequence(SequenceError::Repeated { counter: 3 })));
+            assert_eq!(
+                rx.on_frame(&cmd(300, 3), t),
+                Err(RxError::Sequence(SequenceError::Repeated { counter: 3 }))
+            );
         }
         let mut corrupt = cmd(300, 4);
         corrupt.data[0] ^= 0x10;
-        assert!(matches!(rx.on_frame(&corrupt, 210), Err(RxError::Decode(DecodeError::BadCrc { .. }))));
+        assert!(matches!(
+            rx.on_frame(&corrupt, 210),
+            Err(RxError::Decode(DecodeError::BadCrc { .. }))
+        ));
         assert_eq!(rx.limit(201).state, VehicleRxState::TimedOut);
         assert_eq!(rx.rejected(), 5);
         let status = rx.status_frame(201);

@@ -25,8 +25,8 @@ use crate::input::{MapSource, PoseSource};
 use crate::limit::{LimitConfig, LimitConfigError, speed_limit};
 use crate::protocol::{
     Counter4, HEARTBEAT_ID, HeartbeatFrame, LimitReasons, LimitSource, SPEED_LIMIT_ID,
-    SenderFaults, SenderState, SpeedLimit, SpeedLimitFrame, VEHICLE_STATUS_ID,
-    VehicleStatusFrame, WireFrame,
+    SenderFaults, SenderState, SpeedLimit, SpeedLimitFrame, VEHICLE_STATUS_ID, VehicleStatusFrame,
+    WireFrame,
 };
 use crate::rx::SequenceTracker;
 use crate::transport::{BusEvent, CanTransport, TransportError};
@@ -88,7 +88,10 @@ impl fmt::Display for SenderConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             SenderConfigError::InvalidDuration { field } => {
-                write!(f, "sender setting {field} must be positive (and backoff_max ≥ backoff_initial)")
+                write!(
+                    f,
+                    "sender setting {field} must be positive (and backoff_max ≥ backoff_initial)"
+                )
             }
             SenderConfigError::InvalidSafeSpeed(v) => {
                 write!(f, "safe speed {v} m/s must be in [0, vehicle_max_mps]")
@@ -115,7 +118,9 @@ impl SenderConfig {
             }
         }
         if self.backoff_max < self.backoff_initial {
-            return Err(SenderConfigError::InvalidDuration { field: "backoff_max" });
+            return Err(SenderConfigError::InvalidDuration {
+                field: "backoff_max",
+            });
         }
         self.limit.validate().map_err(SenderConfigError::Limit)?;
         let s = self.safe_speed_mps;
@@ -176,7 +181,11 @@ pub struct CycleReport {
 #[derive(Debug, Clone)]
 enum Link {
     Up,
-    Down { retry_at: Duration, attempts: u32, last_error: Option<TransportError> },
+    Down {
+        retry_at: Duration,
+        attempts: u32,
+        last_error: Option<TransportError>,
+    },
 }
 
 /// The cyclic speed-limit sender.
@@ -206,9 +215,16 @@ pub struct SpeedLimitSender<T, M, P, C> {
 impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T, M, P, C> {
     /// A sender; no I/O happens until the first [`cycle`](Self::cycle), which opens the
     /// transport.
-    pub fn new(cfg: SenderConfig, transport: T, maps: M, poses: P, clock: C) -> Result<Self, SenderConfigError> {
+    pub fn new(
+        cfg: SenderConfig,
+        transport: T,
+        maps: M,
+        poses: P,
+        clock: C,
+    ) -> Result<Self, SenderConfigError> {
         cfg.validate()?;
-        let safe_limit = SpeedLimit::from_mps(cfg.safe_speed_mps).map_err(|_| SenderConfigError::InvalidSafeSpeed(cfg.safe_speed_mps))?;
+        let safe_limit = SpeedLimit::from_mps(cfg.safe_speed_mps)
+            .map_err(|_| SenderConfigError::InvalidSafeSpeed(cfg.safe_speed_mps))?;
         let now = clock.now();
         Ok(Self {
             cfg,
@@ -217,7 +233,11 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             maps,
             poses,
             clock,
-            link: Link::Down { retry_at: now, attempts: 0, last_error: None },
+            link: Link::Down {
+                retry_at: now,
+                attempts: 0,
+                last_error: None,
+            },
             backoff: cfg.backoff_initial,
             limit_counter: Counter4::ZERO,
             heartbeat_counter: Counter4::ZERO,
@@ -308,8 +328,14 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             let hb = HeartbeatFrame {
                 state,
                 faults: faults | self.pending_faults,
-                uptime_s: now.saturating_sub(self.started).as_secs().min(u16::MAX as u64) as u16,
-                bus_problems: (self.stats.error_frames + self.stats.tx_dropped + self.stats.open_failures + self.stats.link_failures)
+                uptime_s: now
+                    .saturating_sub(self.started)
+                    .as_secs()
+                    .min(u16::MAX as u64) as u16,
+                bus_problems: (self.stats.error_frames
+                    + self.stats.tx_dropped
+                    + self.stats.open_failures
+                    + self.stats.link_failures)
                     .min(u16::MAX as u64) as u16,
                 counter: self.heartbeat_counter,
             };
@@ -324,7 +350,14 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             }
             self.next_heartbeat = (self.next_heartbeat + self.cfg.heartbeat_period).max(now);
         }
-        CycleReport { at: now, command, sent, heartbeat_sent, link_up: self.link_up(), error }
+        CycleReport {
+            at: now,
+            command,
+            sent,
+            heartbeat_sent,
+            link_up: self.link_up(),
+            error,
+        }
     }
 
     /// The command of this cycle (counter not yet set), the heartbeat state and the faults.
@@ -335,7 +368,10 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
         let outcome = self.maps.with_latest(|map, received| {
             let map_age = now.saturating_sub(received);
             let limit = match pose {
-                Some((p, _)) if map_age <= cfg.map_timeout && pose_age.is_some_and(|a| a <= cfg.pose_timeout) => {
+                Some((p, _))
+                    if map_age <= cfg.map_timeout
+                        && pose_age.is_some_and(|a| a <= cfg.pose_timeout) =>
+                {
                     Some(speed_limit(map, &p, &cfg.limit))
                 }
                 _ => None,
@@ -343,9 +379,15 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             (map_age, limit)
         });
         let safe_limit = self.safe_limit;
-        let age_ms = |d: Option<Duration>| d.map_or(u16::MAX, |d| d.as_millis().min(u16::MAX as u128) as u16);
+        let age_ms = |d: Option<Duration>| {
+            d.map_or(u16::MAX, |d| d.as_millis().min(u16::MAX as u128) as u16)
+        };
         let safe = |source, faults, age| {
-            let state = if source == LimitSource::Startup { SenderState::Starting } else { SenderState::SafeStop };
+            let state = if source == LimitSource::Startup {
+                SenderState::Starting
+            } else {
+                SenderState::SafeStop
+            };
             let frame = SpeedLimitFrame {
                 limit: safe_limit,
                 source,
@@ -399,7 +441,14 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
     }
 
     fn try_open(&mut self, now: Duration) {
-        let Link::Down { attempts, last_error, .. } = self.link.clone() else { return };
+        let Link::Down {
+            attempts,
+            last_error,
+            ..
+        } = self.link.clone()
+        else {
+            return;
+        };
         let backoff = self.backoff;
         match self.transport.open() {
             Ok(()) => {
@@ -415,11 +464,20 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
                 self.stats.open_failures += 1;
                 let attempts = attempts + 1;
                 if last_error.as_ref() != Some(&e) {
-                    error!("{e}; retrying in {backoff:?} (backoff up to {:?})", self.cfg.backoff_max);
+                    error!(
+                        "{e}; retrying in {backoff:?} (backoff up to {:?})",
+                        self.cfg.backoff_max
+                    );
                 } else if attempts.is_power_of_two() {
-                    warn!("CAN link still down after {attempts} attempts: {e}; next retry in {backoff:?}");
+                    warn!(
+                        "CAN link still down after {attempts} attempts: {e}; next retry in {backoff:?}"
+                    );
                 }
-                self.link = Link::Down { retry_at: now + backoff, attempts, last_error: Some(e) };
+                self.link = Link::Down {
+                    retry_at: now + backoff,
+                    attempts,
+                    last_error: Some(e),
+                };
                 self.backoff = (backoff * 2).min(self.cfg.backoff_max);
             }
         }
@@ -431,8 +489,15 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
         if e == TransportError::BusOff {
             self.stats.bus_off += 1;
         }
-        error!("{e}; closing the CAN socket, reopening in {:?}", self.backoff);
-        self.link = Link::Down { retry_at: now + self.backoff, attempts: 0, last_error: Some(e) };
+        error!(
+            "{e}; closing the CAN socket, reopening in {:?}",
+            self.backoff
+        );
+        self.link = Link::Down {
+            retry_at: now + self.backoff,
+            attempts: 0,
+            last_error: Some(e),
+        };
         self.backoff = (self.backoff * 2).min(self.cfg.backoff_max);
     }
 
@@ -441,7 +506,10 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             Ok(()) => {
                 self.backoff = self.cfg.backoff_initial;
                 if self.drop_streak > 0 {
-                    info!("CAN transmit recovered after {} dropped frame(s)", self.drop_streak);
+                    info!(
+                        "CAN transmit recovered after {} dropped frame(s)",
+                        self.drop_streak
+                    );
                     self.drop_streak = 0;
                 }
                 Ok(())
@@ -450,8 +518,13 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
                 self.stats.tx_dropped += 1;
                 self.drop_streak += 1;
                 self.pending_faults.insert(SenderFaults::TX_DROPPED);
-                if self.drop_streak == 1 || self.drop_streak % 100 == 0 {
-                    warn!("{}; dropped frame {:#05x} ({} in a row)", TransportError::NoBufferSpace, frame.id, self.drop_streak);
+                if self.drop_streak == 1 || self.drop_streak.is_multiple_of(100) {
+                    warn!(
+                        "{}; dropped frame {:#05x} ({} in a row)",
+                        TransportError::NoBufferSpace,
+                        frame.id,
+                        self.drop_streak
+                    );
                 }
                 Err(TransportError::NoBufferSpace)
             }
@@ -470,7 +543,8 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
                 Ok(Some(BusEvent::Error(info))) => {
                     self.stats.error_frames += 1;
                     self.pending_faults.insert(SenderFaults::BUS_ERRORS);
-                    if self.stats.error_frames <= 10 || self.stats.error_frames % 100 == 0 {
+                    if self.stats.error_frames <= 10 || self.stats.error_frames.is_multiple_of(100)
+                    {
                         warn!("{info} (error frame #{})", self.stats.error_frames);
                     }
                     if info.is_bus_off() {
@@ -494,7 +568,12 @@ impl<T: CanTransport, M: MapSource, P: PoseSource, C: Clock> SpeedLimitSender<T,
             VEHICLE_STATUS_ID => {
                 let r = VehicleStatusFrame::decode(f)
                     .map_err(crate::rx::RxError::from)
-                    .and_then(|s| self.vehicle_sequence.check(s.counter).map(|_| s).map_err(Into::into));
+                    .and_then(|s| {
+                        self.vehicle_sequence
+                            .check(s.counter)
+                            .map(|_| s)
+                            .map_err(Into::into)
+                    });
                 match r {
                     Ok(s) => {
                         self.stats.vehicle_status_rx += 1;

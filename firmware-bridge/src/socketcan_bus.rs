@@ -19,7 +19,10 @@ pub struct SocketCanBus {
 impl SocketCanBus {
     /// A transport for `interface`; nothing is opened yet.
     pub fn new(interface: impl Into<String>) -> Self {
-        Self { interface: interface.into(), socket: None }
+        Self {
+            interface: interface.into(),
+            socket: None,
+        }
     }
 
     /// The interface name.
@@ -35,16 +38,27 @@ impl SocketCanBus {
     fn map_err(&self, operation: &'static str, e: io::Error) -> TransportError {
         match e.raw_os_error() {
             Some(libc::ENOBUFS) | Some(libc::EAGAIN) => TransportError::NoBufferSpace,
-            Some(libc::ENODEV) | Some(libc::ENXIO) => TransportError::InterfaceMissing { interface: self.interface.clone() },
-            Some(libc::ENETDOWN) => TransportError::InterfaceDown { interface: self.interface.clone() },
+            Some(libc::ENODEV) | Some(libc::ENXIO) => TransportError::InterfaceMissing {
+                interface: self.interface.clone(),
+            },
+            Some(libc::ENETDOWN) => TransportError::InterfaceDown {
+                interface: self.interface.clone(),
+            },
             _ if is_no_can(&e) => TransportError::NoCanSupport,
-            errno => TransportError::Io { operation, errno, message: e.to_string() },
+            errno => TransportError::Io {
+                operation,
+                errno,
+                message: e.to_string(),
+            },
         }
     }
 }
 
 fn is_no_can(e: &io::Error) -> bool {
-    matches!(e.raw_os_error(), Some(libc::EAFNOSUPPORT) | Some(libc::EPROTONOSUPPORT) | Some(libc::ESOCKTNOSUPPORT))
+    matches!(
+        e.raw_os_error(),
+        Some(libc::EAFNOSUPPORT) | Some(libc::EPROTONOSUPPORT) | Some(libc::ESOCKTNOSUPPORT)
+    )
 }
 
 impl CanTransport for SocketCanBus {
@@ -58,8 +72,12 @@ impl CanTransport for SocketCanBus {
             }
             Err(e) => return Err(self.map_err("open", e)),
         };
-        socket.set_nonblocking(true).map_err(|e| self.map_err("set_nonblocking", e))?;
-        socket.set_error_filter_accept_all().map_err(|e| self.map_err("set_error_filter", e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| self.map_err("set_nonblocking", e))?;
+        socket
+            .set_error_filter_accept_all()
+            .map_err(|e| self.map_err("set_error_filter", e))?;
         self.socket = Some(socket);
         Ok(())
     }
@@ -86,10 +104,21 @@ impl CanTransport for SocketCanBus {
     fn recv(&mut self, timeout: Duration) -> Result<Option<BusEvent>, TransportError> {
         let socket = self.socket.as_ref().ok_or(TransportError::NotOpen)?;
         loop {
-            let r = if timeout.is_zero() { socket.read_frame() } else { socket.read_frame_timeout(timeout) };
+            let r = if timeout.is_zero() {
+                socket.read_frame()
+            } else {
+                socket.read_frame_timeout(timeout)
+            };
             let frame = match r {
                 Ok(f) => f,
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => return Ok(None),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None);
+                }
                 Err(e) => return Err(self.map_err("receive", e)),
             };
             match frame {
@@ -98,7 +127,10 @@ impl CanTransport for SocketCanBus {
                     let d = ef.data();
                     let n = d.len().min(8);
                     data[..n].copy_from_slice(&d[..n]);
-                    return Ok(Some(BusEvent::Error(ErrorFrameInfo { class: ef.error_bits(), data })));
+                    return Ok(Some(BusEvent::Error(ErrorFrameInfo {
+                        class: ef.error_bits(),
+                        data,
+                    })));
                 }
                 CanFrame::Data(df) if !df.is_extended() => {
                     if let Some(f) = WireFrame::new(df.raw_id() as u16, df.data()) {

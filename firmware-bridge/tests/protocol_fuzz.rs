@@ -10,27 +10,42 @@ use firmware_bridge::rx::{RxConfig, RxError, SequenceError, SpeedLimitReceiver};
 use proptest::prelude::*;
 
 fn any_frame() -> impl Strategy<Value = WireFrame> {
-    (prop_oneof![Just(0x2A0u16), Just(0x2A1), Just(0x2A2), 0u16..0x800], 0u8..=8, any::<[u8; 8]>())
+    (
+        prop_oneof![Just(0x2A0u16), Just(0x2A1), Just(0x2A2), 0u16..0x800],
+        0u8..=8,
+        any::<[u8; 8]>(),
+    )
         .prop_map(|(id, len, data)| WireFrame::new(id, &data[..len as usize]).unwrap())
 }
 
 /// Random bytes, resealed with a valid CRC and version so the field checks are reached.
 fn sealed_frame() -> impl Strategy<Value = WireFrame> {
-    (prop_oneof![Just(0x2A0u16), Just(0x2A1), Just(0x2A2)], any::<[u8; 8]>(), 0u8..16).prop_map(|(id, mut d, c)| {
-        d[6] = 0x10 | c;
-        d[7] = frame_crc(id, &d);
-        WireFrame { id, len: 8, data: d }
-    })
+    (
+        prop_oneof![Just(0x2A0u16), Just(0x2A1), Just(0x2A2)],
+        any::<[u8; 8]>(),
+        0u8..16,
+    )
+        .prop_map(|(id, mut d, c)| {
+            d[6] = 0x10 | c;
+            d[7] = frame_crc(id, &d);
+            WireFrame {
+                id,
+                len: 8,
+                data: d,
+            }
+        })
 }
 
 fn valid_command() -> impl Strategy<Value = SpeedLimitFrame> {
-    (0u16..=6000, 0u8..5, 0u8..0x40, any::<u16>(), 0u8..16).prop_map(|(raw, src, reasons, age, c)| SpeedLimitFrame {
-        limit: SpeedLimit::from_raw(raw).unwrap(),
-        source: LimitSource::from_u8(src).unwrap(),
-        reasons: LimitReasons::from_bits(reasons).unwrap(),
-        input_age_ms: age,
-        counter: Counter4::wrapping(c),
-    })
+    (0u16..=6000, 0u8..5, 0u8..0x40, any::<u16>(), 0u8..16).prop_map(
+        |(raw, src, reasons, age, c)| SpeedLimitFrame {
+            limit: SpeedLimit::from_raw(raw).unwrap(),
+            source: LimitSource::from_u8(src).unwrap(),
+            reasons: LimitReasons::from_bits(reasons).unwrap(),
+            input_age_ms: age,
+            counter: Counter4::wrapping(c),
+        },
+    )
 }
 
 fn decode_all_canonical(f: &WireFrame) -> Result<(), TestCaseError> {
@@ -165,18 +180,39 @@ fn exact_replay_and_reordering_are_rejected() {
         }
         .encode()
     };
-    let mut rx = SpeedLimitReceiver::new(RxConfig { max_counter_delta: 1, ..RxConfig::default() });
+    let mut rx = SpeedLimitReceiver::new(RxConfig {
+        max_counter_delta: 1,
+        ..RxConfig::default()
+    });
     rx.on_frame(&mk(0), 0).unwrap();
     rx.on_frame(&mk(1), 50).unwrap();
     // Replay of frame 1.
-    assert_eq!(rx.on_frame(&mk(1), 60), Err(RxError::Sequence(SequenceError::Repeated { counter: 1 })));
+    assert_eq!(
+        rx.on_frame(&mk(1), 60),
+        Err(RxError::Sequence(SequenceError::Repeated { counter: 1 }))
+    );
     // Frame 3 before frame 2 (reordered): 3 is a skip (the reference moves to 3), then 2 is
     // behind it.
-    assert!(matches!(rx.on_frame(&mk(3), 100), Err(RxError::Sequence(SequenceError::Skipped { expected: 2, received: 3 }))));
-    assert!(matches!(rx.on_frame(&mk(2), 101), Err(RxError::Sequence(SequenceError::Skipped { expected: 4, received: 2 }))));
+    assert!(matches!(
+        rx.on_frame(&mk(3), 100),
+        Err(RxError::Sequence(SequenceError::Skipped {
+            expected: 2,
+            received: 3
+        }))
+    ));
+    assert!(matches!(
+        rx.on_frame(&mk(2), 101),
+        Err(RxError::Sequence(SequenceError::Skipped {
+            expected: 4,
+            received: 2
+        }))
+    ));
     // Old frames from further back stay rejected; the sender's next frame is accepted.
     for c in [15, 12, 0, 1] {
-        assert!(rx.on_frame(&mk(c), 120).is_err(), "old counter {c} accepted");
+        assert!(
+            rx.on_frame(&mk(c), 120).is_err(),
+            "old counter {c} accepted"
+        );
     }
     assert_eq!(rx.on_frame(&mk(4), 150).unwrap().command.limit.raw(), 104);
     assert_eq!(rx.limit(150).limit.raw(), 104);

@@ -8,8 +8,8 @@ use firmware_bridge::clock::{Clock, ManualClock};
 use firmware_bridge::input::Latest;
 use firmware_bridge::limit::{CellCost, CostView};
 use firmware_bridge::protocol::{
-    Counter4, HEARTBEAT_ID, HeartbeatFrame, LimitSource, SPEED_LIMIT_ID, SenderFaults,
-    SenderState, SpeedLimit, SpeedLimitFrame, VehicleRxState, VehicleStatusFrame, WireFrame,
+    Counter4, HEARTBEAT_ID, HeartbeatFrame, LimitSource, SPEED_LIMIT_ID, SenderFaults, SenderState,
+    SpeedLimit, SpeedLimitFrame, VehicleRxState, VehicleStatusFrame, WireFrame,
 };
 use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
@@ -26,7 +26,10 @@ impl CostView for Uniform {
         1.0
     }
     fn cell_cost(&self, _: CellIndex) -> Option<CellCost> {
-        Some(CellCost { cost: self.0, known: true })
+        Some(CellCost {
+            cost: self.0,
+            known: true,
+        })
     }
     fn unknown_cost(&self) -> f32 {
         1.0
@@ -47,16 +50,32 @@ fn rig(cfg: SenderConfig, start: Duration) -> Rig {
     let bus = MockBus::new();
     let (maps, poses) = (Latest::new(), Latest::new());
     let clock = ManualClock::at(start);
-    let sender = SpeedLimitSender::new(cfg, bus.clone(), maps.clone(), poses.clone(), clock.clone()).unwrap();
-    Rig { bus, maps, poses, clock, sender }
+    let sender =
+        SpeedLimitSender::new(cfg, bus.clone(), maps.clone(), poses.clone(), clock.clone())
+            .unwrap();
+    Rig {
+        bus,
+        maps,
+        poses,
+        clock,
+        sender,
+    }
 }
 
 fn limits(frames: &[WireFrame]) -> Vec<SpeedLimitFrame> {
-    frames.iter().filter(|f| f.id == SPEED_LIMIT_ID).map(|f| SpeedLimitFrame::decode(f).unwrap()).collect()
+    frames
+        .iter()
+        .filter(|f| f.id == SPEED_LIMIT_ID)
+        .map(|f| SpeedLimitFrame::decode(f).unwrap())
+        .collect()
 }
 
 fn heartbeats(frames: &[WireFrame]) -> Vec<HeartbeatFrame> {
-    frames.iter().filter(|f| f.id == HEARTBEAT_ID).map(|f| HeartbeatFrame::decode(f).unwrap()).collect()
+    frames
+        .iter()
+        .filter(|f| f.id == HEARTBEAT_ID)
+        .map(|f| HeartbeatFrame::decode(f).unwrap())
+        .collect()
 }
 
 const MS: Duration = Duration::from_millis(1);
@@ -85,12 +104,18 @@ fn sends_every_period_even_when_unchanged() {
     let hb = heartbeats(&sent);
     assert_eq!(hb.len(), 2);
     assert_eq!(hb[1].counter, Counter4::wrapping(1));
-    assert!(hb.iter().all(|h| h.state == SenderState::Running && h.faults == SenderFaults::NONE));
+    assert!(
+        hb.iter()
+            .all(|h| h.state == SenderState::Running && h.faults == SenderFaults::NONE)
+    );
 }
 
 #[test]
 fn startup_commands_the_safe_speed_until_both_inputs_arrive() {
-    let cfg = SenderConfig { safe_speed_mps: 0.3, ..SenderConfig::default() };
+    let cfg = SenderConfig {
+        safe_speed_mps: 0.3,
+        ..SenderConfig::default()
+    };
     let mut r = rig(cfg, Duration::ZERO);
     let rep = r.sender.cycle();
     assert_eq!(rep.command.source, LimitSource::Startup);
@@ -106,8 +131,18 @@ fn startup_commands_the_safe_speed_until_both_inputs_arrive() {
 
 /// Runs cycles every period from `start`; the map arrives once at `map_at`, the pose every
 /// cycle. Returns the time of the first safe-speed frame and checks every frame before it.
-fn first_stale_frame(period: Duration, timeout: Duration, start: Duration, map_at: Duration) -> Duration {
-    let cfg = SenderConfig { period, map_timeout: timeout, pose_timeout: timeout, ..SenderConfig::default() };
+fn first_stale_frame(
+    period: Duration,
+    timeout: Duration,
+    start: Duration,
+    map_at: Duration,
+) -> Duration {
+    let cfg = SenderConfig {
+        period,
+        map_timeout: timeout,
+        pose_timeout: timeout,
+        ..SenderConfig::default()
+    };
     let mut r = rig(cfg, start);
     r.maps.publish(Uniform(0.25), map_at);
     for _ in 0..10_000 {
@@ -117,11 +152,17 @@ fn first_stale_frame(period: Duration, timeout: Duration, start: Duration, map_a
         assert!(rep.sent);
         if rep.command.source == LimitSource::StaleMap {
             assert_eq!(rep.command.limit, SpeedLimit::ZERO);
-            assert!(now - map_at > timeout, "safe speed while the map was still fresh");
+            assert!(
+                now - map_at > timeout,
+                "safe speed while the map was still fresh"
+            );
             return now;
         }
         assert_eq!(rep.command.source, LimitSource::Map, "at {now:?}");
-        assert!(now - map_at <= timeout, "map-derived limit from a stale map at {now:?}");
+        assert!(
+            now - map_at <= timeout,
+            "map-derived limit from a stale map at {now:?}"
+        );
         r.clock.advance(period);
     }
     panic!("the watchdog never fired");
@@ -132,7 +173,11 @@ fn stale_map_gives_the_safe_speed_within_one_period() {
     let (period, timeout) = (50 * MS, 500 * MS);
     let map_at = Duration::from_millis(13);
     let t = first_stale_frame(period, timeout, map_at, map_at);
-    assert!(t - (map_at + timeout) <= period, "safe speed {:?} after the timeout", t - (map_at + timeout));
+    assert!(
+        t - (map_at + timeout) <= period,
+        "safe speed {:?} after the timeout",
+        t - (map_at + timeout)
+    );
     assert_eq!(t, Duration::from_millis(563));
 }
 
@@ -167,7 +212,11 @@ fn stale_pose_gives_the_safe_speed_and_recovers() {
         }
         r.clock.advance(50 * MS);
     }
-    assert_eq!(first_safe, Some(Duration::from_millis(250)), "pose timeout 200 ms, period 50 ms");
+    assert_eq!(
+        first_safe,
+        Some(Duration::from_millis(250)),
+        "pose timeout 200 ms, period 50 ms"
+    );
     let hb = heartbeats(&r.bus.take_sent());
     assert_eq!(hb.last().unwrap().state, SenderState::SafeStop);
     assert!(hb.last().unwrap().faults.contains(SenderFaults::POSE_STALE));
@@ -179,7 +228,8 @@ fn stale_pose_gives_the_safe_speed_and_recovers() {
 fn bad_pose_commands_the_safe_speed() {
     let mut r = rig(SenderConfig::default(), Duration::ZERO);
     r.maps.publish(Uniform(0.5), Duration::ZERO);
-    r.poses.publish(Pose::new(f32::NAN, 0.0, 0.0), Duration::ZERO);
+    r.poses
+        .publish(Pose::new(f32::NAN, 0.0, 0.0), Duration::ZERO);
     let rep = r.sender.cycle();
     assert_eq!(rep.command.source, LimitSource::InputFault);
     assert_eq!(rep.command.limit, SpeedLimit::ZERO);
@@ -188,8 +238,15 @@ fn bad_pose_commands_the_safe_speed() {
 #[test]
 fn interface_missing_at_start_is_reported_and_retried_with_backoff() {
     let mut r = rig(SenderConfig::default(), Duration::ZERO);
-    let missing = TransportError::InterfaceMissing { interface: "can0".into() };
-    r.bus.script_open([Err(missing.clone()), Err(missing.clone()), Err(missing.clone()), Ok(())]);
+    let missing = TransportError::InterfaceMissing {
+        interface: "can0".into(),
+    };
+    r.bus.script_open([
+        Err(missing.clone()),
+        Err(missing.clone()),
+        Err(missing.clone()),
+        Ok(()),
+    ]);
     let mut opened_at = None;
     let mut attempts_at = Vec::new();
     for _ in 0..40 {
@@ -216,16 +273,26 @@ fn interface_missing_at_start_is_reported_and_retried_with_backoff() {
     let msg = missing.to_string();
     assert!(msg.contains("'can0' does not exist"), "{msg}");
     let l = limits(&r.bus.take_sent());
-    assert_eq!(l[0].counter, Counter4::ZERO, "the first frame on the bus starts the sequence");
+    assert_eq!(
+        l[0].counter,
+        Counter4::ZERO,
+        "the first frame on the bus starts the sequence"
+    );
     assert_eq!(l.len(), 40 - 14);
     assert_eq!(r.sender.stats().open_failures, 3);
 }
 
 #[test]
 fn backoff_doubles_up_to_its_cap() {
-    let cfg = SenderConfig { backoff_initial: 100 * MS, backoff_max: 400 * MS, period: 10 * MS, ..SenderConfig::default() };
+    let cfg = SenderConfig {
+        backoff_initial: 100 * MS,
+        backoff_max: 400 * MS,
+        period: 10 * MS,
+        ..SenderConfig::default()
+    };
     let mut r = rig(cfg, Duration::ZERO);
-    r.bus.script_open(std::iter::repeat_n(Err(TransportError::NoCanSupport), 6));
+    r.bus
+        .script_open(std::iter::repeat_n(Err(TransportError::NoCanSupport), 6));
     let mut attempts_at = Vec::new();
     for _ in 0..300 {
         let before = r.bus.open_calls();
@@ -245,7 +312,8 @@ fn full_transmit_queue_drops_frames_without_a_backlog_or_a_counter_gap() {
     r.maps.publish(Uniform(0.5), Duration::ZERO);
     r.poses.publish(Pose::new(0.0, 0.0, 0.0), Duration::ZERO);
     r.sender.cycle(); // limit + heartbeat sent
-    r.bus.script_send(std::iter::repeat_n(Err(TransportError::NoBufferSpace), 3));
+    r.bus
+        .script_send(std::iter::repeat_n(Err(TransportError::NoBufferSpace), 3));
     for _ in 0..3 {
         r.clock.advance(50 * MS);
         let rep = r.sender.cycle();
@@ -258,7 +326,11 @@ fn full_transmit_queue_drops_frames_without_a_backlog_or_a_counter_gap() {
     }
     let sent = r.bus.take_sent();
     let counters: Vec<u8> = limits(&sent).iter().map(|f| f.counter.get()).collect();
-    assert_eq!(counters, vec![0, 1, 2, 3], "one frame per accepted send, counters contiguous");
+    assert_eq!(
+        counters,
+        vec![0, 1, 2, 3],
+        "one frame per accepted send, counters contiguous"
+    );
     assert_eq!(r.sender.stats().tx_dropped, 3);
     assert_eq!(r.bus.open_calls(), 1, "no reopen for a full queue");
     let hb = heartbeats(&sent);
@@ -272,32 +344,46 @@ fn bus_off_closes_and_reopens_error_passive_does_not() {
     r.maps.publish(Uniform(0.5), Duration::ZERO);
     r.poses.publish(Pose::new(0.0, 0.0, 0.0), Duration::ZERO);
     assert!(r.sender.cycle().sent);
-    let passive = ErrorFrameInfo { class: ErrorFrameInfo::CONTROLLER, data: [0, 0x20, 0, 0, 0, 0, 0, 0] };
+    let passive = ErrorFrameInfo {
+        class: ErrorFrameInfo::CONTROLLER,
+        data: [0, 0x20, 0, 0, 0, 0, 0, 0],
+    };
     assert!(passive.is_error_passive() && !passive.is_bus_off());
     r.bus.inject(BusEvent::Error(passive));
     r.clock.advance(50 * MS);
     assert!(r.sender.cycle().sent);
     assert!(r.sender.link_up());
-    r.bus.inject(BusEvent::Error(ErrorFrameInfo { class: ErrorFrameInfo::BUS_OFF, data: [0; 8] }));
+    r.bus.inject(BusEvent::Error(ErrorFrameInfo {
+        class: ErrorFrameInfo::BUS_OFF,
+        data: [0; 8],
+    }));
     r.clock.advance(50 * MS);
     let rep = r.sender.cycle();
     assert!(!rep.sent && !rep.link_up);
     assert_eq!(rep.error, Some(TransportError::BusOff));
     assert!(!r.bus.is_open(), "socket closed on bus-off");
     r.clock.advance(50 * MS);
-    assert!(!r.sender.cycle().link_up, "reopen waits for the initial backoff");
+    assert!(
+        !r.sender.cycle().link_up,
+        "reopen waits for the initial backoff"
+    );
     r.clock.advance(50 * MS);
     let rep = r.sender.cycle();
     assert!(rep.link_up && rep.sent);
     let s = *r.sender.stats();
-    assert_eq!((s.error_frames, s.bus_off, s.link_failures, s.opens), (2, 1, 1, 2));
+    assert_eq!(
+        (s.error_frames, s.bus_off, s.link_failures, s.opens),
+        (2, 1, 1, 2)
+    );
 }
 
 #[test]
 fn interface_going_down_mid_run_is_reopened() {
     let mut r = rig(SenderConfig::default(), Duration::ZERO);
     r.sender.cycle();
-    let down = TransportError::InterfaceDown { interface: "can0".into() };
+    let down = TransportError::InterfaceDown {
+        interface: "can0".into(),
+    };
     r.bus.script_send([Err(down.clone())]);
     r.bus.script_open([Err(down.clone()), Ok(())]);
     r.clock.advance(50 * MS);
@@ -334,7 +420,10 @@ fn vehicle_status_is_read_and_replays_are_rejected() {
 
 #[test]
 fn vehicle_follows_the_sender_and_stops_when_the_map_goes_stale() {
-    let cfg = SenderConfig { map_timeout: 300 * MS, ..SenderConfig::default() };
+    let cfg = SenderConfig {
+        map_timeout: 300 * MS,
+        ..SenderConfig::default()
+    };
     let mut r = rig(cfg, Duration::ZERO);
     let mut vehicle = SpeedLimitReceiver::new(RxConfig::default());
     r.maps.publish(Uniform(0.4), Duration::ZERO);
@@ -345,7 +434,9 @@ fn vehicle_follows_the_sender_and_stops_when_the_map_goes_stale() {
         r.sender.cycle();
         let ms = now.as_millis() as u32;
         for f in r.bus.take_sent().iter().filter(|f| f.id == SPEED_LIMIT_ID) {
-            vehicle.on_frame(f, ms).expect("vehicle accepts every sender frame");
+            vehicle
+                .on_frame(f, ms)
+                .expect("vehicle accepts every sender frame");
         }
         applied.push((ms, vehicle.limit(ms).limit.raw()));
         r.clock.advance(50 * MS);

@@ -13,7 +13,6 @@ use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-
 use firmware_bridge::clock::{Clock, MonotonicClock};
 use firmware_bridge::input::Latest;
 use firmware_bridge::protocol::{
@@ -88,13 +87,21 @@ fn missing_interface_is_a_clear_error() {
     let mut bus = SocketCanBus::new("fitamnone0");
     let e = bus.open().unwrap_err();
     if SocketCanBus::kernel_has_can() {
-        assert_eq!(e, TransportError::InterfaceMissing { interface: "fitamnone0".into() });
+        assert_eq!(
+            e,
+            TransportError::InterfaceMissing {
+                interface: "fitamnone0".into()
+            }
+        );
     } else {
         assert_eq!(e, TransportError::NoCanSupport);
         eprintln!("note: no CAN in this kernel; checked the NoCanSupport error only: {e}");
     }
     assert!(!e.to_string().is_empty());
-    assert_eq!(bus.send(&WireFrame::default()), Err(TransportError::NotOpen));
+    assert_eq!(
+        bus.send(&WireFrame::default()),
+        Err(TransportError::NotOpen)
+    );
 }
 
 /// Interface missing at start: the sender reports it and retries; once the interface is
@@ -113,7 +120,8 @@ fn sender_waits_for_a_missing_interface_and_survives_it_going_down() {
         backoff_max: Duration::from_millis(80),
         ..SenderConfig::default()
     };
-    let mut sender = SpeedLimitSender::new(cfg, SocketCanBus::new(name), maps, poses, clock).unwrap();
+    let mut sender =
+        SpeedLimitSender::new(cfg, SocketCanBus::new(name), maps, poses, clock).unwrap();
     let step = |sender: &mut SpeedLimitSender<_, _, _, _>, n: usize| {
         for _ in 0..n {
             sender.cycle();
@@ -122,10 +130,21 @@ fn sender_waits_for_a_missing_interface_and_survives_it_going_down() {
     };
     step(&mut sender, 20);
     assert!(!sender.link_up());
-    assert_eq!(sender.link_error(), Some(&TransportError::InterfaceMissing { interface: name.into() }));
+    assert_eq!(
+        sender.link_error(),
+        Some(&TransportError::InterfaceMissing {
+            interface: name.into()
+        })
+    );
     let failures_while_missing = sender.stats().open_failures;
-    assert!(failures_while_missing >= 2, "retried {failures_while_missing} times in 200 ms");
-    println!("VCAN missing {name}: {failures_while_missing} open attempts in 200 ms, error: {}", sender.link_error().unwrap());
+    assert!(
+        failures_while_missing >= 2,
+        "retried {failures_while_missing} times in 200 ms"
+    );
+    println!(
+        "VCAN missing {name}: {failures_while_missing} open attempts in 200 ms, error: {}",
+        sender.link_error().unwrap()
+    );
 
     let iface = CanInterface::create_vcan(name, None).expect("create vcan1 over netlink");
     iface.bring_up().expect("bring vcan1 up");
@@ -137,17 +156,25 @@ fn sender_waits_for_a_missing_interface_and_survives_it_going_down() {
         waited += 1;
     }
     assert!(sender.link_up(), "did not connect after vcan1 appeared");
-    println!("VCAN {name} created: sender connected after {:?}", created.elapsed());
+    println!(
+        "VCAN {name} created: sender connected after {:?}",
+        created.elapsed()
+    );
     step(&mut sender, 3);
     use socketcan::{EmbeddedFrame, Frame};
-    let f = listener.read_frame_timeout(Duration::from_secs(1)).expect("a frame on vcan1");
+    let f = listener
+        .read_frame_timeout(Duration::from_secs(1))
+        .expect("a frame on vcan1");
     assert_eq!(f.raw_id(), SPEED_LIMIT_ID as u32);
     let cmd = SpeedLimitFrame::decode(&WireFrame::new(SPEED_LIMIT_ID, f.data()).unwrap()).unwrap();
     assert_eq!(cmd.source, LimitSource::Startup);
 
     iface.bring_down().unwrap();
     step(&mut sender, 5);
-    assert!(!sender.link_up(), "sending on a downed interface must take the link down");
+    assert!(
+        !sender.link_up(),
+        "sending on a downed interface must take the link down"
+    );
     let err = sender.link_error().cloned();
     println!("VCAN {name} down: link error {err:?}");
     iface.bring_up().unwrap();
@@ -182,9 +209,13 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
         map_timeout: Duration::from_millis(500),
         ..SenderConfig::default()
     };
-    let bus = Recording { inner: SocketCanBus::new(iface), sent: Arc::clone(&sent) };
+    let bus = Recording {
+        inner: SocketCanBus::new(iface),
+        sent: Arc::clone(&sent),
+    };
     // The vehicle listens before the sender starts, so it sees every frame.
-    let vehicle_socket = socketcan::CanSocket::open(iface).expect("vcan0 (the guest's init creates it)");
+    let vehicle_socket =
+        socketcan::CanSocket::open(iface).expect("vcan0 (the guest's init creates it)");
     let stop = Arc::new(AtomicBool::new(false));
 
     let vehicle = {
@@ -210,7 +241,11 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
                 if now >= next_status {
                     next_status = now + 50;
                     let s = rx.status_frame(now).encode();
-                    let f = socketcan::CanFrame::new(StandardId::new(VEHICLE_STATUS_ID).unwrap(), s.payload()).unwrap();
+                    let f = socketcan::CanFrame::new(
+                        StandardId::new(VEHICLE_STATUS_ID).unwrap(),
+                        s.payload(),
+                    )
+                    .unwrap();
                     vehicle_socket.write_frame(&f).unwrap();
                 }
             }
@@ -251,26 +286,51 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
         let data: String = f.payload().iter().map(|b| format!("{b:02x}")).collect();
         println!("SENT {:03x} {data}", f.id);
     }
-    let map_frames = timeline.iter().filter(|(_, c)| c.source == LimitSource::Map).count();
-    let first_safe = timeline.iter().find(|(_, c)| c.source == LimitSource::StalePose).map(|(t, c)| (*t, *c));
+    let map_frames = timeline
+        .iter()
+        .filter(|(_, c)| c.source == LimitSource::Map)
+        .count();
+    let first_safe = timeline
+        .iter()
+        .find(|(_, c)| c.source == LimitSource::StalePose)
+        .map(|(t, c)| (*t, *c));
     println!(
         "VCAN vcan0: sender stats {stats:?}; vehicle received {received} speed-limit frames, rejected {rejected}, {map_frames} map-derived"
     );
     assert!(stats.limits_sent >= 50, "{stats:?}");
-    assert_eq!(rejected, 0, "the vehicle rejected frames from a healthy sender");
+    assert_eq!(
+        rejected, 0,
+        "the vehicle rejected frames from a healthy sender"
+    );
     assert!(map_frames >= 20);
-    assert!(timeline.iter().filter(|(_, c)| c.source == LimitSource::Map).all(|(_, c)| c.limit.raw() == 250));
+    assert!(
+        timeline
+            .iter()
+            .filter(|(_, c)| c.source == LimitSource::Map)
+            .all(|(_, c)| c.limit.raw() == 250)
+    );
     let (t_safe, safe) = first_safe.expect("the watchdog's safe speed never reached the vehicle");
     assert_eq!(safe.limit.raw(), 0);
-    assert!(safe.input_age_ms >= 200, "safe speed before the pose timeout: age {}", safe.input_age_ms);
+    assert!(
+        safe.input_age_ms >= 200,
+        "safe speed before the pose timeout: age {}",
+        safe.input_age_ms
+    );
     let since_last_pose = t_safe.saturating_sub(last_pose);
     println!(
         "VCAN watchdog: first safe-speed frame at the vehicle {since_last_pose:?} after the last pose (timeout 200 ms, period 20 ms), carried input age {} ms",
         safe.input_age_ms
     );
     assert_eq!(final_limit.limit.raw(), 0);
-    assert_eq!(final_limit.state, VehicleRxState::Tracking, "safe-speed commands keep arriving");
+    assert_eq!(
+        final_limit.state,
+        VehicleRxState::Tracking,
+        "safe-speed commands keep arriving"
+    );
     let (status, _) = vehicle_status.expect("the sender never saw the vehicle's status");
     assert_eq!(status.applied.raw(), 0);
-    assert!(stats.vehicle_status_rx >= 10 && stats.vehicle_status_rejected == 0, "{stats:?}");
+    assert!(
+        stats.vehicle_status_rx >= 10 && stats.vehicle_status_rejected == 0,
+        "{stats:?}"
+    );
 }

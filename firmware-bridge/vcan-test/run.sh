@@ -32,9 +32,12 @@ kver=${vmlinuz##*/vmlinuz-}
 mods="$kdir/root/lib/modules/$kver/kernel"
 echo "kernel: $pkg ($kver)"
 
-# 2. The test binary, statically linked so the initramfs needs no libc.
+# 2. The test binary, statically linked so the initramfs needs no libc. Its own build of the
+#    dependencies (--target keeps RUSTFLAGS off build scripts and proc macros), unoptimised and
+#    without debug info to keep this step short.
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$repo/target}
 test_bin=$(cd "$repo" && RUSTFLAGS="-C target-feature=+crt-static" cargo test -q -p firmware-bridge --test vcan \
+  --config 'profile.dev.package."*".opt-level=0' --config 'profile.dev.debug=0' \
   --no-run --target x86_64-unknown-linux-gnu --message-format=json 2>/dev/null \
   | "$python" -c 'import json,sys; print([m["executable"] for m in map(json.loads, sys.stdin) if m.get("executable")][-1])')
 file "$test_bin" | grep -q -E "statically linked|static-pie linked" || { echo "error: $test_bin is not static" >&2; exit 1; }

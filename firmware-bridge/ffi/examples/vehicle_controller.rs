@@ -61,7 +61,7 @@ impl Mailbox {
 
 /// The robot side of the simulation: one command every 50 ms until `silent_from_ms`.
 fn robot_frame(t_ms: u32, counter: &mut Counter4) -> Option<WireFrame> {
-    if t_ms % 50 != 0 || t_ms >= 2000 {
+    if !t_ms.is_multiple_of(50) || t_ms >= 2000 {
         return None;
     }
     // 3.0 m/s, then slow terrain ahead: 1.2 m/s from 1 s on.
@@ -78,8 +78,15 @@ fn robot_frame(t_ms: u32, counter: &mut Counter4) -> Option<WireFrame> {
 }
 
 fn run() -> i32 {
-    let mut rx = SpeedLimitReceiver::new(RxConfig { timeout_ms: 200, safe_limit: SpeedLimit::ZERO, max_counter_delta: 2 });
-    let mut mailbox = Mailbox { frames: [WireFrame::default(); 4], len: 0 };
+    let mut rx = SpeedLimitReceiver::new(RxConfig {
+        timeout_ms: 200,
+        safe_limit: SpeedLimit::ZERO,
+        max_counter_delta: 2,
+    });
+    let mut mailbox = Mailbox {
+        frames: [WireFrame::default(); 4],
+        len: 0,
+    };
     let mut counter = Counter4::ZERO;
     let mut last_good: Option<WireFrame> = None;
     let driver_request_mps = 4.0f32;
@@ -126,7 +133,11 @@ fn run() -> i32 {
         let applied = rx.limit(t_ms);
         let target = driver_request_mps.min(applied.limit.mps());
         let before = speed;
-        speed = if speed < target { (speed + accel * dt).min(target) } else { (speed - accel * dt).max(target) };
+        speed = if speed < target {
+            (speed + accel * dt).min(target)
+        } else {
+            (speed - accel * dt).max(target)
+        };
         // Braking down to a lower limit takes time, but the controller never speeds up past one.
         if speed > before && speed > applied.limit.mps() {
             max_speed_over_limit = max_speed_over_limit.max(speed - applied.limit.mps());
@@ -134,7 +145,7 @@ fn run() -> i32 {
         if applied.state == VehicleRxState::TimedOut && speed == 0.0 && stopped_at.is_none() {
             stopped_at = Some(t_ms);
         }
-        if t_ms % 500 == 0 {
+        if t_ms.is_multiple_of(500) {
             print("t=");
             print_num(t_ms);
             print(" ms  limit=");
@@ -148,8 +159,16 @@ fn run() -> i32 {
     }
     // Robot silent from 2000 ms; last frame at 1950, timeout 200 ms → safe speed from 2151 ms,
     // then 1.2 m/s at 2 m/s² → stopped 600 ms later.
-    let ok = rejected_corrupt && rejected_replay && max_speed_over_limit == 0.0 && rx.rejected() == 2 && stopped_at.is_some_and(|t| (2150..=2800).contains(&t));
-    print(if ok { "vehicle controller: limits applied, bad frames rejected, stopped after the timeout\n" } else { "vehicle controller: FAILED\n" });
+    let ok = rejected_corrupt
+        && rejected_replay
+        && max_speed_over_limit == 0.0
+        && rx.rejected() == 2
+        && stopped_at.is_some_and(|t| (2150..=2800).contains(&t));
+    print(if ok {
+        "vehicle controller: limits applied, bad frames rejected, stopped after the timeout\n"
+    } else {
+        "vehicle controller: FAILED\n"
+    });
     if let Some(t) = stopped_at {
         print("stopped at t=");
         print_num(t);

@@ -92,9 +92,16 @@ unsafe fn frame_from(can_id: u32, data: *const u8, len: u8) -> Option<WireFrame>
 /// # Safety
 /// `data` must point to `len` readable bytes and `out` to writable storage (or be null).
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn fitam_decode_speed_limit(can_id: u32, data: *const u8, len: u8, out: *mut FitamSpeedLimit) -> i32 {
+pub unsafe extern "C" fn fitam_decode_speed_limit(
+    can_id: u32,
+    data: *const u8,
+    len: u8,
+    out: *mut FitamSpeedLimit,
+) -> i32 {
     // SAFETY: forwarded contract.
-    let Some(frame) = (unsafe { frame_from(can_id, data, len) }) else { return ERR_INVALID_ARGUMENT };
+    let Some(frame) = (unsafe { frame_from(can_id, data, len) }) else {
+        return ERR_INVALID_ARGUMENT;
+    };
     if out.is_null() {
         return ERR_INVALID_ARGUMENT;
     }
@@ -113,21 +120,33 @@ pub unsafe extern "C" fn fitam_decode_speed_limit(can_id: u32, data: *const u8, 
 /// # Safety
 /// `cmd` must point to a readable command and `out` to 8 writable bytes.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn fitam_encode_speed_limit(cmd: *const FitamSpeedLimit, out: *mut u8) -> i32 {
+pub unsafe extern "C" fn fitam_encode_speed_limit(
+    cmd: *const FitamSpeedLimit,
+    out: *mut u8,
+) -> i32 {
     if cmd.is_null() || out.is_null() {
         return ERR_INVALID_ARGUMENT;
     }
     // SAFETY: checked non-null.
     let c = unsafe { cmd.read() };
-    let (Some(limit), Some(source), Some(reasons)) =
-        (SpeedLimit::from_raw(c.limit_cmps), LimitSource::from_u8(c.source), LimitReasons::from_bits(c.reasons))
-    else {
+    let (Some(limit), Some(source), Some(reasons)) = (
+        SpeedLimit::from_raw(c.limit_cmps),
+        LimitSource::from_u8(c.source),
+        LimitReasons::from_bits(c.reasons),
+    ) else {
         return ERR_INVALID_ARGUMENT;
     };
     if c.counter > 15 {
         return ERR_INVALID_ARGUMENT;
     }
-    let frame = SpeedLimitFrame { limit, source, reasons, input_age_ms: c.input_age_ms, counter: Counter4::wrapping(c.counter) }.encode();
+    let frame = SpeedLimitFrame {
+        limit,
+        source,
+        reasons,
+        input_age_ms: c.input_age_ms,
+        counter: Counter4::wrapping(c.counter),
+    }
+    .encode();
     // SAFETY: checked non-null; the caller provides 8 writable bytes.
     unsafe { core::ptr::copy_nonoverlapping(frame.data.as_ptr(), out, FRAME_LEN) };
     OK
@@ -175,14 +194,30 @@ unsafe fn cell<'a>(rx: *mut FitamRx) -> Option<&'a mut SpeedLimitReceiver> {
 /// # Safety
 /// `rx` must point to writable `fitam_rx_t` storage.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn fitam_rx_init(rx: *mut FitamRx, timeout_ms: u32, safe_limit_cmps: u16, max_counter_delta: u8) -> i32 {
-    let Some(safe_limit) = SpeedLimit::from_raw(safe_limit_cmps) else { return ERR_INVALID_ARGUMENT };
+pub unsafe extern "C" fn fitam_rx_init(
+    rx: *mut FitamRx,
+    timeout_ms: u32,
+    safe_limit_cmps: u16,
+    max_counter_delta: u8,
+) -> i32 {
+    let Some(safe_limit) = SpeedLimit::from_raw(safe_limit_cmps) else {
+        return ERR_INVALID_ARGUMENT;
+    };
     if rx.is_null() || max_counter_delta == 0 || max_counter_delta > 7 {
         return ERR_INVALID_ARGUMENT;
     }
-    let cfg = RxConfig { timeout_ms, safe_limit, max_counter_delta };
+    let cfg = RxConfig {
+        timeout_ms,
+        safe_limit,
+        max_counter_delta,
+    };
     // SAFETY: non-null, size and alignment checked at compile time.
-    unsafe { rx.cast::<RxCell>().write(RxCell { magic: RX_MAGIC, rx: SpeedLimitReceiver::new(cfg) }) };
+    unsafe {
+        rx.cast::<RxCell>().write(RxCell {
+            magic: RX_MAGIC,
+            rx: SpeedLimitReceiver::new(cfg),
+        })
+    };
     OK
 }
 
@@ -192,9 +227,18 @@ pub unsafe extern "C" fn fitam_rx_init(rx: *mut FitamRx, timeout_ms: u32, safe_l
 /// # Safety
 /// `rx` from `fitam_rx_init`; `data` `len` readable bytes; `out` null or writable.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn fitam_rx_on_frame(rx: *mut FitamRx, can_id: u32, data: *const u8, len: u8, now_ms: u32, out: *mut FitamSpeedLimit) -> i32 {
+pub unsafe extern "C" fn fitam_rx_on_frame(
+    rx: *mut FitamRx,
+    can_id: u32,
+    data: *const u8,
+    len: u8,
+    now_ms: u32,
+    out: *mut FitamSpeedLimit,
+) -> i32 {
     // SAFETY: forwarded contracts.
-    let (Some(r), Some(frame)) = (unsafe { cell(rx) }, unsafe { frame_from(can_id, data, len) }) else {
+    let (Some(r), Some(frame)) = (unsafe { cell(rx) }, unsafe {
+        frame_from(can_id, data, len)
+    }) else {
         return ERR_INVALID_ARGUMENT;
     };
     match r.on_frame(&frame, now_ms) {
@@ -248,7 +292,9 @@ pub unsafe extern "C" fn fitam_rx_rejected(rx: *mut FitamRx) -> u32 {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fitam_rx_status_frame(rx: *mut FitamRx, now_ms: u32, out: *mut u8) -> i32 {
     // SAFETY: forwarded contract.
-    let Some(r) = (unsafe { cell(rx) }) else { return ERR_INVALID_ARGUMENT };
+    let Some(r) = (unsafe { cell(rx) }) else {
+        return ERR_INVALID_ARGUMENT;
+    };
     if out.is_null() {
         return ERR_INVALID_ARGUMENT;
     }
