@@ -58,6 +58,7 @@ pub struct FitamFarField {
     renderer: Renderer,
     columns: Vec<u32>,
     name: String,
+    min_variance: f32,
 }
 
 impl FitamFarField {
@@ -96,7 +97,21 @@ impl FitamFarField {
             renderer: Renderer::new(panorama)?,
             columns,
             name: "FITAM".into(),
+            min_variance: 0.0,
         })
+    }
+
+    /// Floors the measurement variance R at `r` (0 = none): caps the confidence of any single
+    /// frame, as the reference's GT FF caps its own at p = 0.859.
+    pub fn with_min_variance(mut self, r: f32) -> Self {
+        self.min_variance = r.max(0.0);
+        self
+    }
+
+    /// Renames the policy in reports.
+    pub fn named(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self
     }
 }
 
@@ -134,9 +149,10 @@ impl FarFieldPredictor for FitamFarField {
         let classes = &ctx.config.classes;
         let g = classes.class_count();
         for dist in p.chunks_exact(g) {
-            let m = classes
+            let mut m = classes
                 .decode(dist, classes.variance_model)
                 .map_err(|e| err(e.to_string()))?;
+            m.variance = m.variance.max(self.min_variance);
             out.push(Some(m));
         }
         Ok(())

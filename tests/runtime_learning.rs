@@ -11,14 +11,18 @@ use fitam_runtime::dataset::sample_columns;
 use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
 use fitam_runtime::model::{ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor};
 use fitam_runtime::{
-    Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel, ModelCard, TrainConfig,
-    train,
+    BackboneKind, Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel,
+    FrozenBackbone, ModelCard, TrainConfig, train, train_frozen,
 };
 
 /// A 300 × 300 m log: the west half fast (field, 0.333 s/m), the east half slow (forest,
 /// 2 s/m), every cell observed; frames at the centre whose columns are coloured by the half
 /// they look at (yellow west, dark green east), so a model can learn the label from colour.
 fn synthetic_log(frames: usize) -> DriveLog {
+    synthetic_log_of_height(frames, 16)
+}
+
+fn synthetic_log_of_height(frames: usize, ih: u32) -> DriveLog {
     let (w, h) = (300usize, 300usize);
     let mut cost = vec![0.0f32; w * h];
     let mut cover = vec![0u8; w * h];
@@ -29,7 +33,7 @@ fn synthetic_log(frames: usize) -> DriveLog {
             cover[y * w + x] = if east { 1 } else { 0 };
         }
     }
-    let (iw, ih) = (1024u32, 16u32);
+    let iw = 1024u32;
     let frames = (0..frames)
         .map(|i| {
             let left_yaw = i as f32 * 0.37;
@@ -164,6 +168,7 @@ fn patchify_layers_equal_candles_strided_convolution() {
         input_height: 16,
         input_width: 8,
         layers: vec![ConvLayer::new(4, 5), ConvLayer::new(2, 6), ConvLayer::new(1, 4)],
+        backbone: BackboneKind::Patchify,
     };
     let dev = Device::Cpu;
     let tensors: Vec<Tensor> = spec
@@ -230,12 +235,13 @@ fn weight_files_are_checked_against_the_card() {
         input_height: 16,
         input_width: 32,
         layers: vec![ConvLayer::new(4, 4), ConvLayer::new(2, 4)],
+        backbone: BackboneKind::Patchify,
     };
     let dev = Device::Cpu;
     let tensors: Vec<Tensor> = spec.init(1, &dev).unwrap().into_iter().map(|(_, t)| t).collect();
     let dir = tempdir("weights");
     let path = dir.join("w.safetensors");
-    save_weights(&spec, &tensors, &path).unwrap();
+    save_weights(&spec, &tensors, &[], &path).unwrap();
     let back = load_weights(&spec, &path, &dev).unwrap();
     assert_eq!(back.len(), tensors.len());
 
@@ -249,7 +255,7 @@ fn weight_files_are_checked_against_the_card() {
     // NaN weights are refused.
     let mut bad = tensors.clone();
     bad[0] = (&bad[0] * f64::NAN).unwrap();
-    save_weights(&spec, &bad, &path).unwrap();
+    save_weights(&spec, &bad, &[], &path).unwrap();
     let err = load_weights(&spec, &path, &dev).unwrap_err().to_string();
     assert!(err.contains("NaN"), "{err}");
     // A truncated file is refused with its path.
@@ -306,19 +312,137 @@ fn training_learns_the_colour_rule_deterministically() {
     let dir = tempdir("model");
     model.save(&dir).unwrap();
     let model = FarFieldModel::load(&dir).unwrap();
-    let frame = &log.frames[0].image; // left yaw 0: column c looks along −2π(c + ½)/W
-    let west = 512 - 16; // centre column 512 looks along −π (west)
-    let p = model.predict(frame, &[0, west], None).unwrap();
-    let (b, g) = (3, 3);
-    for bin in 0..b {
-        let east = &p[bin * g..bin * g + g];
-        let westp = &p[(b + bin) * g..(b + bin) * g + g];
-        assert!(east[0] > 0.5, "bin {bin}: east (forest) {east:?}");
-        assert!(westp[1] > 0.5, "bin {bin}: west (field) {westp:?}");
-    }
+    assert_learned_the_rule(&model, &log);
     // A frame of the wrong size is refused.
     let small = RgbImage::new(512, 16, vec![0; 512 * 16 * 3]).unwrap();
     assert!(model.predict(&small, &[0], None).is_err());
+}
+
+/// East (forest) and west (field) slices of frame 0 must be told apart by every bin's ensemble.
+fn assert_learned_the_rule(model: &FarFieldModel, log: &DriveLog) {
+    let frame = &log.frames[0].image; // left yaw 0: column c looks along −2π(c + ½)/W
+    let p = model.predict(frame, &[0, 512 - 16], None).unwrap();
+    let (b, g) = (3, 3);
+    for bin in 0..b {
+        let east = &p[bin * g..bin * g + g];
+        let west = &p[(b + bin) * g..(b + bin) * g + g];
+        assert!(east[0] > 0.5, "bin {bin}: east (forest) {east:?}");
+        assert!(west[1] > 0.5, "bin {bin}: west (field) {west:?}");
+    }
+}
+
+#[test]
+fn frozen_backbones_train_heads_on_cached_features() {
+    let fitam = FitamConfig::default();
+    let log = synthetic_log_of_height(6, 32);
+    let ds = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::CostClass {
+                max_imbalance_ratio: 1.0,
+            },
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap();
+    let cfg = TrainConfig {
+        members: 3,
+        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
+        batch_size: 64,
+        max_epochs: 15,
+        patience: 5,
+        ..TrainConfig::default()
+    };
+
+    // 1. A torchvision-layout ResNet-18 state dict the test generates (seeded He weights,
+    //    identity batch norms), as a user would export `resnet18().state_dict()`.
+    let dev = Device::Cpu;
+    let varmap = candle_nn::VarMap::new();
+    let vb = candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &dev);
+    candle_transformers::models::resnet::resnet18_no_final_layer(vb).unwrap();
+    let mut named: Vec<(String, Tensor)> = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let state: std::collections::HashMap<String, Tensor> = named
+        .into_iter()
+        .map(|(k, t)| {
+            let dims = t.dims().to_vec();
+            let n: usize = dims.iter().product();
+            let data: Vec<f32> = if k.ends_with("running_var") || (k.contains("bn") || k.contains("downsample.1")) && k.ends_with("weight") {
+                vec![1.0; n]
+            } else if dims.len() == 4 {
+                let a = (6.0f32 / (dims[1] * dims[2] * dims[3]) as f32).sqrt();
+                (0..n).map(|_| rng.random_range(-a..a)).collect()
+            } else {
+                vec![0.0; n]
+            };
+            (k, Tensor::from_vec(data, dims, &dev).unwrap())
+        })
+        .collect();
+    let dir = tempdir("resnet");
+    let path = dir.join("resnet18.safetensors");
+    candle_core::safetensors::save(&state, &path).unwrap();
+
+    let backbone = FrozenBackbone::resnet18(&path, "").unwrap();
+    let (model, report) = train_frozen(
+        &ds,
+        &log,
+        &cfg,
+        backbone,
+        |spec| ModelCard::new(spec, &fitam, 1024),
+        false,
+    )
+    .unwrap();
+    assert_eq!(model.card().spec.backbone, BackboneKind::ResNet18);
+    assert!(report.best_val_loss < report.history[0].val_loss);
+    assert_learned_the_rule(&model, &log);
+    // Saved with its backbone, it loads and predicts the same.
+    let mdir = dir.join("model");
+    model.save(&mdir).unwrap();
+    let back = FarFieldModel::load(&mdir).unwrap();
+    let cols = [0u32, 100, 900];
+    assert_eq!(
+        back.predict(&log.frames[1].image, &cols, None).unwrap(),
+        model.predict(&log.frames[1].image, &cols, None).unwrap()
+    );
+    // A file that is not a ResNet-18 is refused with a clear error.
+    let err = FrozenBackbone::resnet18(&mdir.join("model.safetensors"), "nope")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("not a ResNet-18"), "{err}");
+
+    // 2. The backbone of a jointly trained patchify model, frozen, with new heads.
+    let (spec, weights, _) = train(&ds, &log, &cfg, false).unwrap();
+    let joint = FarFieldModel::new(ModelCard::new(spec, &fitam, 1024), weights).unwrap();
+    let frozen = FrozenBackbone::from_model(&joint).unwrap();
+    let (model, _) = train_frozen(
+        &ds,
+        &log,
+        &TrainConfig { seed: 9, ..cfg.clone() },
+        frozen,
+        |spec| ModelCard::new(spec, &fitam, 1024),
+        false,
+    )
+    .unwrap();
+    let same = (&model.tensors()[0] - &joint.tensors()[0])
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert_eq!(same, 0.0, "the frozen backbone is unchanged");
+    assert_learned_the_rule(&model, &log);
 }
 
 fn tempdir(name: &str) -> std::path::PathBuf {

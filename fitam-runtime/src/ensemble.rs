@@ -12,7 +12,10 @@ use fitam_core::config::FitamConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::drivelog::RgbImage;
-use crate::model::{IMAGENET_MEAN, IMAGENET_STD, ModelError, ModelSpec, Network, slices_tensor};
+use crate::model::{
+    BackboneKind, IMAGENET_MEAN, IMAGENET_STD, ModelError, ModelSpec, Network, RESNET18_PREFIX,
+    slices_tensor,
+};
 use crate::train::TrainReport;
 
 /// Format tag of a model card.
@@ -73,14 +76,18 @@ impl ModelCard {
     pub fn new(spec: ModelSpec, fitam: &FitamConfig, panorama_width: u32) -> Self {
         Self {
             format: CARD_FORMAT.into(),
-            backbone: format!(
+            backbone: if spec.backbone == BackboneKind::ResNet18 {
+                "frozen torchvision ResNet-18 without fc (512 features)".into()
+            } else {
+                format!(
                 "patchify cnn: {}, ReLU after each; mean over columns",
                 spec.layers
                     .iter()
                     .map(|l| format!("conv {0}×{0}/{0} → {1}", l.kernel, l.channels))
                     .collect::<Vec<_>>()
                     .join(", ")
-            ),
+            )
+            },
             spec,
             range_edges: fitam.polar.range_edges.to_vec(),
             slice_width: fitam.polar.slice_width,
@@ -130,6 +137,8 @@ impl ModelCard {
 pub struct FarFieldModel {
     card: ModelCard,
     tensors: Vec<Tensor>,
+    /// A frozen ResNet-18 backbone and its named tensors (None for the patchify backbone).
+    resnet: Option<(candle_nn::Func<'static>, Vec<(String, Tensor)>)>,
     device: Device,
 }
 
@@ -164,8 +173,32 @@ impl FarFieldModel {
         Ok(Self {
             card,
             tensors,
+            resnet: None,
             device: Device::Cpu,
         })
+    }
+
+    /// Wraps trained heads on a frozen ResNet-18 backbone.
+    pub fn with_resnet(
+        card: ModelCard,
+        heads: Vec<Tensor>,
+        resnet: candle_nn::Func<'static>,
+        resnet_tensors: Vec<(String, Tensor)>,
+    ) -> Result<Self, ModelError> {
+        Network::with_resnet(&card.spec, &heads, &resnet)?;
+        Ok(Self {
+            card,
+            tensors: heads,
+            resnet: Some((resnet, resnet_tensors)),
+            device: Device::Cpu,
+        })
+    }
+
+    fn network(&self) -> Result<Network<'_>, ModelError> {
+        match &self.resnet {
+            Some((net, _)) => Network::with_resnet(&self.card.spec, &self.tensors, net),
+            None => Network::new(&self.card.spec, &self.tensors),
+        }
     }
 
     /// The card.
@@ -190,7 +223,13 @@ impl FarFieldModel {
             path: dir.into(),
             source,
         })?;
-        crate::model::save_weights(&self.card.spec, &self.tensors, &dir.join(WEIGHTS_FILE))?;
+        let extra = self.resnet.as_ref().map_or(&[][..], |(_, t)| t.as_slice());
+        crate::model::save_weights(
+            &self.card.spec,
+            &self.tensors,
+            extra,
+            &dir.join(WEIGHTS_FILE),
+        )?;
         let path = dir.join(CARD_FILE);
         let json = serde_json::to_vec_pretty(&self.card).expect("card serialises");
         std::fs::write(&path, json).map_err(|source| ModelDirError::Io { path, source })
@@ -234,10 +273,20 @@ impl FarFieldModel {
             });
         }
         let device = Device::Cpu;
-        let tensors = crate::model::load_weights(&card.spec, &dir.join(WEIGHTS_FILE), &device)?;
+        let weights = dir.join(WEIGHTS_FILE);
+        let tensors = crate::model::load_weights(&card.spec, &weights, &device)?;
+        let resnet = match card.spec.backbone {
+            BackboneKind::Patchify => None,
+            BackboneKind::ResNet18 => Some(crate::model::load_resnet18(
+                &weights,
+                RESNET18_PREFIX,
+                &device,
+            )?),
+        };
         Ok(Self {
             card,
             tensors,
+            resnet,
             device,
         })
     }
@@ -264,7 +313,7 @@ impl FarFieldModel {
             )));
         }
         let x = slices_tensor(image, columns, spec.input_width as u32, &self.device)?;
-        let net = Network::new(spec, &self.tensors)?;
+        let net = self.network()?;
         let p = match members {
             None => net.probabilities(&x)?,
             Some(m) => net.probabilities_of_members(&x, m)?,

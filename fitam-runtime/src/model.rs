@@ -44,9 +44,28 @@ pub struct ModelSpec {
     pub input_height: usize,
     /// Slice width, pixels.
     pub input_width: usize,
-    /// The convolutions, first to last.
+    /// The convolutions, first to last (the patchify backbone; empty for ResNet-18).
     pub layers: Vec<ConvLayer>,
+    /// Which backbone computes the features.
+    #[serde(default)]
+    pub backbone: BackboneKind,
 }
+
+/// The feature extractor in front of the heads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackboneKind {
+    /// The patchify CNN of `layers`, trained jointly with the heads or frozen.
+    #[default]
+    Patchify,
+    /// A frozen torchvision ResNet-18 without its classifier (512 features after global
+    /// average pooling), loaded from a safetensors state dict; its tensors are stored under
+    /// `backbone.resnet18.` with torchvision's names.
+    ResNet18,
+}
+
+/// Prefix of a ResNet-18 backbone's tensors in a model's weights file.
+pub const RESNET18_PREFIX: &str = "backbone.resnet18";
 
 /// One k × k, stride-k convolution with ReLU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -97,6 +116,15 @@ impl ModelSpec {
                 self.bins, self.classes, self.members
             ));
         }
+        if self.backbone == BackboneKind::ResNet18 {
+            if self.input_height < 32 || self.input_width < 32 {
+                return bad(format!(
+                    "ResNet-18 needs inputs of at least 32 × 32 px, got {} × {}",
+                    self.input_height, self.input_width
+                ));
+            }
+            return Ok(());
+        }
         if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0)
         {
             return bad(format!(
@@ -126,6 +154,9 @@ impl ModelSpec {
 
     /// Feature length F.
     pub fn feature_dim(&self) -> usize {
+        if self.backbone == BackboneKind::ResNet18 {
+            return 512;
+        }
         self.layers.last().map_or(0, |l| l.channels) * self.output_hw().0
     }
 
@@ -133,7 +164,11 @@ impl ModelSpec {
     pub fn tensor_shapes(&self) -> Vec<(String, Vec<usize>)> {
         let mut out = Vec::new();
         let mut c_in = 3;
-        for (i, l) in self.layers.iter().enumerate() {
+        let layers: &[ConvLayer] = match self.backbone {
+            BackboneKind::Patchify => &self.layers,
+            BackboneKind::ResNet18 => &[],
+        };
+        for (i, l) in layers.iter().enumerate() {
             let (c, k) = (l.channels, l.kernel);
             out.push((format!("backbone.conv{i}.weight"), vec![c, c_in, k, k]));
             out.push((format!("backbone.conv{i}.bias"), vec![c]));
@@ -198,6 +233,7 @@ impl ModelSpec {
 pub struct Network<'a> {
     spec: &'a ModelSpec,
     tensors: &'a [Tensor],
+    resnet: Option<&'a candle_nn::Func<'static>>,
 }
 
 impl<'a> Network<'a> {
@@ -219,7 +255,43 @@ impl<'a> Network<'a> {
                 )));
             }
         }
-        Ok(Self { spec, tensors })
+        if spec.backbone == BackboneKind::ResNet18 {
+            return Err(ModelError::Spec(
+                "a ResNet-18 model needs its backbone: use Network::with_resnet".into(),
+            ));
+        }
+        Ok(Self {
+            spec,
+            tensors,
+            resnet: None,
+        })
+    }
+
+    /// A ResNet-18 network: `heads` are the two head tensors, `resnet` the frozen backbone.
+    pub fn with_resnet(
+        spec: &'a ModelSpec,
+        heads: &'a [Tensor],
+        resnet: &'a candle_nn::Func<'static>,
+    ) -> Result<Self, ModelError> {
+        let shapes = spec.tensor_shapes();
+        if spec.backbone != BackboneKind::ResNet18 || heads.len() != 2 {
+            return Err(ModelError::Spec(
+                "with_resnet takes a ResNet-18 spec and its two head tensors".into(),
+            ));
+        }
+        for ((name, shape), t) in shapes.iter().zip(heads) {
+            if t.dims() != shape.as_slice() {
+                return Err(ModelError::Spec(format!(
+                    "tensor `{name}` is {:?}, the spec needs {shape:?}",
+                    t.dims()
+                )));
+            }
+        }
+        Ok(Self {
+            spec,
+            tensors: heads,
+            resnet: Some(resnet),
+        })
     }
 
     /// Backbone features \[N, F\] of normalised slices, NHWC \[N, H, W, 3\] (see
@@ -232,6 +304,10 @@ impl<'a> Network<'a> {
                 "batch is {:?}, the model reads [N, {h}, {w}, 3]",
                 x.dims()
             )));
+        }
+        if let Some(resnet) = self.resnet {
+            let nchw = x.permute((0, 3, 1, 2))?.contiguous()?;
+            return Ok(candle_nn::Module::forward(resnet, &nchw)?);
         }
         let mut x = x.clone();
         for (i, l) in self.spec.layers.iter().enumerate() {
@@ -265,15 +341,8 @@ impl<'a> Network<'a> {
 
     /// Logits \[N, B, M, G\] from features \[N, F\].
     pub fn head_logits(&self, features: &Tensor) -> Result<Tensor, ModelError> {
-        let s = self.spec;
         let k = self.tensors.len();
-        let (w, b) = (&self.tensors[k - 2], &self.tensors[k - 1]);
-        let rows = s.bins * s.members * s.classes;
-        let n = features.dims()[0];
-        let logits = features
-            .matmul(&w.reshape((rows, s.feature_dim()))?.t()?)?
-            .broadcast_add(&b.reshape((1, rows))?)?;
-        Ok(logits.reshape((n, s.bins, s.members, s.classes))?)
+        head_logits(self.spec, &self.tensors[k - 2], &self.tensors[k - 1], features)
     }
 
     /// Ensemble class distribution \[N, B, G\]: the mean of the members' softmaxes.
@@ -292,6 +361,22 @@ impl<'a> Network<'a> {
             .contiguous()?;
         Ok(candle_nn::ops::softmax_last_dim(&logits)?.mean(2)?)
     }
+}
+
+/// Logits \[N, B, M, G\] of the heads `w` \[B, M, G, F\] and `b` \[B, M, G\] on features
+/// \[N, F\].
+pub fn head_logits(
+    spec: &ModelSpec,
+    w: &Tensor,
+    b: &Tensor,
+    features: &Tensor,
+) -> Result<Tensor, ModelError> {
+    let rows = spec.bins * spec.members * spec.classes;
+    let n = features.dims()[0];
+    let logits = features
+        .matmul(&w.reshape((rows, spec.feature_dim()))?.t()?)?
+        .broadcast_add(&b.reshape((1, rows))?)?;
+    Ok(logits.reshape((n, spec.bins, spec.members, spec.classes))?)
 }
 
 /// Normalised NHWC input \[N, H, W, 3\] for the slices of `image` starting at `columns`,
@@ -384,24 +469,74 @@ pub fn load_weights(
         }
         out.push(t);
     }
+    if spec.backbone == BackboneKind::ResNet18 {
+        map.retain(|k, _| !k.starts_with(RESNET18_PREFIX));
+    }
     if let Some(extra) = map.keys().next() {
         return Err(err(format!("unexpected tensor `{extra}`")));
     }
     Ok(out)
 }
 
-/// Writes tensors named by the spec to a safetensors file.
+/// A frozen ResNet-18 from a safetensors file with torchvision's tensor names (under
+/// `prefix`, empty for a plain `torchvision.models.resnet18().state_dict()` saved with
+/// `safetensors.torch.save_file`). Returns the network and its tensors, named for saving under
+/// [`RESNET18_PREFIX`].
+pub fn load_resnet18(
+    path: &std::path::Path,
+    prefix: &str,
+    device: &Device,
+) -> Result<(candle_nn::Func<'static>, Vec<(String, Tensor)>), ModelError> {
+    let err = |reason: String| ModelError::Weights {
+        path: path.display().to_string(),
+        reason,
+    };
+    let map = candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string()))?;
+    let strip = if prefix.is_empty() {
+        String::new()
+    } else {
+        format!("{prefix}.")
+    };
+    let mut named = Vec::new();
+    let mut own = std::collections::HashMap::new();
+    for (k, t) in map {
+        if let Some(rest) = k.strip_prefix(&strip) {
+            if rest.starts_with("fc.") || rest.ends_with("num_batches_tracked") {
+                continue;
+            }
+            let t = t.to_dtype(DType::F32)?;
+            named.push((format!("{RESNET18_PREFIX}.{rest}"), t.clone()));
+            own.insert(rest.to_string(), t);
+        }
+    }
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let vb = candle_nn::VarBuilder::from_tensors(own, DType::F32, device);
+    let net = candle_transformers::models::resnet::resnet18_no_final_layer(vb)
+        .map_err(|e| err(format!("not a ResNet-18 state dict: {e}")))?;
+    Ok((net, named))
+}
+
+/// Writes tensors named by the spec, plus `extra` named ones (a ResNet-18 backbone), to a
+/// safetensors file.
 pub fn save_weights(
     spec: &ModelSpec,
     tensors: &[Tensor],
+    extra: &[(String, Tensor)],
     path: &std::path::Path,
 ) -> Result<(), ModelError> {
-    Network::new(spec, tensors)?;
-    let named: Vec<(String, Tensor)> = spec
-        .tensor_shapes()
+    let shapes = spec.tensor_shapes();
+    if shapes.len() != tensors.len()
+        || shapes.iter().zip(tensors).any(|((_, s), t)| t.dims() != s.as_slice())
+    {
+        return Err(ModelError::Spec(
+            "the tensors do not match the spec's names and shapes".into(),
+        ));
+    }
+    let named: Vec<(String, Tensor)> = shapes
         .into_iter()
         .map(|(n, _)| n)
         .zip(tensors.iter().cloned())
+        .chain(extra.iter().cloned())
         .collect();
     candle_core::safetensors::save(
         &named.into_iter().collect::<std::collections::HashMap<_, _>>(),

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::{Dataset, Sample};
 use crate::drivelog::DriveLog;
-use crate::model::{ConvLayer, ModelError, ModelSpec, Network, append_slices};
+use crate::model::{BackboneKind, ConvLayer, ModelError, ModelSpec, Network, append_slices};
 
 /// Optimiser and step size.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -174,6 +174,48 @@ pub fn train(
     progress: bool,
 ) -> Result<(ModelSpec, Vec<Tensor>, TrainReport), TrainError> {
     let started = Instant::now();
+    let samples_per_bin = check_inputs(ds, log, cfg)?;
+    let spec = ModelSpec {
+        bins: ds.bins,
+        classes: ds.classes,
+        members: cfg.members,
+        input_height: ds.image_height as usize,
+        input_width: ds.slice_px as usize,
+        layers: cfg.layers.clone(),
+        backbone: BackboneKind::Patchify,
+    };
+    spec.validate()?;
+    let plan = make_plan(ds, cfg);
+    let missing = missing_classes(&plan);
+
+    let device = Device::Cpu;
+    let vars: Vec<Var> = spec
+        .init(cfg.seed, &device)?
+        .into_iter()
+        .map(|(_, t)| Var::from_tensor(&t))
+        .collect::<Result<_, _>>()?;
+    let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
+        let net = Network::new(&spec, tensors)?;
+        let samples: Vec<Sample> = chunk.iter().map(|&s| ds.samples[s]).collect();
+        let x = batch_input(ds, log, &samples, &device)?;
+        Ok(net.head_logits(&net.features(&x)?)?)
+    };
+    let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
+    let report = TrainReport {
+        config: cfg.clone(),
+        samples_per_bin,
+        history: fitted.history,
+        best_epoch: fitted.best_epoch,
+        best_val_loss: fitted.best_val_loss,
+        class_weights: plan.gamma,
+        missing_classes: missing,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    Ok((spec, fitted.weights, report))
+}
+
+/// Checks the configuration and the dataset, and derives the model's shape.
+fn check_inputs(ds: &Dataset, log: &DriveLog, cfg: &TrainConfig) -> Result<Vec<usize>, TrainError> {
     if !(cfg.bootstrap_fraction > 0.0 && cfg.bootstrap_fraction < 1.0) {
         return Err(TrainError::Config(format!(
             "bootstrap_fraction must be in (0, 1), got {}",
@@ -193,15 +235,6 @@ pub fn train(
             "optimizer.lr must be > 0, got {lr}"
         )));
     }
-    let spec = ModelSpec {
-        bins: ds.bins,
-        classes: ds.classes,
-        members: cfg.members,
-        input_height: ds.image_height as usize,
-        input_width: ds.slice_px as usize,
-        layers: cfg.layers.clone(),
-    };
-    spec.validate()?;
     for s in &ds.samples {
         let f = log.frames.get(s.frame as usize).ok_or_else(|| {
             TrainError::Data(format!(
@@ -224,8 +257,10 @@ pub fn train(
             samples_per_bin[k]
         )));
     }
+    Ok(samples_per_bin)
+}
 
-    let plan = make_plan(ds, cfg);
+fn missing_classes(plan: &Plan) -> Vec<(usize, usize, usize)> {
     let mut missing = Vec::new();
     for (k, per_member) in plan.gamma.iter().enumerate() {
         for (m, g) in per_member.iter().enumerate() {
@@ -236,20 +271,33 @@ pub fn train(
             }
         }
     }
+    missing
+}
 
+struct Fitted {
+    weights: Vec<Tensor>,
+    history: Vec<EpochStats>,
+    best_epoch: usize,
+    best_val_loss: f64,
+}
+
+/// The epoch loop shared by joint and frozen-backbone training: `logits_of(current
+/// tensors, sample indices)` gives the batch's logits \[n, B, M, G\].
+fn fit(
+    ds: &Dataset,
+    cfg: &TrainConfig,
+    plan: &Plan,
+    vars: Vec<Var>,
+    logits_of: &dyn Fn(&[Tensor], &[usize]) -> Result<Tensor, TrainError>,
+    progress: bool,
+) -> Result<Fitted, TrainError> {
     let device = Device::Cpu;
-    let vars: Vec<Var> = spec
-        .init(cfg.seed, &device)?
-        .into_iter()
-        .map(|(_, t)| Var::from_tensor(&t))
-        .collect::<Result<_, _>>()?;
     let mut opt = Opt::new(&cfg.optimizer, vars.clone())?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed);
     let mut order: Vec<usize> = (0..ds.samples.len()).collect();
     let mut history = Vec::new();
     let mut best: Option<(f64, usize, Vec<Tensor>)> = None;
     let mut since_best = 0;
-
     let batches = ds.samples.len().div_ceil(cfg.batch_size);
     let bar = if progress {
         let b = ProgressBar::new((batches * cfg.max_epochs) as u64);
@@ -270,18 +318,27 @@ pub fn train(
         let mut train_n = 0usize;
         for chunk in order.chunks(cfg.batch_size) {
             let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
-            let net = Network::new(&spec, &tensors)?;
-            let Some(loss) = batch_loss(&net, &spec, ds, log, &plan, chunk, true, &device)? else {
-                bar.inc(1);
+            let logits = logits_of(&tensors, chunk)?;
+            let (sum, count) = weighted_nll_sum(&logits, ds, plan, chunk, true, &device)?;
+            bar.inc(1);
+            if count == 0 {
                 continue;
-            };
+            }
+            let loss = (sum / count as f64)?;
             opt.backward_step(&loss)?;
             train_sum += loss.to_scalar::<f32>()? as f64;
             train_n += 1;
-            bar.inc(1);
         }
         let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().detach()).collect();
-        let val = validation_loss(&spec, &tensors, ds, log, &plan, cfg.batch_size, &device)?;
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        let all: Vec<usize> = (0..ds.samples.len()).collect();
+        for chunk in all.chunks(cfg.batch_size) {
+            let logits = logits_of(&tensors, chunk)?;
+            let (s, c) = weighted_nll_sum(&logits, ds, plan, chunk, false, &device)?;
+            sum += s.to_scalar::<f32>()? as f64;
+            count += c;
+        }
+        let val = sum / count.max(1) as f64;
         let stats = EpochStats {
             epoch,
             train_loss: train_sum / train_n.max(1) as f64,
@@ -314,17 +371,12 @@ pub fn train(
     }
     bar.finish_and_clear();
     let (best_val_loss, best_epoch, weights) = best.expect("at least one epoch ran");
-    let report = TrainReport {
-        config: cfg.clone(),
-        samples_per_bin,
+    Ok(Fitted {
+        weights,
         history,
         best_epoch,
         best_val_loss,
-        class_weights: plan.gamma,
-        missing_classes: missing,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    Ok((spec, weights, report))
+    })
 }
 
 fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
@@ -391,81 +443,36 @@ fn batch_input(
     )?)
 }
 
-/// Weighted loss of a batch over the (sample, member) pairs of the training subsets
-/// (`train`) or of the validation sets; None when the batch has no such pair.
-#[allow(clippy::too_many_arguments)]
-fn batch_loss(
-    net: &Network<'_>,
-    spec: &ModelSpec,
-    ds: &Dataset,
-    log: &DriveLog,
-    plan: &Plan,
-    chunk: &[usize],
-    train: bool,
-    device: &Device,
-) -> Result<Option<Tensor>, TrainError> {
-    let (sum, count) = weighted_nll_sum(net, spec, ds, log, plan, chunk, train, device)?;
-    if count == 0 {
-        return Ok(None);
-    }
-    Ok(Some((sum / count as f64)?))
-}
-
-#[allow(clippy::too_many_arguments)]
+/// Σ weight · γ · cross-entropy over the batch's (sample, member) pairs in the members'
+/// training subsets (`train`) or validation sets, and the number of such pairs.
 fn weighted_nll_sum(
-    net: &Network<'_>,
-    spec: &ModelSpec,
+    logits: &Tensor,
     ds: &Dataset,
-    log: &DriveLog,
     plan: &Plan,
     chunk: &[usize],
     train: bool,
     device: &Device,
 ) -> Result<(Tensor, usize), TrainError> {
-    let (b, m, g) = (spec.bins, spec.members, spec.classes);
-    let n = chunk.len();
-    let samples: Vec<Sample> = chunk.iter().map(|&s| ds.samples[s]).collect();
+    let (n, b, m, g) = logits.dims4()?;
     let mut mask = vec![0f32; n * b * m];
     let mut onehot = vec![0f32; n * g];
     let mut count = 0;
-    for (i, (&si, s)) in chunk.iter().zip(&samples).enumerate() {
+    for (i, &si) in chunk.iter().enumerate() {
+        let s = ds.samples[si];
         let k = s.bin as usize;
         onehot[i * g + s.label as usize] = 1.0;
         for mm in 0..m {
             if plan.inbag[si * m + mm] == train {
-                mask[(i * b + k) * m + mm] =
-                    s.weight * plan.gamma[k][mm][s.label as usize];
+                mask[(i * b + k) * m + mm] = s.weight * plan.gamma[k][mm][s.label as usize];
                 count += 1;
             }
         }
     }
-    let x = batch_input(ds, log, &samples, device)?;
-    let logits = net.head_logits(&net.features(&x)?)?;
-    let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    let logp = candle_nn::ops::log_softmax(logits, D::Minus1)?;
     let onehot = Tensor::from_vec(onehot, (n, 1, 1, g), device)?;
     let nll = logp.broadcast_mul(&onehot)?.sum(D::Minus1)?.neg()?;
     let mask = Tensor::from_vec(mask, (n, b, m), device)?;
     Ok(((nll * mask)?.sum_all()?, count))
-}
-
-fn validation_loss(
-    spec: &ModelSpec,
-    tensors: &[Tensor],
-    ds: &Dataset,
-    log: &DriveLog,
-    plan: &Plan,
-    batch: usize,
-    device: &Device,
-) -> Result<f64, TrainError> {
-    let net = Network::new(spec, tensors)?;
-    let all: Vec<usize> = (0..ds.samples.len()).collect();
-    let (mut sum, mut count) = (0.0f64, 0usize);
-    for chunk in all.chunks(batch) {
-        let (s, c) = weighted_nll_sum(&net, spec, ds, log, plan, chunk, false, device)?;
-        sum += s.to_scalar::<f32>()? as f64;
-        count += c;
-    }
-    Ok(sum / count.max(1) as f64)
 }
 
 enum Opt {
@@ -494,4 +501,150 @@ impl Opt {
             Opt::AdamW(o) => o.backward_step(loss),
         }
     }
+}
+
+/// A frozen feature extractor: the paper's real-robot path (DINOv2 features, cached), here a
+/// torchvision ResNet-18 or the patchify backbone of a model trained before.
+pub enum FrozenBackbone {
+    /// The convolutions of a patchify model.
+    Patchify {
+        /// Its layers.
+        layers: Vec<ConvLayer>,
+        /// Its convolution tensors, in [`ModelSpec::tensor_shapes`] order.
+        tensors: Vec<Tensor>,
+    },
+    /// A ResNet-18 (see [`crate::model::load_resnet18`]).
+    ResNet18 {
+        /// The network.
+        net: candle_nn::Func<'static>,
+        /// Its tensors, named for saving.
+        tensors: Vec<(String, Tensor)>,
+    },
+}
+
+impl FrozenBackbone {
+    /// The backbone of a trained patchify model.
+    pub fn from_model(model: &crate::FarFieldModel) -> Result<Self, TrainError> {
+        let spec = &model.card().spec;
+        if spec.backbone != BackboneKind::Patchify {
+            return Err(TrainError::Config(
+                "from_model takes a patchify model; load a ResNet-18 with FrozenBackbone::resnet18"
+                    .into(),
+            ));
+        }
+        let n = model.tensors().len() - 2;
+        Ok(FrozenBackbone::Patchify {
+            layers: spec.layers.clone(),
+            tensors: model.tensors()[..n].to_vec(),
+        })
+    }
+
+    /// A torchvision ResNet-18 state dict in a safetensors file (tensor names under `prefix`).
+    pub fn resnet18(path: &std::path::Path, prefix: &str) -> Result<Self, TrainError> {
+        let (net, tensors) = crate::model::load_resnet18(path, prefix, &Device::Cpu)?;
+        Ok(FrozenBackbone::ResNet18 { net, tensors })
+    }
+
+    fn kind(&self) -> BackboneKind {
+        match self {
+            FrozenBackbone::Patchify { .. } => BackboneKind::Patchify,
+            FrozenBackbone::ResNet18 { .. } => BackboneKind::ResNet18,
+        }
+    }
+}
+
+/// Trains the heads of an ensemble on a frozen backbone whose features of every sample are
+/// computed once and cached (the paper's DINOv2 path; reference `extract_features_from_dataset`
+/// + `LinearModel`). Subsets, class weights, loss and early stopping are as in [`train`]; `cfg.layers`
+/// is ignored. Returns the model (backbone and trained heads) and the report.
+pub fn train_frozen(
+    ds: &Dataset,
+    log: &DriveLog,
+    cfg: &TrainConfig,
+    backbone: FrozenBackbone,
+    card: impl FnOnce(ModelSpec) -> crate::ModelCard,
+    progress: bool,
+) -> Result<(crate::FarFieldModel, TrainReport), TrainError> {
+    let started = Instant::now();
+    let samples_per_bin = check_inputs(ds, log, cfg)?;
+    let spec = ModelSpec {
+        bins: ds.bins,
+        classes: ds.classes,
+        members: cfg.members,
+        input_height: ds.image_height as usize,
+        input_width: ds.slice_px as usize,
+        layers: match &backbone {
+            FrozenBackbone::Patchify { layers, .. } => layers.clone(),
+            FrozenBackbone::ResNet18 { .. } => Vec::new(),
+        },
+        backbone: backbone.kind(),
+    };
+    spec.validate()?;
+    let device = Device::Cpu;
+    // Cache the features of every sample.
+    let all: Vec<usize> = (0..ds.samples.len()).collect();
+    let mut chunks = Vec::new();
+    for chunk in all.chunks(cfg.batch_size) {
+        let samples: Vec<Sample> = chunk.iter().map(|&s| ds.samples[s]).collect();
+        let x = batch_input(ds, log, &samples, &device)?;
+        let f = match &backbone {
+            FrozenBackbone::Patchify { tensors, .. } => {
+                let mut t = tensors.clone();
+                t.extend(head_init(&spec, 0, &device)?);
+                Network::new(&spec, &t)?.features(&x)?
+            }
+            FrozenBackbone::ResNet18 { net, .. } => {
+                Network::with_resnet(&spec, &head_init(&spec, 0, &device)?, net)?.features(&x)?
+            }
+        };
+        chunks.push(f.detach());
+    }
+    let features = Tensor::cat(&chunks, 0)?;
+    drop(chunks);
+
+    let plan = make_plan(ds, cfg);
+    let missing = missing_classes(&plan);
+    let vars: Vec<Var> = head_init(&spec, cfg.seed, &device)?
+        .iter()
+        .map(Var::from_tensor)
+        .collect::<Result<_, _>>()?;
+    let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
+        let idx = Tensor::from_vec(
+            chunk.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+            chunk.len(),
+            &device,
+        )?;
+        let f = features.index_select(&idx, 0)?;
+        Ok(crate::model::head_logits(&spec, &tensors[0], &tensors[1], &f)?)
+    };
+    let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
+    let report = TrainReport {
+        config: cfg.clone(),
+        samples_per_bin,
+        history: fitted.history,
+        best_epoch: fitted.best_epoch,
+        best_val_loss: fitted.best_val_loss,
+        class_weights: plan.gamma,
+        missing_classes: missing,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    let mut card = card(spec);
+    card.training = Some(report.clone());
+    let model = match backbone {
+        FrozenBackbone::Patchify { mut tensors, .. } => {
+            tensors.extend(fitted.weights);
+            crate::FarFieldModel::new(card, tensors)?
+        }
+        FrozenBackbone::ResNet18 { net, tensors } => {
+            crate::FarFieldModel::with_resnet(card, fitted.weights, net, tensors)?
+        }
+    };
+    Ok((model, report))
+}
+
+/// Seeded initial head tensors (weight, bias) of `spec`.
+fn head_init(spec: &ModelSpec, seed: u64, device: &Device) -> Result<Vec<Tensor>, ModelError> {
+    let all = spec.init(seed, device)?;
+    let n = all.len();
+    Ok(all.into_iter().skip(n - 2).map(|(_, t)| t).collect())
 }
