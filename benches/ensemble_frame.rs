@@ -12,7 +12,7 @@ use candle_core::{Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use fitam_core::config::FitamConfig;
 use fitam_runtime::drivelog::RgbImage;
-use fitam_runtime::model::{ConvLayer, ModelSpec};
+use fitam_runtime::model::{BackboneKind, ConvLayer, ModelSpec};
 use fitam_runtime::{FarFieldModel, ModelCard};
 
 fn model(layers: Vec<ConvLayer>) -> FarFieldModel {
@@ -23,6 +23,7 @@ fn model(layers: Vec<ConvLayer>) -> FarFieldModel {
         input_height: 64,
         input_width: 32,
         layers,
+        backbone: BackboneKind::Patchify,
     };
     let tensors = spec
         .init(1, &Device::Cpu)
@@ -37,7 +38,9 @@ fn frame(c: &mut Criterion) {
     let image = RgbImage::new(
         1024,
         64,
-        (0..1024 * 64 * 3).map(|i| ((i * 131) % 251) as u8).collect(),
+        (0..1024 * 64 * 3)
+            .map(|i| ((i * 131) % 251) as u8)
+            .collect(),
     )
     .unwrap();
     let mut group = c.benchmark_group("ensemble_frame");

@@ -38,7 +38,7 @@ pub struct DemoConfig {
 impl Default for DemoConfig {
     fn default() -> Self {
         Self {
-            train_world: WorldConfig::square(800.0, 1_000_003),
+            train_world: WorldConfig::square(1200.0, 1_000_003),
             explore: ExploreConfig::default(),
             dataset: DatasetConfig::default(),
             train: TrainConfig::default(),
@@ -80,7 +80,10 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     if let Some(out) = out {
         std::fs::create_dir_all(out)
             .with_context(|| format!("cannot create output folder {}", out.display()))?;
-        std::fs::write(out.join("demo-config.json"), serde_json::to_string_pretty(cfg)?)?;
+        std::fs::write(
+            out.join("demo-config.json"),
+            serde_json::to_string_pretty(cfg)?,
+        )?;
     }
 
     if progress {
@@ -194,8 +197,14 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
             .map(|(r, o)| (r.policy.clone(), o.path.clone()))
             .collect();
         let q = worlds[0].queries[0].query;
-        eval::plot::paths_png(&dir.join("paths.png"), &worlds[0].world, &paths, q.start, q.goal)
-            .map_err(anyhow::Error::msg)?;
+        eval::plot::paths_png(
+            &dir.join("paths.png"),
+            &worlds[0].world,
+            &paths,
+            q.start,
+            q.goal,
+        )
+        .map_err(anyhow::Error::msg)?;
     }
     stage("evaluate", &mut t);
     Ok(DemoResult {

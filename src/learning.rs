@@ -38,7 +38,10 @@ pub fn drive_log(world: &World, exploration: Exploration) -> DriveLog {
             origin: CellIndex::new(0, 0),
             cost: exploration.observed_cost,
             cover: Some(exploration.observed_cover),
-            cover_names: LandCover::ALL.iter().map(|c| c.name().to_string()).collect(),
+            cover_names: LandCover::ALL
+                .iter()
+                .map(|c| c.name().to_string())
+                .collect(),
         },
     }
 }

@@ -7,15 +7,15 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use fitam::bar;
+use fitam::demo::{self, DemoConfig};
+use fitam::learning::FitamFarField;
 use fitam_core::{CellIndex, FitamConfig, Pose};
+use fitam_runtime::FarFieldModel;
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::world;
 use fitam_sim::worldgen::{WorldConfig, generate};
-use fitam::bar;
-use fitam::learning::FitamFarField;
-use fitam_runtime::FarFieldModel;
-use fitam::demo::{self, DemoConfig};
 
 #[derive(Parser)]
 #[command(
@@ -55,6 +55,32 @@ enum Command {
     },
     /// Print the default demo configuration as JSON (a starting point for `demo --config`).
     DemoConfig,
+    /// Let a No-FF robot explore a generated world and write its drive log (the demo's step 1).
+    Collect {
+        /// Demo config (JSON) whose `train_world` and `explore` are used; default: the embedded one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override the drive time, seconds.
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Output folder (drivelog.json, map.safetensors, frames/).
+        #[arg(long, default_value = "out/drivelog")]
+        out: PathBuf,
+    },
+    /// Build the dataset from a drive log and train the ensemble (the demo's steps 2–3).
+    Train {
+        /// Drive-log folder (from `fitam collect` or a robot's recorder).
+        log: PathBuf,
+        /// Demo config (JSON) whose `dataset`, `train` and `eval.trial.fitam` are used.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Train heads only on a frozen torchvision ResNet-18 from this safetensors file.
+        #[arg(long)]
+        resnet18: Option<PathBuf>,
+        /// Output folder (model/ and dataset/).
+        #[arg(long, default_value = "out/train")]
+        out: PathBuf,
+    },
     /// Score a trained model on the held-out evaluation worlds: per-bin ROC AUC, confusion,
     /// confidence in and out of distribution.
     Score {
@@ -284,6 +310,81 @@ fn run(cli: Cli) -> Result<()> {
                 cfg.seed ^ 0xa0c,
             )?;
             println!("{}", serde_json::to_string_pretty(&metrics)?);
+        }
+        Command::Collect {
+            config,
+            seconds,
+            out,
+        } => {
+            let mut cfg: DemoConfig = match config {
+                Some(path) => read_json(&path, "demo config")?,
+                None => DemoConfig::default(),
+            };
+            if let Some(s) = seconds {
+                cfg.explore.duration_s = s;
+            }
+            let t = Instant::now();
+            let world = generate(&cfg.train_world)?;
+            let scene = Scene::new(&world)?;
+            let renderer = Renderer::new(PanoramaConfig::default())?;
+            let exploration = fitam_sim::explore::explore(
+                &world,
+                &scene,
+                &renderer,
+                &cfg.eval.trial.fitam,
+                &cfg.explore,
+            )?;
+            let (frames, metres) = (exploration.frames.len(), exploration.distance_m);
+            let log = fitam::learning::drive_log(&world, exploration);
+            log.save(&out)?;
+            println!(
+                "{frames} panoramas over {metres:.0} m ({:.1} % of the world observed) in {:.1} s; drive log in {}",
+                100.0 * log.map.observed_fraction(),
+                t.elapsed().as_secs_f64(),
+                out.display()
+            );
+        }
+        Command::Train {
+            log,
+            config,
+            resnet18,
+            out,
+        } => {
+            let cfg: DemoConfig = match config {
+                Some(path) => read_json(&path, "demo config")?,
+                None => DemoConfig::default(),
+            };
+            let fitam = &cfg.eval.trial.fitam;
+            let log = fitam_runtime::DriveLog::load(&log)
+                .with_context(|| format!("cannot read the drive log in {}", log.display()))?;
+            let dataset = fitam_runtime::Dataset::build(&log, fitam, &cfg.dataset)?;
+            eprint!("{}", dataset.summary_table());
+            dataset.save(out.join("dataset"))?;
+            let width = log.frames[0].image.width;
+            let card = |spec| fitam_runtime::ModelCard::new(spec, fitam, width);
+            let model = match resnet18 {
+                None => {
+                    let (spec, weights, report) =
+                        fitam_runtime::train(&dataset, &log, &cfg.train, true)?;
+                    let mut c = card(spec);
+                    c.training = Some(report);
+                    FarFieldModel::new(c, weights)?
+                }
+                Some(path) => {
+                    let backbone = fitam_runtime::FrozenBackbone::resnet18(&path, "")?;
+                    fitam_runtime::train_frozen(&dataset, &log, &cfg.train, backbone, card, true)?.0
+                }
+            };
+            model.save(out.join("model"))?;
+            let r = model.card().training.as_ref().expect("trained");
+            println!(
+                "best epoch {} of {}, validation loss {:.4}, {:.0} s; model in {}",
+                r.best_epoch,
+                r.history.len(),
+                r.best_val_loss,
+                r.seconds,
+                out.join("model").display()
+            );
         }
         Command::DemoConfig => {
             println!("{}", serde_json::to_string_pretty(&DemoConfig::default())?)

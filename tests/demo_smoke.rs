@@ -6,8 +6,10 @@ use fitam_runtime::{ConvLayer, FarFieldModel};
 
 #[test]
 fn tiny_demo_runs_every_stage() {
-    let mut cfg = DemoConfig::default();
-    cfg.train_world = fitam_sim::worldgen::WorldConfig::square(400.0, 99);
+    let mut cfg = DemoConfig {
+        train_world: fitam_sim::worldgen::WorldConfig::square(400.0, 99),
+        ..DemoConfig::default()
+    };
     cfg.explore.duration_s = 150.0;
     cfg.train.members = 3;
     cfg.train.layers = vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)];
@@ -26,7 +28,11 @@ fn tiny_demo_runs_every_stage() {
 
     let policies: Vec<&str> = result.records.iter().map(|r| r.policy.as_str()).collect();
     for p in ["No FF", "FITAM", "GT FF", "Perfect Vision"] {
-        assert_eq!(policies.iter().filter(|&&q| q == p).count(), 2, "{p}: {policies:?}");
+        assert_eq!(
+            policies.iter().filter(|&&q| q == p).count(),
+            2,
+            "{p}: {policies:?}"
+        );
     }
     assert!(result.table.contains("| FITAM |"), "{}", result.table);
     let m = &result.model.card().metrics;

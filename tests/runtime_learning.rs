@@ -9,10 +9,12 @@ use fitam_core::label::label_bin;
 use fitam_core::{CellIndex, PolarGeometry};
 use fitam_runtime::dataset::sample_columns;
 use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
-use fitam_runtime::model::{ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor};
+use fitam_runtime::model::{
+    ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor,
+};
 use fitam_runtime::{
-    BackboneKind, Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel,
-    FrozenBackbone, ModelCard, TrainConfig, train, train_frozen,
+    BackboneKind, Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel, FrozenBackbone,
+    ModelCard, TrainConfig, train, train_frozen,
 };
 
 /// A 300 × 300 m log: the west half fast (field, 0.333 s/m), the east half slow (forest,
@@ -85,7 +87,10 @@ fn drive_log_round_trips_through_disk_and_rejects_bad_poses() {
 
     log.frames[1].x = f32::NAN;
     let err = log.save(&dir).unwrap_err().to_string();
-    assert!(err.contains("frame 1") && err.contains("not finite"), "{err}");
+    assert!(
+        err.contains("frame 1") && err.contains("not finite"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -167,7 +172,11 @@ fn patchify_layers_equal_candles_strided_convolution() {
         members: 2,
         input_height: 16,
         input_width: 8,
-        layers: vec![ConvLayer::new(4, 5), ConvLayer::new(2, 6), ConvLayer::new(1, 4)],
+        layers: vec![
+            ConvLayer::new(4, 5),
+            ConvLayer::new(2, 6),
+            ConvLayer::new(1, 4),
+        ],
         backbone: BackboneKind::Patchify,
     };
     let dev = Device::Cpu;
@@ -238,7 +247,12 @@ fn weight_files_are_checked_against_the_card() {
         backbone: BackboneKind::Patchify,
     };
     let dev = Device::Cpu;
-    let tensors: Vec<Tensor> = spec.init(1, &dev).unwrap().into_iter().map(|(_, t)| t).collect();
+    let tensors: Vec<Tensor> = spec
+        .init(1, &dev)
+        .unwrap()
+        .into_iter()
+        .map(|(_, t)| t)
+        .collect();
     let dir = tempdir("weights");
     let path = dir.join("w.safetensors");
     save_weights(&spec, &tensors, &[], &path).unwrap();
@@ -297,13 +311,27 @@ fn training_learns_the_colour_rule_deterministically() {
         report.best_val_loss
     );
     let (_, again, report2) = train(&ds, &log, &cfg, false).unwrap();
-    assert_eq!(report.history, report2.history.iter().map(|e| {
-        let mut e = e.clone();
-        e.seconds = report.history[e.epoch - 1].seconds;
-        e
-    }).collect::<Vec<_>>());
+    assert_eq!(
+        report.history,
+        report2
+            .history
+            .iter()
+            .map(|e| {
+                let mut e = e.clone();
+                e.seconds = report.history[e.epoch - 1].seconds;
+                e
+            })
+            .collect::<Vec<_>>()
+    );
     for (a, b) in weights.iter().zip(&again) {
-        let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let d = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert_eq!(d, 0.0, "same seed, same weights");
     }
 
@@ -376,7 +404,9 @@ fn frozen_backbones_train_heads_on_cached_features() {
         .map(|(k, t)| {
             let dims = t.dims().to_vec();
             let n: usize = dims.iter().product();
-            let data: Vec<f32> = if k.ends_with("running_var") || (k.contains("bn") || k.contains("downsample.1")) && k.ends_with("weight") {
+            let data: Vec<f32> = if k.ends_with("running_var")
+                || (k.contains("bn") || k.contains("downsample.1")) && k.ends_with("weight")
+            {
                 vec![1.0; n]
             } else if dims.len() == 4 {
                 let a = (6.0f32 / (dims[1] * dims[2] * dims[3]) as f32).sqrt();
@@ -427,7 +457,10 @@ fn frozen_backbones_train_heads_on_cached_features() {
     let (model, _) = train_frozen(
         &ds,
         &log,
-        &TrainConfig { seed: 9, ..cfg.clone() },
+        &TrainConfig {
+            seed: 9,
+            ..cfg.clone()
+        },
         frozen,
         |spec| ModelCard::new(spec, &fitam, 1024),
         false,

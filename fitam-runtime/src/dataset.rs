@@ -32,6 +32,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::drivelog::{COVER_UNKNOWN, DriveLog};
 
+/// Which balancing group a labelled sample (with its dominant cover) belongs to.
+type GroupKey = Box<dyn Fn(&(Sample, Option<u8>)) -> usize>;
+
 /// Format tag in `dataset.json`.
 pub const FORMAT: &str = "fitam-dataset-1";
 
@@ -53,7 +56,8 @@ pub enum Balancing {
         /// Each class keeps at most the rarest class's count × this (reference 1.0).
         max_imbalance_ratio: f32,
         /// Classes with fewer samples than this neither set the target nor are kept
-        /// (0 = the reference: the rarest class sets it, however rare).
+        /// (0 = the reference: the rarest class sets it, however rare; the default 150 keeps
+        /// a class seen a handful of times in a short drive from capping all the others).
         min_class_samples: usize,
     },
     /// The paper's text: balance cost classes.
@@ -64,7 +68,8 @@ pub enum Balancing {
 }
 
 impl Balancing {
-    /// The reference's land-cover balancing.
+    /// The reference's land-cover balancing, except that classes with fewer than 150
+    /// samples do not set the cap (see `min_class_samples`).
     pub fn reference_land_cover() -> Self {
         Balancing::LandCover {
             classes: [
@@ -82,7 +87,7 @@ impl Balancing {
             min_weight: 0.5,
             min_dominance: 0.5,
             max_imbalance_ratio: 1.0,
-            min_class_samples: 0,
+            min_class_samples: 150,
         }
     }
 }
@@ -247,8 +252,8 @@ impl Dataset {
                 fitam.map.resolution
             )));
         }
-        let geometry =
-            PolarGeometry::new(&fitam.polar, res).map_err(|e| DatasetError::Config(e.to_string()))?;
+        let geometry = PolarGeometry::new(&fitam.polar, res)
+            .map_err(|e| DatasetError::Config(e.to_string()))?;
         let b = geometry.bin_count();
         let g = fitam.classes.class_count();
         let columns = sample_columns(width, spx, geometry.slice_count(), cfg.sample_density);
@@ -351,13 +356,15 @@ impl Dataset {
             b
         ];
         for (bin, s) in summary.iter_mut().enumerate() {
-            let rows: Vec<&(Sample, Option<u8>)> =
-                labelled.iter().filter(|(x, _)| x.bin as usize == bin).collect();
+            let rows: Vec<&(Sample, Option<u8>)> = labelled
+                .iter()
+                .filter(|(x, _)| x.bin as usize == bin)
+                .collect();
             for (x, _) in &rows {
                 s.labelled_per_class[x.label as usize] += 1;
             }
             // Group key: dominant cover (land cover) or cost class.
-            let (key_of, ratio, min_n): (Box<dyn Fn(&(Sample, Option<u8>)) -> usize>, f32, usize) =
+            let (key_of, ratio, min_n): (GroupKey, f32, usize) =
                 match &cfg.balancing {
                     Balancing::None => (Box::new(|_| 0), f32::INFINITY, 0),
                     Balancing::LandCover {
@@ -371,13 +378,9 @@ impl Dataset {
                     ),
                     Balancing::CostClass {
                         max_imbalance_ratio,
-                    } => (
-                        Box::new(|r| r.0.label as usize),
-                        *max_imbalance_ratio,
-                        0,
-                    ),
+                    } => (Box::new(|r| r.0.label as usize), *max_imbalance_ratio, 0),
                 };
-            if !(ratio > 0.0) {
+            if ratio.is_nan() || ratio <= 0.0 {
                 return Err(DatasetError::Config(format!(
                     "balancing.max_imbalance_ratio must be > 0, got {ratio}"
                 )));
@@ -459,7 +462,10 @@ impl Dataset {
             .map_err(|source| DatasetError::Io { path, source })?;
         let mut csv = String::from("frame,column,bin,label,weight\n");
         for s in &self.samples {
-            csv += &format!("{},{},{},{},{}\n", s.frame, s.column, s.bin, s.label, s.weight);
+            csv += &format!(
+                "{},{},{},{},{}\n",
+                s.frame, s.column, s.bin, s.label, s.weight
+            );
         }
         let path = dir.join("samples.csv");
         std::fs::write(&path, csv).map_err(|source| DatasetError::Io { path, source })

@@ -311,8 +311,12 @@ impl DriveLog {
         let mut tensors: HashMap<String, safetensors::tensor::TensorView<'_>> = HashMap::new();
         tensors.insert(
             "cost".into(),
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), &cost_bytes)
-                .expect("shape matches the data"),
+            safetensors::tensor::TensorView::new(
+                safetensors::Dtype::F32,
+                shape.clone(),
+                &cost_bytes,
+            )
+            .expect("shape matches the data"),
         );
         if let Some(cover) = &m.cover {
             tensors.insert(
@@ -322,11 +326,9 @@ impl DriveLog {
             );
         }
         let path = dir.join("map.safetensors");
-        safetensors::serialize_to_file(tensors, None, &path).map_err(|e| {
-            DriveLogError::Format {
-                path: path.clone(),
-                reason: e.to_string(),
-            }
+        safetensors::serialize_to_file(tensors, None, &path).map_err(|e| DriveLogError::Format {
+            path: path.clone(),
+            reason: e.to_string(),
         })
     }
 
@@ -347,10 +349,11 @@ impl DriveLog {
         }
         let path = dir.join("map.safetensors");
         let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| DriveLogError::Format {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+        let st =
+            safetensors::SafeTensors::deserialize(&bytes).map_err(|e| DriveLogError::Format {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
         let (w, h) = (meta.map.width, meta.map.height);
         let fmt_err = |reason: String| DriveLogError::Format {
             path: path.clone(),

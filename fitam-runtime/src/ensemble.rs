@@ -80,13 +80,13 @@ impl ModelCard {
                 "frozen torchvision ResNet-18 without fc (512 features)".into()
             } else {
                 format!(
-                "patchify cnn: {}, ReLU after each; mean over columns",
-                spec.layers
-                    .iter()
-                    .map(|l| format!("conv {0}×{0}/{0} → {1}", l.kernel, l.channels))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
+                    "patchify cnn: {}, ReLU after each; mean over columns",
+                    spec.layers
+                        .iter()
+                        .map(|l| format!("conv {0}×{0}/{0} → {1}", l.kernel, l.channels))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
             },
             spec,
             range_edges: fitam.polar.range_edges.to_vec(),
@@ -243,11 +243,10 @@ impl FarFieldModel {
             path: path.clone(),
             source,
         })?;
-        let card: ModelCard =
-            serde_json::from_slice(&bytes).map_err(|e| ModelDirError::Card {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+        let card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| ModelDirError::Card {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
         if card.format != CARD_FORMAT {
             return Err(ModelDirError::Card {
                 path,

@@ -16,4 +16,7 @@ pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
 pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap, RgbImage};
 pub use ensemble::{FarFieldModel, ModelCard, ModelDirError, ModelMetrics, weighted_auc};
 pub use model::{BackboneKind, ConvLayer, ModelError, ModelSpec, Network};
-pub use train::{ClassWeighting, FrozenBackbone, OptimizerConfig, TrainConfig, TrainError, TrainReport, train, train_frozen};
+pub use train::{
+    ClassWeighting, FrozenBackbone, OptimizerConfig, TrainConfig, TrainError, TrainReport, train,
+    train_frozen,
+};

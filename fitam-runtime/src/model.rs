@@ -125,8 +125,7 @@ impl ModelSpec {
             }
             return Ok(());
         }
-        if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0)
-        {
+        if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0) {
             return bad(format!(
                 "layers {:?} must be non-empty with kernels and channels > 0",
                 self.layers
@@ -135,8 +134,8 @@ impl ModelSpec {
         let stride: usize = self.layers.iter().map(|l| l.kernel).product();
         if self.input_height == 0
             || self.input_width == 0
-            || self.input_height % stride != 0
-            || self.input_width % stride != 0
+            || !self.input_height.is_multiple_of(stride)
+            || !self.input_width.is_multiple_of(stride)
         {
             return bad(format!(
                 "input {} × {} px must be a non-zero multiple of the layers' total stride {stride}",
@@ -148,7 +147,12 @@ impl ModelSpec {
 
     /// Rows and columns of the last feature map.
     pub fn output_hw(&self) -> (usize, usize) {
-        let stride: usize = self.layers.iter().map(|l| l.kernel).product::<usize>().max(1);
+        let stride: usize = self
+            .layers
+            .iter()
+            .map(|l| l.kernel)
+            .product::<usize>()
+            .max(1);
         (self.input_height / stride, self.input_width / stride)
     }
 
@@ -219,7 +223,11 @@ impl ModelSpec {
                     } else {
                         fan_in
                     };
-                    let gain = if name == "heads.weight" { 1.0 } else { 6f32.sqrt() };
+                    let gain = if name == "heads.weight" {
+                        1.0
+                    } else {
+                        6f32.sqrt()
+                    };
                     let a = gain / (fan_in as f32).sqrt();
                     (0..n).map(|_| rng.random_range(-a..a)).collect()
                 };
@@ -342,7 +350,12 @@ impl<'a> Network<'a> {
     /// Logits \[N, B, M, G\] from features \[N, F\].
     pub fn head_logits(&self, features: &Tensor) -> Result<Tensor, ModelError> {
         let k = self.tensors.len();
-        head_logits(self.spec, &self.tensors[k - 2], &self.tensors[k - 1], features)
+        head_logits(
+            self.spec,
+            &self.tensors[k - 2],
+            &self.tensors[k - 1],
+            features,
+        )
     }
 
     /// Ensemble class distribution \[N, B, G\]: the mean of the members' softmaxes.
@@ -451,7 +464,10 @@ pub fn load_weights(
             .remove(name)
             .ok_or_else(|| err(format!("tensor `{name}` is missing")))?;
         if t.dtype() != DType::F32 {
-            return Err(err(format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+            return Err(err(format!(
+                "tensor `{name}` is {:?}, expected F32",
+                t.dtype()
+            )));
         }
         if t.dims() != shape.as_slice() {
             return Err(err(format!(
@@ -526,7 +542,10 @@ pub fn save_weights(
 ) -> Result<(), ModelError> {
     let shapes = spec.tensor_shapes();
     if shapes.len() != tensors.len()
-        || shapes.iter().zip(tensors).any(|((_, s), t)| t.dims() != s.as_slice())
+        || shapes
+            .iter()
+            .zip(tensors)
+            .any(|((_, s), t)| t.dims() != s.as_slice())
     {
         return Err(ModelError::Spec(
             "the tensors do not match the spec's names and shapes".into(),
@@ -539,7 +558,9 @@ pub fn save_weights(
         .chain(extra.iter().cloned())
         .collect();
     candle_core::safetensors::save(
-        &named.into_iter().collect::<std::collections::HashMap<_, _>>(),
+        &named
+            .into_iter()
+            .collect::<std::collections::HashMap<_, _>>(),
         path,
     )
     .map_err(|e| ModelError::Weights {

@@ -80,7 +80,7 @@ pub enum ClassWeighting {
 impl Default for TrainConfig {
     /// M = 15 and the reference's batch 256, patience 10 and 80 % subsets; AdamW at 2e-3
     /// (plain SGD at 1e-3, the reference's, barely moves a from-scratch CNN in the epochs a
-    /// CPU allows) and at most 30 epochs.
+    /// CPU allows) and at most 20 epochs.
     fn default() -> Self {
         Self {
             members: 15,
@@ -95,7 +95,7 @@ impl Default for TrainConfig {
                 lr: 2e-3,
                 weight_decay: 1e-4,
             },
-            max_epochs: 30,
+            max_epochs: 20,
             patience: 10,
             seed: 42,
             class_weighting: ClassWeighting::Balanced,
@@ -274,6 +274,9 @@ fn missing_classes(plan: &Plan) -> Vec<(usize, usize, usize)> {
     missing
 }
 
+/// Batch logits \[n, B, M, G\] from the current tensors and the batch's sample indices.
+type LogitsOf<'a> = dyn Fn(&[Tensor], &[usize]) -> Result<Tensor, TrainError> + 'a;
+
 struct Fitted {
     weights: Vec<Tensor>,
     history: Vec<EpochStats>,
@@ -288,7 +291,7 @@ fn fit(
     cfg: &TrainConfig,
     plan: &Plan,
     vars: Vec<Var>,
-    logits_of: &dyn Fn(&[Tensor], &[usize]) -> Result<Tensor, TrainError>,
+    logits_of: &LogitsOf<'_>,
     progress: bool,
 ) -> Result<Fitted, TrainError> {
     let device = Device::Cpu;
@@ -383,12 +386,12 @@ fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
     let m_count = cfg.members;
     let mut inbag = vec![false; ds.samples.len() * m_count];
     let mut gamma = vec![vec![vec![0.0f32; ds.classes]; m_count]; ds.bins];
-    for k in 0..ds.bins {
+    for (k, gamma_k) in gamma.iter_mut().enumerate() {
         let idx: Vec<usize> = (0..ds.samples.len())
             .filter(|&s| ds.samples[s].bin as usize == k)
             .collect();
-        let n_train = ((idx.len() as f32 * cfg.bootstrap_fraction).round() as usize)
-            .clamp(1, idx.len() - 1);
+        let n_train =
+            ((idx.len() as f32 * cfg.bootstrap_fraction).round() as usize).clamp(1, idx.len() - 1);
         for m in 0..m_count {
             // The reference seeds each member's split with 42 + m.
             let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed + m as u64 + 1000 * k as u64);
@@ -401,7 +404,7 @@ fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
             }
             for c in 0..ds.classes {
                 if counts[c] > 0 {
-                    gamma[k][m][c] = match cfg.class_weighting {
+                    gamma_k[m][c] = match cfg.class_weighting {
                         ClassWeighting::Balanced => {
                             n_train as f32 / (ds.classes as f32 * counts[c] as f32)
                         }
@@ -555,8 +558,8 @@ impl FrozenBackbone {
 
 /// Trains the heads of an ensemble on a frozen backbone whose features of every sample are
 /// computed once and cached (the paper's DINOv2 path; reference `extract_features_from_dataset`
-/// + `LinearModel`). Subsets, class weights, loss and early stopping are as in [`train`]; `cfg.layers`
-/// is ignored. Returns the model (backbone and trained heads) and the report.
+/// and `LinearModel`). Subsets, class weights, loss and early stopping are as in [`train`];
+/// `cfg.layers` is ignored. Returns the model (backbone and trained heads) and the report.
 pub fn train_frozen(
     ds: &Dataset,
     log: &DriveLog,
@@ -615,7 +618,12 @@ pub fn train_frozen(
             &device,
         )?;
         let f = features.index_select(&idx, 0)?;
-        Ok(crate::model::head_logits(&spec, &tensors[0], &tensors[1], &f)?)
+        Ok(crate::model::head_logits(
+            &spec,
+            &tensors[0],
+            &tensors[1],
+            &f,
+        )?)
     };
     let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
     let report = TrainReport {

@@ -41,11 +41,11 @@ pub struct ExploreConfig {
 }
 
 impl Default for ExploreConfig {
-    /// 40 minutes of drive time: about 1500 panoramas on the default worlds, which trains
-    /// the default model in minutes on 2 cores.
+    /// One hour of drive time (the reference: 10 h): about 3000 panoramas on a 1.2 km world,
+    /// which trains the default model in a few minutes on 2 cores.
     fn default() -> Self {
         Self {
-            duration_s: 2400.0,
+            duration_s: 3600.0,
             frame_spacing_m: 2.0,
             max_iterations_per_waypoint: 50,
             edge_margin_m: 20.0,

@@ -7,13 +7,13 @@
 use core::mem::MaybeUninit;
 use core::panic::PanicInfo;
 
+use firmware_bridge::limit::{GridView, LimitConfig, speed_limit};
+use firmware_bridge::protocol::{Counter4, LimitSource, SpeedLimit, SpeedLimitFrame};
+use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 use fitam_core::config::FitamConfig;
 use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
 use fitam_core::message::{FusedMap, MapStamp, SpeedLimitCommand, SpeedLimitSource};
 use fitam_core::{CellIndex, KalmanGrid, PolarGeometry, Pose, SliceLayout};
-use firmware_bridge::limit::{GridView, LimitConfig, speed_limit};
-use firmware_bridge::protocol::{Counter4, LimitSource, SpeedLimit, SpeedLimitFrame};
-use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 
 type Grid = KalmanGrid<128, 128>;
 
@@ -24,7 +24,11 @@ static mut MAP: FusedMap<128, 128> = FusedMap::zeroed();
 struct Road;
 impl LocalCostmap for Road {
     fn observation(&self, c: CellIndex) -> Option<CellObservation> {
-        Some(CellObservation::Known(if c.y.abs() < 10 { 0.2 } else { 2.0 }))
+        Some(CellObservation::Known(if c.y.abs() < 10 {
+            0.2
+        } else {
+            2.0
+        }))
     }
 }
 
@@ -36,29 +40,69 @@ fn run() -> Result<i32, ()> {
     let pose = Pose::new(1.5, -2.0, 0.3);
     let robot = pose.cell(cfg.map.resolution).map_err(|_| ())?;
     // SAFETY: single-threaded program; each static is borrowed once.
-    let grid = unsafe { Grid::init_in_place(&mut *(&raw mut GRID), cfg.fusion, CellIndex::new(-64, -64)) }.map_err(|_| ())?;
+    let grid =
+        unsafe { Grid::init_in_place(&mut *(&raw mut GRID), cfg.fusion, CellIndex::new(-64, -64)) }
+            .map_err(|_| ())?;
     grid.center_on(robot);
-    let mut frame = [fitam_core::Measurement { cost: 1.0, variance: 0.5, class: 0 }; 96];
+    let mut frame = [fitam_core::Measurement {
+        cost: 1.0,
+        variance: 0.5,
+        class: 0,
+    }; 96];
     for (i, m) in frame.iter_mut().enumerate() {
-        let label = label_bin(&geometry.swath(robot, layout.left_yaw(pose.yaw), i / 3, i % 3).map_err(|_| ())?, &Road, &cfg.classes, &cfg.label)
-            .map_err(|_| ())?
-            .map_or(0, |l| l.class);
+        let label = label_bin(
+            &geometry
+                .swath(robot, layout.left_yaw(pose.yaw), i / 3, i % 3)
+                .map_err(|_| ())?,
+            &Road,
+            &cfg.classes,
+            &cfg.label,
+        )
+        .map_err(|_| ())?
+        .map_or(0, |l| l.class);
         let p = cfg.classes.gt_distribution(label);
-        *m = cfg.classes.decode(&p, cfg.classes.variance_model).map_err(|_| ())?;
+        *m = cfg
+            .classes
+            .decode(&p, cfg.classes.variance_model)
+            .map_err(|_| ())?;
     }
     grid.observe_local(robot, 0.2).map_err(|_| ())?;
-    grid.fuse_frame(&geometry, robot, layout.left_yaw(pose.yaw), &frame).map_err(|_| ())?;
+    grid.fuse_frame(&geometry, robot, layout.left_yaw(pose.yaw), &frame)
+        .map_err(|_| ())?;
     grid.process_noise_step();
     // SAFETY: as above.
     let map = unsafe { &mut *(&raw mut MAP) };
-    map.fill_from_grid(grid, MapStamp { seq: 1, stamp_ns: 0, model_id: 0, resolution_m: 1.0, byte_min_cost: 0.2, byte_max_cost: 10.0 });
-    let cmd = SpeedLimitCommand { seq: 1, stamp_ms: 0, limit_mps: 2.0, source: SpeedLimitSource::Map };
+    map.fill_from_grid(
+        grid,
+        MapStamp {
+            seq: 1,
+            stamp_ns: 0,
+            model_id: 0,
+            resolution_m: 1.0,
+            byte_min_cost: 0.2,
+            byte_max_cost: 10.0,
+        },
+    );
+    let cmd = SpeedLimitCommand {
+        seq: 1,
+        stamp_ms: 0,
+        limit_mps: 2.0,
+        source: SpeedLimitSource::Map,
+    };
     let mut buf = [0u8; fitam_core::message::SPEED_LIMIT_MAX_ENCODED];
     let n = cmd.encode(&mut buf).map_err(|_| ())?.len();
     let back = SpeedLimitCommand::decode(&buf[..n]).map_err(|_| ())?;
     // The bridge: limit from the map, CAN frame encode, vehicle-side decode and timeout.
     let decision = speed_limit(map, &pose, &LimitConfig::default()).map_err(|_| ())?;
-    let from_grid = speed_limit(&GridView { grid, resolution_m: 1.0 }, &pose, &LimitConfig::default()).map_err(|_| ())?;
+    let from_grid = speed_limit(
+        &GridView {
+            grid,
+            resolution_m: 1.0,
+        },
+        &pose,
+        &LimitConfig::default(),
+    )
+    .map_err(|_| ())?;
     let frame = SpeedLimitFrame {
         limit: SpeedLimit::from_mps(decision.limit_mps).map_err(|_| ())?,
         source: LimitSource::Map,
@@ -71,11 +115,21 @@ fn run() -> Result<i32, ()> {
     let replay_rejected = rx.on_frame(&frame.encode(), 1010).is_err();
     let applied = rx.limit(1100).limit;
     let timed_out = rx.limit(1201).limit == SpeedLimit::ZERO;
-    let bridge_ok = got == frame && replay_rejected && applied == frame.limit && timed_out
-        && decision.limit_mps == from_grid.limit_mps && decision.limit_mps > 0.0;
+    let bridge_ok = got == frame
+        && replay_rejected
+        && applied == frame.limit
+        && timed_out
+        && decision.limit_mps == from_grid.limit_mps
+        && decision.limit_mps > 0.0;
     // Exit 0 only if the road ahead became confident and cheap and the wire round-trips held.
     let ahead = grid.planning_cost(robot.offset(60, 0)).ok_or(())?;
-    Ok(if back == cmd && ahead < 0.5 && map.costmap[64][64 + 60] < 100 && bridge_ok { 0 } else { 1 })
+    Ok(
+        if back == cmd && ahead < 0.5 && map.costmap[64][64 + 60] < 100 && bridge_ok {
+            0
+        } else {
+            1
+        },
+    )
 }
 
 unsafe extern "C" {

@@ -207,7 +207,10 @@ pub fn run_trials(
                 .map(|(i, tw)| {
                     crate::render::Scene::new(&tw.world)
                         .map(Some)
-                        .map_err(|e| EvalError::Scene { index: i, reason: e.to_string() })
+                        .map_err(|e| EvalError::Scene {
+                            index: i,
+                            reason: e.to_string(),
+                        })
                 })
                 .collect::<Result<Vec<_>, _>>()
         })?
@@ -228,8 +231,13 @@ pub fn run_trials(
                 let pq = tw.queries[q];
                 // The same seed for every policy of a query: paired trials see the same headings.
                 let seed = cfg.seed ^ ((w as u64) << 40) ^ ((q as u64) << 20);
-                let out =
-                    runner.run_with_scene(&tw.world, scenes[w].as_ref(), pq.query, &policies[p], seed);
+                let out = runner.run_with_scene(
+                    &tw.world,
+                    scenes[w].as_ref(),
+                    pq.query,
+                    &policies[p],
+                    seed,
+                );
                 progress();
                 let (s, g) = (pq.query.start, pq.query.goal);
                 let record = TrialRecord {
