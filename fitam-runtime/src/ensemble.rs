@@ -382,7 +382,7 @@ mod tests {
         assert_eq!(auc(vec![(0.9, false), (0.1, true)]), 0.0);
         assert_eq!(auc(vec![(0.5, false), (0.5, true)]), 0.5);
         // 2 positives, 2 negatives, one misordered pair of four: 0.75.
-        let s = vec![(0.1, false), (0.4, true), (0.35, false), (0.8, true)];
+        let s = vec![(0.1, false), (0.4, true), (0.5, false), (0.8, true)];
         assert!((auc(s) - 0.75).abs() < 1e-12);
     }
 
