@@ -364,22 +364,21 @@ impl Dataset {
                 s.labelled_per_class[x.label as usize] += 1;
             }
             // Group key: dominant cover (land cover) or cost class.
-            let (key_of, ratio, min_n): (GroupKey, f32, usize) =
-                match &cfg.balancing {
-                    Balancing::None => (Box::new(|_| 0), f32::INFINITY, 0),
-                    Balancing::LandCover {
-                        max_imbalance_ratio,
-                        min_class_samples,
-                        ..
-                    } => (
-                        Box::new(|r| r.1.map_or(0, usize::from)),
-                        *max_imbalance_ratio,
-                        *min_class_samples,
-                    ),
-                    Balancing::CostClass {
-                        max_imbalance_ratio,
-                    } => (Box::new(|r| r.0.label as usize), *max_imbalance_ratio, 0),
-                };
+            let (key_of, ratio, min_n): (GroupKey, f32, usize) = match &cfg.balancing {
+                Balancing::None => (Box::new(|_| 0), f32::INFINITY, 0),
+                Balancing::LandCover {
+                    max_imbalance_ratio,
+                    min_class_samples,
+                    ..
+                } => (
+                    Box::new(|r| r.1.map_or(0, usize::from)),
+                    *max_imbalance_ratio,
+                    *min_class_samples,
+                ),
+                Balancing::CostClass {
+                    max_imbalance_ratio,
+                } => (Box::new(|r| r.0.label as usize), *max_imbalance_ratio, 0),
+            };
             if ratio.is_nan() || ratio <= 0.0 {
                 return Err(DatasetError::Config(format!(
                     "balancing.max_imbalance_ratio must be > 0, got {ratio}"
