@@ -187,24 +187,8 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
         let dir = out.join("eval");
         std::fs::create_dir_all(&dir)?;
         eval::write_results(&dir, &records, &summaries)?;
-        let names: Vec<String> = policies.iter().map(Policy::name).collect();
-        eval::plot::scatter_png(&dir.join("scatter.png"), &records, &names, BASELINE)
+        eval::write_plots(&dir, &worlds, &records, &outcomes, &policies)
             .map_err(anyhow::Error::msg)?;
-        let paths: Vec<_> = records
-            .iter()
-            .zip(&outcomes)
-            .filter(|(r, _)| r.world == 0 && r.query == 0)
-            .map(|(r, o)| (r.policy.clone(), o.path.clone()))
-            .collect();
-        let q = worlds[0].queries[0].query;
-        eval::plot::paths_png(
-            &dir.join("paths.png"),
-            &worlds[0].world,
-            &paths,
-            q.start,
-            q.goal,
-        )
-        .map_err(anyhow::Error::msg)?;
     }
     stage("evaluate", &mut t);
     Ok(DemoResult {

@@ -5,11 +5,11 @@
 use std::sync::Arc;
 
 use fitam_core::config::FitamConfig;
-use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
+use fitam_core::label::label_bin;
 use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
 use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
 use fitam_runtime::{FarFieldModel, ModelMetrics, weighted_auc};
-use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError};
+use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError, TrueMap};
 use fitam_sim::explore::Exploration;
 use fitam_sim::render::{Image, PanoramaConfig, Renderer, Scene};
 use fitam_sim::world::{LandCover, World};
@@ -159,15 +159,6 @@ impl FarFieldPredictor for FitamFarField {
             out.push(Some(m));
         }
         Ok(())
-    }
-}
-
-/// The true map as a fully observed costmap.
-struct TrueMap<'a>(&'a World);
-
-impl LocalCostmap for TrueMap<'_> {
-    fn observation(&self, cell: CellIndex) -> Option<CellObservation> {
-        self.0.cost_at(cell).map(CellObservation::Known)
     }
 }
 

@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use fitam::bar;
 use fitam::demo::{self, DemoConfig};
 use fitam::learning::FitamFarField;
-use fitam_core::{CellIndex, FitamConfig, Pose};
+use fitam_core::{FitamConfig, Pose};
 use fitam_runtime::FarFieldModel;
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
@@ -207,25 +207,7 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
     let trial_secs = t1.elapsed().as_secs_f64();
     let summaries = eval::summarize(&records, BASELINE);
     eval::write_results(out, &records, &summaries)?;
-    let names: Vec<String> = policies.iter().map(Policy::name).collect();
-    eval::plot::scatter_png(&out.join("scatter.png"), &records, &names, BASELINE)
-        .map_err(anyhow::Error::msg)?;
-    // The map of the first trial with every policy's path.
-    let paths: Vec<(String, Vec<CellIndex>)> = records
-        .iter()
-        .zip(&outcomes)
-        .filter(|(r, _)| r.world == 0 && r.query == 0)
-        .map(|(r, o)| (r.policy.clone(), o.path.clone()))
-        .collect();
-    let q = worlds[0].queries[0].query;
-    eval::plot::paths_png(
-        &out.join("paths.png"),
-        &worlds[0].world,
-        &paths,
-        q.start,
-        q.goal,
-    )
-    .map_err(anyhow::Error::msg)?;
+    eval::write_plots(out, &worlds, &records, &outcomes, &policies).map_err(anyhow::Error::msg)?;
     println!("{}", eval::markdown_table(&summaries, BASELINE));
     println!(
         "{} trials in {:.1} s ({:.1} trials/min on {} threads; {:.1} s total with world generation)",

@@ -186,7 +186,6 @@ pub fn train(
     };
     spec.validate()?;
     let plan = make_plan(ds, cfg);
-    let missing = missing_classes(&plan);
 
     let device = Device::Cpu;
     let vars: Vec<Var> = spec
@@ -201,17 +200,8 @@ pub fn train(
         Ok(net.head_logits(&net.features(&x)?)?)
     };
     let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
-    let report = TrainReport {
-        config: cfg.clone(),
-        samples_per_bin,
-        history: fitted.history,
-        best_epoch: fitted.best_epoch,
-        best_val_loss: fitted.best_val_loss,
-        class_weights: plan.gamma,
-        missing_classes: missing,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    Ok((spec, fitted.weights, report))
+    let (weights, report) = fitted.into_report(cfg, samples_per_bin, plan, started);
+    Ok((spec, weights, report))
 }
 
 /// Checks the configuration and the dataset, and derives the model's shape.
@@ -282,6 +272,29 @@ struct Fitted {
     history: Vec<EpochStats>,
     best_epoch: usize,
     best_val_loss: f64,
+}
+
+impl Fitted {
+    /// The best weights and the training record.
+    fn into_report(
+        self,
+        cfg: &TrainConfig,
+        samples_per_bin: Vec<usize>,
+        plan: Plan,
+        started: Instant,
+    ) -> (Vec<Tensor>, TrainReport) {
+        let report = TrainReport {
+            config: cfg.clone(),
+            samples_per_bin,
+            history: self.history,
+            best_epoch: self.best_epoch,
+            best_val_loss: self.best_val_loss,
+            missing_classes: missing_classes(&plan),
+            class_weights: plan.gamma,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        (self.weights, report)
+    }
 }
 
 /// The epoch loop shared by joint and frozen-backbone training: `logits_of(current
@@ -606,7 +619,6 @@ pub fn train_frozen(
     drop(chunks);
 
     let plan = make_plan(ds, cfg);
-    let missing = missing_classes(&plan);
     let vars: Vec<Var> = head_init(&spec, cfg.seed, &device)?
         .iter()
         .map(Var::from_tensor)
@@ -626,25 +638,16 @@ pub fn train_frozen(
         )?)
     };
     let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
-    let report = TrainReport {
-        config: cfg.clone(),
-        samples_per_bin,
-        history: fitted.history,
-        best_epoch: fitted.best_epoch,
-        best_val_loss: fitted.best_val_loss,
-        class_weights: plan.gamma,
-        missing_classes: missing,
-        seconds: started.elapsed().as_secs_f64(),
-    };
+    let (weights, report) = fitted.into_report(cfg, samples_per_bin, plan, started);
     let mut card = card(spec);
     card.training = Some(report.clone());
     let model = match backbone {
         FrozenBackbone::Patchify { mut tensors, .. } => {
-            tensors.extend(fitted.weights);
+            tensors.extend(weights);
             crate::FarFieldModel::new(card, tensors)?
         }
         FrozenBackbone::ResNet18 { net, tensors } => {
-            crate::FarFieldModel::with_resnet(card, fitted.weights, net, tensors)?
+            crate::FarFieldModel::with_resnet(card, weights, net, tensors)?
         }
     };
     Ok((model, report))

@@ -59,8 +59,8 @@ pub trait FarFieldPredictor: Send + Sync {
     ) -> Result<(), PredictError>;
 }
 
-/// The true map as a fully observed local costmap.
-struct TrueMap<'a>(&'a World);
+/// The true map as a fully observed local costmap (ground-truth labels).
+pub struct TrueMap<'a>(pub &'a World);
 
 impl LocalCostmap for TrueMap<'_> {
     fn observation(&self, cell: CellIndex) -> Option<CellObservation> {

@@ -13,7 +13,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, PredictError};
+pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, PredictError, TrueMap};
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
 pub use trial::{Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner};
@@ -260,6 +260,38 @@ pub fn run_trials(
             .collect()
     });
     Ok(results.into_iter().unzip())
+}
+
+/// Writes `scatter.png` (each method's cost against No FF's) and `paths.png` (the first
+/// trial's world with every policy's path) into `dir`.
+pub fn write_plots(
+    dir: &Path,
+    worlds: &[TestWorld],
+    records: &[TrialRecord],
+    outcomes: &[TrialOutcome],
+    policies: &[Policy],
+) -> Result<(), String> {
+    let names: Vec<String> = policies.iter().map(Policy::name).collect();
+    plot::scatter_png(&dir.join("scatter.png"), records, &names, BASELINE)?;
+    let paths: Vec<_> = records
+        .iter()
+        .zip(outcomes)
+        .filter(|(r, _)| r.world == 0 && r.query == 0)
+        .map(|(r, o)| (r.policy.clone(), o.path.clone()))
+        .collect();
+    let (Some(tw), Some(q)) = (
+        worlds.first(),
+        worlds.first().and_then(|w| w.queries.first()),
+    ) else {
+        return Ok(());
+    };
+    plot::paths_png(
+        &dir.join("paths.png"),
+        &tw.world,
+        &paths,
+        q.query.start,
+        q.query.goal,
+    )
 }
 
 /// Writes `trials.jsonl`, `trials.csv`, `summary.json` and `table.md` into `dir`.
