@@ -170,12 +170,12 @@ pub enum DatasetError {
     #[error("drive log: {0}")]
     Log(String),
     /// File system.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, not a chained source, so it prints once).
+        error: std::io::Error,
     },
     /// A file is not what the format says.
     #[error("{path}: {reason}")]
@@ -452,13 +452,17 @@ impl Dataset {
         let dir = dir.as_ref();
         std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
             path: dir.into(),
-            source,
+            error: source,
         })?;
         let mut meta = serde_json::to_value(self).expect("dataset metadata serialises");
         meta["format"] = FORMAT.into();
         let path = dir.join("dataset.json");
-        std::fs::write(&path, serde_json::to_vec_pretty(&meta).expect("json"))
-            .map_err(|source| DatasetError::Io { path, source })?;
+        std::fs::write(&path, serde_json::to_vec_pretty(&meta).expect("json")).map_err(
+            |source| DatasetError::Io {
+                path,
+                error: source,
+            },
+        )?;
         let mut csv = String::from("frame,column,bin,label,weight\n");
         for s in &self.samples {
             csv += &format!(
@@ -467,7 +471,10 @@ impl Dataset {
             );
         }
         let path = dir.join("samples.csv");
-        std::fs::write(&path, csv).map_err(|source| DatasetError::Io { path, source })
+        std::fs::write(&path, csv).map_err(|source| DatasetError::Io {
+            path,
+            error: source,
+        })
     }
 
     /// Reads a dataset written by [`Dataset::save`], checking every row.
@@ -476,7 +483,7 @@ impl Dataset {
         let path = dir.join("dataset.json");
         let bytes = std::fs::read(&path).map_err(|source| DatasetError::Io {
             path: path.clone(),
-            source,
+            error: source,
         })?;
         let value: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(|e| DatasetError::Format {
@@ -498,7 +505,7 @@ impl Dataset {
         let path = dir.join("samples.csv");
         let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
             path: path.clone(),
-            source,
+            error: source,
         })?;
         for (n, line) in text.lines().enumerate().skip(1) {
             let bad = |what: &str| DatasetError::Format {

@@ -131,12 +131,12 @@ pub struct DriveLog {
 #[derive(Debug, thiserror::Error)]
 pub enum DriveLogError {
     /// File system.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, not a chained source, so it prints once).
+        error: std::io::Error,
     },
     /// A file is not what the format says.
     #[error("{path}: {reason}")]
@@ -434,6 +434,6 @@ impl DriveLog {
 fn io(path: &Path) -> impl Fn(std::io::Error) -> DriveLogError + '_ {
     move |source| DriveLogError::Io {
         path: path.to_path_buf(),
-        source,
+        error: source,
     }
 }

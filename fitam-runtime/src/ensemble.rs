@@ -146,12 +146,12 @@ pub struct FarFieldModel {
 #[derive(Debug, thiserror::Error)]
 pub enum ModelDirError {
     /// File system.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, not a chained source, so it prints once).
+        error: std::io::Error,
     },
     /// The card is not valid.
     #[error("{path}: {reason}")]
@@ -221,7 +221,7 @@ impl FarFieldModel {
         let dir = dir.as_ref();
         std::fs::create_dir_all(dir).map_err(|source| ModelDirError::Io {
             path: dir.into(),
-            source,
+            error: source,
         })?;
         let extra = self.resnet.as_ref().map_or(&[][..], |(_, t)| t.as_slice());
         crate::model::save_weights(
@@ -232,7 +232,10 @@ impl FarFieldModel {
         )?;
         let path = dir.join(CARD_FILE);
         let json = serde_json::to_vec_pretty(&self.card).expect("card serialises");
-        std::fs::write(&path, json).map_err(|source| ModelDirError::Io { path, source })
+        std::fs::write(&path, json).map_err(|source| ModelDirError::Io {
+            path,
+            error: source,
+        })
     }
 
     /// Loads a model directory, checking the card and the weights against each other.
@@ -241,7 +244,7 @@ impl FarFieldModel {
         let path = dir.join(CARD_FILE);
         let bytes = std::fs::read(&path).map_err(|source| ModelDirError::Io {
             path: path.clone(),
-            source,
+            error: source,
         })?;
         let card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| ModelDirError::Card {
             path: path.clone(),
