@@ -3,7 +3,8 @@
 //! members (`FarFieldModel::predict`), for the default model and a heavier backbone, and the
 //! same frame through candle's general 3 × 3 stride-2 convolution stack the first version
 //! used. Weights are seeded (latency does not depend on their values). candle runs on 2
-//! threads: run with `RAYON_NUM_THREADS=2` (set here if unset).
+//! threads: run with `RAYON_NUM_THREADS=2` (set here if unset). `node/frame_to_published_map`
+//! adds what the perception node does around it, up to the finished map.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -83,6 +84,53 @@ fn frame(c: &mut Criterion) {
     group.finish();
 }
 
+/// The perception node's work between receiving a frame and sending its map: the ensemble,
+/// decoding, fusion into the 512 × 512 window, process noise, and writing the whole map (cost,
+/// variance, Nav2 bytes) into a map buffer as it would into a loaned shared-memory sample.
+fn frame_to_map(c: &mut Criterion) {
+    use fitam_runtime::ipc::{FrameHeader, PoseMsg};
+    use fitam_runtime::perception::{Perception, PerceptionConfig};
+    let fitam = FitamConfig::default();
+    let mut node = Perception::new(
+        model(fitam_runtime::TrainConfig::default().layers),
+        PerceptionConfig {
+            fitam,
+            min_variance: 0.0,
+            max_pose_age_ns: u64::MAX,
+            model_id: 1,
+            byte_max_cost: 10.0,
+        },
+    )
+    .unwrap();
+    node.on_pose(&PoseMsg {
+        seq: 0,
+        stamp_ns: 0,
+        x_m: 0.0,
+        y_m: 0.0,
+        yaw_rad: 0.0,
+        map_epoch: 1,
+    })
+    .unwrap();
+    let pixels: Vec<u8> = (0..1024 * 64 * 3).map(|i| ((i * 131) % 251) as u8).collect();
+    let mut map = Box::new(fitam_core::message::FusedMap::<512, 512>::zeroed());
+    let mut seq = 0;
+    c.bench_function("node/frame_to_published_map", |b| {
+        b.iter(|| {
+            seq += 1;
+            let h = FrameHeader {
+                seq,
+                stamp_ns: seq,
+                left_yaw_rad: (seq % 64) as f32 * 0.1,
+                width: 1024,
+                height: 64,
+                channels: 3,
+            };
+            node.on_frame(&h, &pixels).unwrap();
+            black_box(node.write_map(&mut map, seq))
+        })
+    });
+}
+
 fn config() -> Criterion {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: set before any other thread exists (criterion's main calls this first).
@@ -97,6 +145,6 @@ fn config() -> Criterion {
 criterion_group! {
     name = benches;
     config = config();
-    targets = frame
+    targets = frame, frame_to_map
 }
 criterion_main!(benches);

@@ -8,6 +8,7 @@ use fitam_core::config::FitamConfig;
 use fitam_core::label::label_bin;
 use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
 use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_runtime::perception::frame_measurements;
 use fitam_runtime::{FarFieldModel, ModelMetrics, weighted_auc};
 use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError, TrueMap};
 use fitam_sim::explore::Exploration;
@@ -46,7 +47,7 @@ pub fn drive_log(world: &World, exploration: Exploration) -> DriveLog {
     }
 }
 
-fn to_rgb(image: Image) -> RgbImage {
+pub(crate) fn to_rgb(image: Image) -> RgbImage {
     RgbImage {
         width: image.width,
         height: image.height,
@@ -145,19 +146,17 @@ impl FarFieldPredictor for FitamFarField {
             .renderer
             .render(scene, pose, ctx.frame_seed)
             .map_err(|e| err(e.to_string()))?;
-        let p = self
-            .model
-            .predict(&to_rgb(image), &self.columns, None)
-            .map_err(|e| err(e.to_string()))?;
-        let classes = &ctx.config.classes;
-        let g = classes.class_count();
-        for dist in p.chunks_exact(g) {
-            let mut m = classes
-                .decode(dist, classes.variance_model)
-                .map_err(|e| err(e.to_string()))?;
-            m.variance = m.variance.max(self.min_variance);
-            out.push(Some(m));
-        }
+        let mut ms = Vec::new();
+        frame_measurements(
+            &self.model,
+            &to_rgb(image),
+            &self.columns,
+            ctx.config,
+            self.min_variance,
+            &mut ms,
+        )
+        .map_err(err)?;
+        out.extend(ms.into_iter().map(Some));
         Ok(())
     }
 }

@@ -1,9 +1,10 @@
 //! The `fitam` command line's library: the wiring between the simulator and the runtime
 //! (drive logs from explorations, the FITAM far-field predictor, held-out scoring) and the
-//! end-to-end demo.
+//! end-to-end demo, and the simulator driven through the perception node over iceoryx2.
 
 pub mod demo;
 pub mod learning;
+pub mod simdrive;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

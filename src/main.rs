@@ -10,8 +10,10 @@ use clap::{Parser, Subcommand};
 use fitam::bar;
 use fitam::demo::{self, DemoConfig};
 use fitam::learning::FitamFarField;
+use fitam::simdrive::{self, NodeProcess};
 use fitam_core::{FitamConfig, Pose};
 use fitam_runtime::FarFieldModel;
+use fitam_runtime::node::{self, NodeConfig};
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::world;
@@ -148,6 +150,67 @@ enum Command {
         #[arg(long, default_value = "out/panorama.png")]
         out: PathBuf,
     },
+    /// The perception node: subscribes to poses, camera frames and local costmaps over
+    /// iceoryx2, fuses the ensemble's predictions, publishes the fused map zero-copy. Stops on
+    /// SIGINT/SIGTERM.
+    Run {
+        /// Node configuration (JSON, see `fitam node-config`); defaults otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Model directory (overrides the configuration's).
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Print the default node configuration as JSON.
+    NodeConfig,
+    /// Drive the simulator through a running perception node: publish poses, panoramas and
+    /// local costmaps over iceoryx2, plan on the fused maps it publishes.
+    SimDrive {
+        /// Model directory (the node's model; also used in process with --compare).
+        #[arg(long, default_value = "out/demo/model")]
+        model: PathBuf,
+        /// Evaluation configuration (JSON, see `fitam eval-config`); its trial settings must
+        /// match the node's.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Number of worlds (overrides the configuration).
+        #[arg(long, default_value_t = 1)]
+        worlds: usize,
+        /// Queries per world (overrides the configuration).
+        #[arg(long, default_value_t = 2)]
+        queries: usize,
+        /// Service prefix.
+        #[arg(long, default_value = "fitam")]
+        prefix: String,
+        /// Start `fitam run` as a child process for the drive (and stop it after).
+        #[arg(long)]
+        spawn_node: bool,
+        /// Also run each trial in process and fail unless both cost the same.
+        #[arg(long)]
+        compare: bool,
+        /// Seconds to wait for each fused map.
+        #[arg(long, default_value_t = 60.0)]
+        timeout_s: f64,
+    },
+    /// The CAN bridge: speed limits from the node's fused map and the robot's pose (both over
+    /// iceoryx2) to the vehicle over SocketCAN, with the watchdog. Stops on SIGINT/SIGTERM.
+    Bridge {
+        /// SocketCAN interface (e.g. can0, vcan0).
+        #[arg(long, default_value = "can0")]
+        interface: String,
+        /// Service prefix.
+        #[arg(long, default_value = "fitam")]
+        prefix: String,
+    },
+    /// Print the headers of fused maps as they arrive (like `ros2 topic echo`).
+    Watch {
+        /// Service prefix.
+        #[arg(long, default_value = "fitam")]
+        prefix: String,
+        /// Stop after this many maps (0: run until interrupted).
+        #[arg(long, default_value_t = 0)]
+        count: u64,
+    },
     /// Print the default far-field configuration (the paper's simulated setup) as JSON.
     Config,
     /// Validate a far-field configuration file (JSON) and print its derived sizes.
@@ -221,6 +284,82 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
         "results in {}: trials.jsonl, trials.csv, summary.json, table.md, scatter.png, paths.png",
         out.display()
     );
+    Ok(())
+}
+
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn request_stop(_: libc::c_int) {
+    STOP.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// `fitam bridge`: the SocketCAN sender on the iceoryx2 map and pose.
+fn bridge(interface: &str, prefix: &str) -> Result<()> {
+    use firmware_bridge::clock::MonotonicClock;
+    use firmware_bridge::iceoryx::{IceoryxMapSource, IceoryxPoseSource};
+    use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
+    use firmware_bridge::socketcan_bus::SocketCanBus;
+    let clock = MonotonicClock::new();
+    let maps = IceoryxMapSource::connect(prefix, clock)?;
+    let poses = IceoryxPoseSource::connect(prefix, clock)?;
+    let mut sender = SpeedLimitSender::new(
+        SenderConfig::default(),
+        SocketCanBus::new(interface),
+        maps,
+        poses,
+        clock,
+    )
+    .map_err(|e| anyhow::anyhow!("sender configuration: {e}"))?;
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, request_stop as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, request_stop as libc::sighandler_t);
+    }
+    eprintln!("fitam bridge: `{prefix}/fused_map` + `{prefix}/pose` → {interface}");
+    sender.run_until(&STOP);
+    let s = sender.stats();
+    eprintln!("fitam bridge: stopped — {s:?}");
+    if let Some(e) = sender.link_error() {
+        bail!("{interface}: {e}");
+    }
+    Ok(())
+}
+
+/// `fitam watch`: one line per fused map received.
+fn watch(prefix: &str, count: u64) -> Result<()> {
+    use fitam_runtime::iceoryx2::node::NodeWaitFailure;
+    use fitam_runtime::ipc::{self, FusedMapMsg, Topic};
+    ipc::quiet_logging();
+    let (node, _) = ipc::create_node("fitam_watch")?;
+    let maps = ipc::subscriber::<FusedMapMsg>(&node, prefix, Topic::FusedMap)?;
+    let mut seen = 0;
+    while count == 0 || seen < count {
+        match node.wait(std::time::Duration::from_millis(1)) {
+            Ok(()) => {}
+            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt) => break,
+        }
+        while let Some(s) = maps
+            .receive()
+            .map_err(|e| anyhow::anyhow!("receiving a map: {e:?}"))?
+        {
+            let m = &s.payload().0;
+            let h = &m.header;
+            let confident = m.costmap.iter().flatten().filter(|&&b| b != 255).count();
+            println!(
+                "map {} stamp {} ns origin cell ({}, {}) {}×{} at {} m, model {:016x}: {} cells known",
+                h.seq,
+                h.stamp_ns,
+                h.origin_cell_x,
+                h.origin_cell_y,
+                h.width,
+                h.height,
+                h.resolution_m,
+                h.model_id,
+                confident
+            );
+            seen += 1;
+        }
+    }
     Ok(())
 }
 
@@ -441,6 +580,95 @@ fn run(cli: Cli) -> Result<()> {
             img.save_png(&out)?;
             println!("wrote {} ({}×{})", out.display(), img.width, img.height);
         }
+        Command::Run { config, model } => {
+            let mut cfg = match &config {
+                Some(p) => NodeConfig::load(p)?,
+                None => NodeConfig::default(),
+            };
+            if let Some(m) = model {
+                cfg.model = m;
+            }
+            node::run(&cfg, None)?;
+        }
+        Command::NodeConfig => {
+            println!("{}", serde_json::to_string_pretty(&NodeConfig::default())?)
+        }
+        Command::SimDrive {
+            model,
+            config,
+            worlds,
+            queries,
+            prefix,
+            spawn_node,
+            compare,
+            timeout_s,
+        } => {
+            let mut cfg: EvalConfig = match &config {
+                Some(p) => read_json(p, "evaluation config")?,
+                None => EvalConfig::default(),
+            };
+            cfg.worlds = worlds;
+            cfg.queries.count = queries;
+            let m = FarFieldModel::load(&model)
+                .with_context(|| format!("cannot load the model in {}", model.display()))?;
+            let node = spawn_node
+                .then(|| {
+                    NodeProcess::spawn(&NodeConfig {
+                        model: model.clone(),
+                        service_prefix: prefix.clone(),
+                        fitam: cfg.trial.fitam.clone(),
+                        ..NodeConfig::default()
+                    })
+                })
+                .transpose()?;
+            let mut mismatches = 0;
+            let results = simdrive::drive(
+                &cfg,
+                Arc::new(m),
+                &prefix,
+                std::time::Duration::from_secs_f64(timeout_s),
+                compare,
+                |r| {
+                    let o = &r.remote;
+                    print!(
+                        "world {} query {}: cost {:.3} s over {:.0} m in {} iterations{}",
+                        r.world,
+                        r.query,
+                        o.cost_s,
+                        o.distance_m,
+                        o.iterations,
+                        o.failure
+                            .as_ref()
+                            .map(|f| format!(", failed: {f:?}"))
+                            .unwrap_or_default()
+                    );
+                    if let Some(p) = &r.in_process {
+                        let same = p.cost_s == o.cost_s && p.path == o.path;
+                        mismatches += usize::from(!same);
+                        print!(
+                            "; in process {:.3} s — {}",
+                            p.cost_s,
+                            if same { "identical" } else { "DIFFERENT" }
+                        );
+                    }
+                    println!();
+                },
+            )?;
+            if let Some(n) = node {
+                let status = n.stop()?;
+                if !status.success() {
+                    bail!("the perception node exited with {status}");
+                }
+            }
+            if let Some(f) = results.iter().find_map(|r| r.remote.failure.as_ref()) {
+                bail!("a trial through the node failed: {f:?}");
+            }
+            if mismatches > 0 {
+                bail!("{mismatches} trial(s) differ between the node and the in-process evaluation");
+            }
+        }
+        Command::Watch { prefix, count } => watch(&prefix, count)?,
+        Command::Bridge { interface, prefix } => bridge(&interface, &prefix)?,
         Command::Config => println!("{}", serde_json::to_string_pretty(&FitamConfig::default())?),
         Command::CheckConfig { path } => {
             let cfg = load_config(&path)?;

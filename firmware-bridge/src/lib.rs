@@ -9,6 +9,8 @@ pub mod rx;
 
 #[cfg(feature = "std")]
 pub mod clock;
+#[cfg(feature = "iceoryx2")]
+pub mod iceoryx;
 #[cfg(feature = "std")]
 pub mod input;
 #[cfg(feature = "std")]

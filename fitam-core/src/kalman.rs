@@ -572,6 +572,18 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         self.move_window(cell.offset(-(W as i32 / 2), -(H as i32 / 2)))
     }
 
+    /// Keeps a robot at `cell` well inside the window: re-centres it when the robot is more than
+    /// a quarter of the window from its centre (so a 100 m far field fits in 512 cells at
+    /// 1 m). Returns the cells reset, 0 when it did not move.
+    pub fn follow(&mut self, cell: CellIndex) -> usize {
+        let centre = self.origin.offset(W as i32 / 2, H as i32 / 2);
+        if (cell.x - centre.x).abs() > W as i32 / 4 || (cell.y - centre.y).abs() > H as i32 / 4 {
+            self.center_on(cell)
+        } else {
+            0
+        }
+    }
+
     /// Visits every cell of the window in row-major order from the south-west corner, with its
     /// world cell and estimate. This is how maps are exported without knowing the slot layout.
     pub fn for_each_cell(&self, mut f: impl FnMut(CellIndex, &CellEstimate)) {

@@ -1,16 +1,22 @@
 //! FITAM's std runtime on the robot: the drive-log format, self-supervised datasets, the candle
-//! ensemble (training and inference), and — next — the perception node and iceoryx2 services
-//! that share maps zero-copy.
+//! ensemble (training and inference), the perception node, and the iceoryx2 services that share
+//! its maps zero-copy.
 //!
 //! It re-exports the core so that every process links one definition of the message types.
 
 pub mod dataset;
 pub mod drivelog;
 pub mod ensemble;
+pub mod node;
+pub mod perception;
 pub mod model;
 pub mod train;
 
 pub use fitam_core as core;
+/// The iceoryx2 services and payloads (the `fitam-ipc` crate).
+pub use fitam_ipc as ipc;
+/// The iceoryx2 this crate was built with, for clients of its services.
+pub use iceoryx2;
 
 pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
 pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap, RgbImage};

@@ -16,7 +16,10 @@ use serde::{Deserialize, Serialize};
 pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, PredictError, TrueMap};
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
-pub use trial::{Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner};
+pub use trial::{
+    BeliefView, FarFieldBelief, KalmanBelief, Policy, Query, TrialConfig, TrialFailure, TrialOutcome,
+    TrialRunner,
+};
 
 use crate::world::World;
 use crate::worldgen::{WorldConfig, generate};
@@ -180,6 +183,12 @@ pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
     })
 }
 
+/// The seed of world `w`'s query `q`: the same for every policy, so paired trials see the same
+/// headings and frames (and so does a sim-in-the-loop drive of that trial).
+pub fn trial_seed(cfg: &EvalConfig, w: usize, q: usize) -> u64 {
+    cfg.seed ^ ((w as u64) << 40) ^ ((q as u64) << 20)
+}
+
 fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
@@ -229,8 +238,7 @@ pub fn run_trials(
             .map(|&(w, q, p)| {
                 let tw = &worlds[w];
                 let pq = tw.queries[q];
-                // The same seed for every policy of a query: paired trials see the same headings.
-                let seed = cfg.seed ^ ((w as u64) << 40) ^ ((q as u64) << 20);
+                let seed = trial_seed(cfg, w, q);
                 let out = runner.run_with_scene(
                     &tw.world,
                     scenes[w].as_ref(),

@@ -11,7 +11,7 @@
 use std::f32::consts::TAU;
 use std::sync::Arc;
 
-use fitam_core::config::FitamConfig;
+use fitam_core::config::{FitamConfig, FusionConfig};
 use fitam_core::{CellIndex, KalmanGrid, Measurement, PolarGeometry, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -189,6 +189,39 @@ impl TrialRunner {
         policy: &Policy,
         seed: u64,
     ) -> TrialOutcome {
+        match policy {
+            Policy::NoFarField => self.run_loop(world, scene, query, &self.local, None, seed),
+            Policy::PerfectVision => self.run_loop(world, scene, query, &self.perfect, None, seed),
+            Policy::FarField(p) => {
+                let mut belief =
+                    KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion);
+                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
+            }
+        }
+    }
+
+    /// A far-field trial whose belief lives elsewhere (a perception node over IPC): the same
+    /// loop, headings and frame seeds as [`TrialRunner::run_with_scene`] with a far-field policy.
+    pub fn run_with_belief(
+        &self,
+        world: &World,
+        scene: Option<&Scene>,
+        query: Query,
+        belief: &mut dyn FarFieldBelief,
+        seed: u64,
+    ) -> TrialOutcome {
+        self.run_loop(world, scene, query, &self.local, Some(belief), seed)
+    }
+
+    fn run_loop(
+        &self,
+        world: &World,
+        scene: Option<&Scene>,
+        query: Query,
+        sensor: &LocalSensor,
+        mut belief: Option<&mut dyn FarFieldBelief>,
+        seed: u64,
+    ) -> TrialOutcome {
         let cfg = &self.config.fitam;
         let res = cfg.map.resolution;
         let n = world.width * world.height;
@@ -223,52 +256,25 @@ impl TrialRunner {
             Ok(p) => p,
             Err(e) => return fail(outcome, TrialFailure::Planner(e.to_string())),
         };
+        if let Some(b) = belief.as_deref_mut()
+            && let Err(e) = b.begin(query.start)
+        {
+            return fail(outcome, TrialFailure::Predictor(e));
+        }
 
         // Cells observed locally, with their true cost (NaN = never observed).
         let mut known = vec![f32::NAN; n];
-        let far_field = match policy {
-            Policy::FarField(p) => Some(p.as_ref()),
-            _ => None,
-        };
-        let mut kalman: Option<Box<FarFieldGrid>> = far_field.map(|_| {
-            let mut slot = Box::<FarFieldGrid>::new_uninit();
-            let half = FAR_FIELD_WINDOW as i32 / 2;
-            FarFieldGrid::init_in_place(&mut slot, cfg.fusion, query.start.offset(-half, -half))
-                .expect("fusion config validated in TrialRunner::new");
-            // SAFETY: initialised by init_in_place just above.
-            unsafe { slot.assume_init() }
-        });
-        // Candidate cells whose planning cost may have changed this iteration, deduplicated by
-        // stamping each cell with the iteration that listed it.
-        let mut listed = vec![u32::MAX; if far_field.is_some() { n } else { 0 }];
-        let mut candidates: Vec<CellIndex> = Vec::new();
-        let mut confident: Vec<CellIndex> = Vec::new();
         let mut changes: Vec<(CellIndex, f32)> = Vec::new();
         let mut observation = Vec::new();
-        let mut measurements: Vec<Option<Measurement>> = Vec::new();
-        let sensor = if matches!(policy, Policy::PerfectVision) {
-            &self.perfect
-        } else {
-            &self.local
-        };
 
         let mut robot = query.start;
         let mut yaw = 0.0f32;
         for iteration in 0..self.config.max_iterations {
             outcome.iterations = iteration + 1;
-            candidates.clear();
             changes.clear();
 
             // 1. Far field.
-            if let (Some(predictor), Some(grid)) = (far_field, kalman.as_deref_mut()) {
-                let centre = grid
-                    .origin()
-                    .offset(FAR_FIELD_WINDOW as i32 / 2, FAR_FIELD_WINDOW as i32 / 2);
-                if (robot.x - centre.x).abs() > FAR_FIELD_WINDOW as i32 / 4
-                    || (robot.y - centre.y).abs() > FAR_FIELD_WINDOW as i32 / 4
-                {
-                    grid.center_on(robot);
-                }
+            if let Some(b) = belief.as_deref_mut() {
                 let left_yaw = rng.random_range(0.0..TAU);
                 let (px, py) = robot.centre(res);
                 let ctx = FrameContext {
@@ -281,37 +287,8 @@ impl TrialRunner {
                     frame_seed: rng.random(),
                     scene,
                 };
-                if let Err(e) = predictor.predict(&ctx, &mut measurements) {
-                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
-                }
-                let b = self.geometry.bin_count();
-                for (i, m) in measurements.iter().enumerate() {
-                    let Some(m) = m else { continue };
-                    let swath = self
-                        .geometry
-                        .swath(robot, left_yaw, i / b, i % b)
-                        .expect("slice and bin indices come from the geometry");
-                    if let Err(e) = grid.observe_swath(&swath, *m) {
-                        return fail(outcome, TrialFailure::Predictor(e.to_string()));
-                    }
-                    for c in swath.cells() {
-                        if let Some(idx) = world.index(c)
-                            && listed[idx] != iteration
-                        {
-                            listed[idx] = iteration;
-                            candidates.push(c);
-                        }
-                    }
-                }
-                grid.process_noise_step();
-                // Cells shown as confident last time may have faded (process noise) or left
-                // the window: re-check them too.
-                for &c in &confident {
-                    let idx = world.index(c).expect("confident cells are in the world");
-                    if listed[idx] != iteration {
-                        listed[idx] = iteration;
-                        candidates.push(c);
-                    }
+                if let Err(e) = b.frame(&ctx) {
+                    return fail(outcome, TrialFailure::Predictor(e));
                 }
             }
 
@@ -323,9 +300,6 @@ impl TrialRunner {
                     .expect("the sensor returns cells of the world");
                 if known[idx].is_nan() {
                     known[idx] = cost;
-                    if let Some(grid) = kalman.as_deref_mut() {
-                        let _ = grid.observe_local(c, cost);
-                    }
                     let planned = planner.cost(c);
                     if planned != cost.max(min_cost) {
                         changes.push((c, cost.max(min_cost)));
@@ -333,24 +307,20 @@ impl TrialRunner {
                 }
             }
 
-            // 3. Far-field planning costs of the candidates; locally known cells always win.
-            if let Some(grid) = kalman.as_deref() {
-                confident.clear();
-                for &c in &candidates {
-                    let idx = world.index(c).expect("candidates are in the world");
-                    if !known[idx].is_nan() {
-                        continue;
-                    }
-                    let cost = match grid.estimate(c) {
-                        Some(e) if grid.is_confident(&e) => {
-                            confident.push(c);
-                            e.mean.max(min_cost)
-                        }
-                        _ => unknown.max(min_cost),
-                    };
-                    if planner.cost(c) != cost {
-                        changes.push((c, cost));
-                    }
+            // 3. Far-field planning costs; locally known cells always win.
+            if let Some(b) = belief.as_deref_mut() {
+                let view = BeliefView {
+                    world,
+                    known: &known,
+                    planner: &planner,
+                    min_cost,
+                    unknown_cost: unknown.max(min_cost),
+                };
+                if let Err(e) = b
+                    .local(&observation)
+                    .and_then(|()| b.changes(&view, &mut changes))
+                {
+                    return fail(outcome, TrialFailure::Predictor(e));
                 }
             }
             if let Err(e) = planner.update_cells(changes.iter().copied()) {
@@ -394,5 +364,177 @@ impl TrialRunner {
             }
         }
         fail(outcome, TrialFailure::IterationLimit)
+    }
+}
+
+/// What a belief sees when it reports planning costs (step 3).
+pub struct BeliefView<'a> {
+    /// The world (for cell indices).
+    pub world: &'a World,
+    /// True cost of every locally observed cell, NaN elsewhere (world row-major).
+    pub known: &'a [f32],
+    /// The planner, for the costs it holds now.
+    pub planner: &'a DStarLite,
+    /// Floor of every planning cost (1 / robot max speed).
+    pub min_cost: f32,
+    /// Planning cost of a cell without a confident estimate.
+    pub unknown_cost: f32,
+}
+
+impl BeliefView<'_> {
+    /// Whether `cell` was observed locally (its planning cost is then its true cost).
+    pub fn is_known(&self, cell: CellIndex) -> bool {
+        self.world
+            .index(cell)
+            .is_some_and(|i| !self.known[i].is_nan())
+    }
+}
+
+/// The far-field side of a trial, in the loop's three steps. [`KalmanBelief`] fuses in this
+/// process; the sim-in-the-loop drive implements it over IPC with a perception node.
+pub trait FarFieldBelief {
+    /// A trial starts at `start`: forget everything.
+    fn begin(&mut self, start: CellIndex) -> Result<(), String>;
+    /// Step 1: the frame of this iteration.
+    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String>;
+    /// Step 2: all that the local sensor observes this iteration, (cell, true cost).
+    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String>;
+    /// Step 3: pushes (cell, planning cost) for every cell not known locally whose far-field
+    /// planning cost (confident mean or the unknown cost, floored at the minimum) differs
+    /// from the planner's.
+    fn changes(
+        &mut self,
+        view: &BeliefView<'_>,
+        out: &mut Vec<(CellIndex, f32)>,
+    ) -> Result<(), String>;
+}
+
+/// The evaluation's belief: a predictor's measurements fused into the rolling Kalman grid.
+/// Planning costs are re-checked only where they may have changed: swath cells of the frame
+/// and the cells shown as confident last time (they may have faded or left the window),
+/// tracked as they change, never by diffing the map.
+pub struct KalmanBelief<'p> {
+    predictor: &'p dyn FarFieldPredictor,
+    geometry: PolarGeometry,
+    fusion: FusionConfig,
+    grid: Option<Box<FarFieldGrid>>,
+    /// Per world cell, the iteration that listed it as a candidate (deduplication).
+    listed: Vec<u32>,
+    iteration: u32,
+    candidates: Vec<CellIndex>,
+    confident: Vec<CellIndex>,
+    measurements: Vec<Option<Measurement>>,
+}
+
+impl<'p> KalmanBelief<'p> {
+    /// A belief fed by `predictor`.
+    pub fn new(
+        predictor: &'p dyn FarFieldPredictor,
+        geometry: PolarGeometry,
+        fusion: FusionConfig,
+    ) -> Self {
+        Self {
+            predictor,
+            geometry,
+            fusion,
+            grid: None,
+            listed: Vec::new(),
+            iteration: 0,
+            candidates: Vec::new(),
+            confident: Vec::new(),
+            measurements: Vec::new(),
+        }
+    }
+
+    fn list(listed: &mut [u32], iteration: u32, world: &World, c: CellIndex, out: &mut Vec<CellIndex>) {
+        if let Some(idx) = world.index(c)
+            && listed[idx] != iteration
+        {
+            listed[idx] = iteration;
+            out.push(c);
+        }
+    }
+}
+
+impl FarFieldBelief for KalmanBelief<'_> {
+    fn begin(&mut self, start: CellIndex) -> Result<(), String> {
+        let mut slot = Box::<FarFieldGrid>::new_uninit();
+        let half = FAR_FIELD_WINDOW as i32 / 2;
+        FarFieldGrid::init_in_place(
+            &mut slot,
+            self.fusion,
+            start.offset(-half, -half),
+        )
+        .map_err(|e| e.to_string())?;
+        // SAFETY: initialised by init_in_place just above.
+        self.grid = Some(unsafe { slot.assume_init() });
+        self.listed.clear();
+        self.iteration = 0;
+        self.candidates.clear();
+        self.confident.clear();
+        Ok(())
+    }
+
+    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String> {
+        let grid = self.grid.as_deref_mut().ok_or("frame before begin")?;
+        if self.listed.len() != ctx.world.width * ctx.world.height {
+            self.listed = vec![u32::MAX; ctx.world.width * ctx.world.height];
+        }
+        self.iteration += 1;
+        self.candidates.clear();
+        grid.follow(ctx.robot);
+        self.predictor
+            .predict(ctx, &mut self.measurements)
+            .map_err(|e| e.to_string())?;
+        let b = self.geometry.bin_count();
+        for (i, m) in self.measurements.iter().enumerate() {
+            let Some(m) = m else { continue };
+            let swath = self
+                .geometry
+                .swath(ctx.robot, ctx.left_yaw, i / b, i % b)
+                .map_err(|e| e.to_string())?;
+            grid.observe_swath(&swath, *m).map_err(|e| e.to_string())?;
+            for c in swath.cells() {
+                Self::list(&mut self.listed, self.iteration, ctx.world, c, &mut self.candidates);
+            }
+        }
+        grid.process_noise_step();
+        for &c in &self.confident {
+            Self::list(&mut self.listed, self.iteration, ctx.world, c, &mut self.candidates);
+        }
+        Ok(())
+    }
+
+    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
+        let grid = self.grid.as_deref_mut().ok_or("local observation before begin")?;
+        for &(c, cost) in observation {
+            grid.observe_local(c, cost).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    fn changes(
+        &mut self,
+        view: &BeliefView<'_>,
+        out: &mut Vec<(CellIndex, f32)>,
+    ) -> Result<(), String> {
+        let grid = self.grid.as_deref().ok_or("changes before begin")?;
+        self.confident.clear();
+        for &c in &self.candidates {
+            if view.is_known(c) {
+                continue;
+            }
+            let cost = match grid.estimate(c) {
+                Some(e) if grid.is_confident(&e) => {
+                    self.confident.push(c);
+                    e.mean.max(view.min_cost)
+                }
+                _ => view.unknown_cost,
+            };
+            if view.planner.cost(c) != cost {
+                out.push((c, cost));
+            }
+        }
+        Ok(())
     }
 }

@@ -1,0 +1,318 @@
+//! The iceoryx2 services of fitam's on-robot path and their fixed-size `#[repr(C)]` payloads:
+//! one crate that the perception node, planners and the CAN bridge share, light enough for
+//! each (no model code).
+//!
+//! | service | payload | publisher → subscribers |
+//! |---|---|---|
+//! | `<prefix>/pose` | [`PoseMsg`] | localisation → perception node |
+//! | `<prefix>/camera/panorama` | [`CameraFrameMsg`] | camera driver → perception node |
+//! | `<prefix>/local_costmap` | [`LocalCostmapMsg`] | lidar stack → perception node |
+//! | `<prefix>/fused_map` | [`FusedMapMsg`] | perception node → planners, the CAN bridge, tools |
+//!
+//! Every payload is plain numbers without pointers, so subscribers in any language read it in
+//! place; the `type_name` strings are what other-language clients must declare. Every process
+//! opens a service with [`Qos::for_service`], so whoever comes first creates it with the same
+//! bounded sizes (iceoryx2's defaults would reserve tens of MB per service).
+
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+
+use fitam_core::message::FusedMap;
+
+/// The iceoryx2 this crate was built with, for clients of its services.
+pub use iceoryx2;
+
+/// Side of the fused map, cells: the node's rolling Kalman window (512 m at 1 m, so the
+/// 100 m far field fits with room to move before the window re-centres).
+pub const MAP_SIDE: usize = 512;
+/// Largest camera frame, bytes (1024 × 128 RGB).
+pub const FRAME_CAPACITY: usize = 1024 * 128 * 3;
+/// Side of the local costmap window, cells (a 25 m sensor radius needs 51 at 1 m).
+pub const LOCAL_SIDE: usize = 128;
+
+/// A robot pose from localisation.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("FitamPose")]
+pub struct PoseMsg {
+    /// Sender's sequence number.
+    pub seq: u64,
+    /// Time of the pose, ns (the clock the camera and lidar stamps use).
+    pub stamp_ns: u64,
+    /// East, metres, in the map frame.
+    pub x_m: f64,
+    /// North, metres.
+    pub y_m: f64,
+    /// Heading, radians, CCW from east.
+    pub yaw_rad: f32,
+    /// Localisation epoch: changes when the map frame changes (a new mission, a relocalisation);
+    /// the node then starts an empty map at this pose.
+    pub map_epoch: u32,
+}
+
+/// Header of a camera frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameHeader {
+    /// Sender's sequence number.
+    pub seq: u64,
+    /// Capture time, ns.
+    pub stamp_ns: u64,
+    /// World-frame yaw of the panorama's left edge at capture, radians (camera extrinsics and
+    /// the robot heading; slices run clockwise from it).
+    pub left_yaw_rad: f32,
+    /// Pixels per row.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Bytes per pixel (3: RGB).
+    pub channels: u32,
+}
+
+/// A camera frame: row-major RGB, the first `width · height · channels` bytes of `data`.
+#[derive(Debug, ZeroCopySend)]
+#[repr(C)]
+#[type_name("FitamCameraFrame")]
+pub struct CameraFrameMsg {
+    /// Metadata.
+    pub header: FrameHeader,
+    /// Pixels.
+    pub data: [u8; FRAME_CAPACITY],
+}
+
+/// Header of a local costmap.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct LocalHeader {
+    /// Sender's sequence number.
+    pub seq: u64,
+    /// Time of the observation, ns.
+    pub stamp_ns: u64,
+    /// World cell of element \[0\] (south-west corner), x.
+    pub origin_cell_x: i32,
+    /// World cell of element \[0\], y.
+    pub origin_cell_y: i32,
+    /// Columns used (≤ [`LOCAL_SIDE`]).
+    pub width: u32,
+    /// Rows used (≤ [`LOCAL_SIDE`]).
+    pub height: u32,
+    /// Cell edge, metres (must equal the node's map resolution).
+    pub resolution_m: f32,
+    /// The localisation epoch the cells refer to.
+    pub map_epoch: u32,
+}
+
+/// What the local sensors observed: true traversal cost in s/m, NaN where not observed,
+/// +inf where untraversable; element `row · width + col` is world cell
+/// `(origin_cell_x + col, origin_cell_y + row)`.
+#[derive(Debug, ZeroCopySend)]
+#[repr(C)]
+#[type_name("FitamLocalCostmap")]
+pub struct LocalCostmapMsg {
+    /// Metadata.
+    pub header: LocalHeader,
+    /// Costs, row-major, `width · height` used.
+    pub cost: [f32; LOCAL_SIDE * LOCAL_SIDE],
+}
+
+/// The fused map of the node: [`fitam_core::message::FusedMap`] at [`MAP_SIDE`]², layout in
+/// the README ("Map layout").
+#[derive(Debug)]
+#[repr(transparent)]
+pub struct FusedMapMsg(pub FusedMap<MAP_SIDE, MAP_SIDE>);
+
+// SAFETY: `FusedMap` is `#[repr(C)]`, made only of integers and floats (no pointers, no
+// references, no drop glue), so it is valid in any process that maps the segment; the name
+// below is what other-language clients declare.
+unsafe impl ZeroCopySend for FusedMapMsg {
+    unsafe fn type_name() -> &'static str {
+        "FitamFusedMap"
+    }
+}
+
+/// Which service a QoS belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// [`PoseMsg`].
+    Pose,
+    /// [`CameraFrameMsg`].
+    Camera,
+    /// [`LocalCostmapMsg`].
+    LocalCostmap,
+    /// [`FusedMapMsg`].
+    FusedMap,
+}
+
+impl Topic {
+    /// Service name under `prefix`.
+    pub fn service_name(self, prefix: &str) -> String {
+        let leaf = match self {
+            Topic::Pose => "pose",
+            Topic::Camera => "camera/panorama",
+            Topic::LocalCostmap => "local_costmap",
+            Topic::FusedMap => "fused_map",
+        };
+        format!("{prefix}/{leaf}")
+    }
+}
+
+/// Bounded sizes of a service. The data segment holds about
+/// `max_subscribers · buffer + history + loans` samples per publisher, so these keep the
+/// fused-map segment near 40 MB instead of iceoryx2's default of hundreds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Publishers at once (2: a restarted publisher may appear before the dead one is cleaned).
+    pub max_publishers: usize,
+    /// Subscribers at once.
+    pub max_subscribers: usize,
+    /// Samples a subscriber queues; older ones are overwritten (safe overflow): a slow consumer
+    /// loses old data, never blocks the publisher.
+    pub buffer: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Nodes at once.
+    pub max_nodes: usize,
+}
+
+impl Qos {
+    /// The QoS every fitam process uses for `topic`.
+    pub fn for_service(topic: Topic) -> Self {
+        let (buffer, history) = match topic {
+            Topic::Pose => (64, 0),
+            Topic::Camera => (2, 0),
+            Topic::LocalCostmap => (8, 0),
+            // A planner starting late gets the latest map at once.
+            Topic::FusedMap => (2, 1),
+        };
+        Self {
+            max_publishers: 2,
+            max_subscribers: 8,
+            buffer,
+            history,
+            max_nodes: 16,
+        }
+    }
+}
+
+/// Why an iceoryx2 service or port could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 service `{service}`: {what}: {reason}")]
+pub struct IpcError {
+    /// Service name.
+    pub service: String,
+    /// The step that failed.
+    pub what: &'static str,
+    /// iceoryx2's error.
+    pub reason: String,
+}
+
+impl IpcError {
+    /// An error of `what` on `service`.
+    pub fn new(service: &str, what: &'static str, reason: impl std::fmt::Display) -> Self {
+        Self {
+            service: service.into(),
+            what,
+            reason: reason.to_string(),
+        }
+    }
+}
+
+/// Opens (or creates) the service of `topic` under `prefix` with [`Qos::for_service`].
+pub fn open_service<T: ZeroCopySend + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    topic: Topic,
+) -> Result<PortFactory<ipc::Service, T, ()>, IpcError> {
+    let name = topic.service_name(prefix);
+    let qos = Qos::for_service(topic);
+    let service_name: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| IpcError::new(&name, "invalid service name", format!("{e:?}")))?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .subscriber_max_buffer_size(qos.buffer)
+        .history_size(qos.history)
+        .enable_safe_overflow(true)
+        .max_nodes(qos.max_nodes)
+        .open_or_create()
+        .map_err(|e| IpcError::new(&name, "open or create", format!("{e:?}")))
+}
+
+/// A publisher on `topic` (one sample on loan at a time).
+pub fn publisher<T: ZeroCopySend + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    topic: Topic,
+) -> Result<Publisher<ipc::Service, T, ()>, IpcError> {
+    open_service::<T>(node, prefix, topic)?
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|e| IpcError::new(&topic.service_name(prefix), "publisher", format!("{e:?}")))
+}
+
+/// A subscriber on `topic`.
+pub fn subscriber<T: ZeroCopySend + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    topic: Topic,
+) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
+    open_service::<T>(node, prefix, topic)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| IpcError::new(&topic.service_name(prefix), "subscriber", format!("{e:?}")))
+}
+
+/// A node named `name`, after removing what dead fitam processes left in shared memory.
+/// Returns the node and how many dead nodes were cleaned.
+pub fn create_node(name: &str) -> Result<(Node<ipc::Service>, usize), IpcError> {
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e| IpcError::new(name, "invalid node name", format!("{e:?}")))?;
+    // Before creating ours: iceoryx2 would clean them silently on creation, and the count is
+    // worth a log line.
+    let cleaned = cleanup_dead_nodes();
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .create::<ipc::Service>()
+        .map_err(|e| IpcError::new(name, "create node", format!("{e:?}")))?;
+    Ok((node, cleaned))
+}
+
+/// Removes the resources of every dead node (a process that crashed); returns how many.
+pub fn cleanup_dead_nodes() -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+/// Number of dead nodes whose resources are still in shared memory.
+pub fn dead_nodes() -> usize {
+    let mut dead = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(_) = state {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}
+
+/// Quiets iceoryx2's own logging to warnings and errors that matter (its "no config file"
+/// notice is printed at info level by every process otherwise).
+pub fn quiet_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}

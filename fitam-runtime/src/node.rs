@@ -1,0 +1,268 @@
+//! `fitam run`: the perception node on iceoryx2.
+//!
+//! Each cycle it takes everything pending — local costmaps, then frames, then poses (the
+//! reverse of the order a sender publishes one cycle's messages in, so nothing of a cycle is
+//! seen before what it depends on) — handles it in stamp order (pose, frame, local costmap at
+//! equal stamps), and after every fused frame publishes the map, written in place into a loaned
+//! shared-memory sample. SIGINT and SIGTERM end the loop cleanly; dead nodes' leftovers are
+//! removed at start.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use fitam_core::config::FitamConfig;
+use iceoryx2::node::NodeWaitFailure;
+use serde::{Deserialize, Serialize};
+
+use crate::ensemble::FarFieldModel;
+use crate::ipc::{
+    self, CameraFrameMsg, FrameHeader, FusedMapMsg, IpcError, LocalCostmapMsg, LocalHeader,
+    PoseMsg, Topic,
+};
+use crate::perception::{InputError, NodeStats, Perception, PerceptionConfig};
+
+/// The node's configuration file (JSON; every field optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeConfig {
+    /// Model directory (`model.json` + `model.safetensors`).
+    pub model: PathBuf,
+    /// Service names start with this.
+    pub service_prefix: String,
+    /// iceoryx2 node name.
+    pub node_name: String,
+    /// Bins, classes, Kalman parameters: must match the model.
+    pub fitam: FitamConfig,
+    /// Floor of each measurement's variance.
+    pub min_variance: f32,
+    /// Oldest pose a frame may use, seconds before its stamp.
+    pub max_pose_age_s: f64,
+    /// Sleep between polls, microseconds (bounds the added latency).
+    pub poll_interval_us: u64,
+    /// Cost at byte 252 of the published Nav2 costmap, s/m.
+    pub byte_max_cost: f32,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::from("out/demo/model"),
+            service_prefix: "fitam".into(),
+            node_name: "fitam_perception".into(),
+            fitam: FitamConfig::default(),
+            min_variance: 0.0,
+            max_pose_age_s: 0.2,
+            poll_interval_us: 200,
+            byte_max_cost: 10.0,
+        }
+    }
+}
+
+impl NodeConfig {
+    /// Reads a configuration file.
+    pub fn load(path: &Path) -> Result<Self, NodeError> {
+        let text = std::fs::read_to_string(path).map_err(|e| NodeError::Config {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| NodeError::Config {
+            path: path.into(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+/// Why the node could not start or had to stop.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The configuration file is unreadable or invalid.
+    #[error("node configuration {path}: {reason}")]
+    Config {
+        /// File.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The model is missing, corrupt, or does not fit the configuration.
+    #[error("model {path}: {reason}")]
+    Model {
+        /// Model directory.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// What a finished run did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Counters.
+    pub stats: NodeStats,
+    /// Dead nodes cleaned at start.
+    pub cleaned_dead_nodes: usize,
+}
+
+/// FNV-1a of the weights file: identifies the model in every map header.
+fn model_id(dir: &Path) -> Result<u64, std::io::Error> {
+    let bytes = std::fs::read(dir.join(crate::ensemble::WEIGHTS_FILE))?;
+    Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    }))
+}
+
+/// Loads the model and builds the node's state; the errors a user sees at start.
+pub fn perception(cfg: &NodeConfig) -> Result<Perception, NodeError> {
+    let model_err = |reason: String| NodeError::Model {
+        path: cfg.model.clone(),
+        reason,
+    };
+    let model = FarFieldModel::load(&cfg.model).map_err(|e| model_err(e.to_string()))?;
+    let id = model_id(&cfg.model).map_err(|e| model_err(e.to_string()))?;
+    if !(cfg.max_pose_age_s.is_finite() && cfg.max_pose_age_s >= 0.0) {
+        return Err(NodeError::Config {
+            path: "max_pose_age_s".into(),
+            reason: format!("must be finite and ≥ 0, got {}", cfg.max_pose_age_s),
+        });
+    }
+    Perception::new(
+        model,
+        PerceptionConfig {
+            fitam: cfg.fitam.clone(),
+            min_variance: cfg.min_variance,
+            max_pose_age_ns: (cfg.max_pose_age_s * 1e9) as u64,
+            model_id: id,
+            byte_max_cost: cfg.byte_max_cost,
+        },
+    )
+    .map_err(model_err)
+}
+
+enum Pending {
+    Pose(PoseMsg),
+    Frame(FrameHeader, Vec<u8>),
+    Local(LocalHeader, Vec<f32>),
+}
+
+impl Pending {
+    fn key(&self) -> (u64, u8) {
+        match self {
+            Pending::Pose(p) => (p.stamp_ns, 0),
+            Pending::Frame(h, _) => (h.stamp_ns, 1),
+            Pending::Local(h, _) => (h.stamp_ns, 2),
+        }
+    }
+}
+
+/// Logs a rejection: the first ten of a kind, then every hundredth, so a broken sensor does not
+/// flood the log.
+fn log_rejection(count: u64, e: &InputError) {
+    if count <= 10 || count.is_multiple_of(100) {
+        eprintln!("fitam run: rejected ({count} so far of this kind): {e}");
+    }
+}
+
+/// Runs the node until SIGINT/SIGTERM or until `stop` is set.
+pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, NodeError> {
+    let mut state = perception(cfg)?;
+    ipc::quiet_logging();
+    let (node, cleaned) = ipc::create_node(&cfg.node_name)?;
+    if cleaned > 0 {
+        eprintln!("fitam run: removed the shared-memory leftovers of {cleaned} dead node(s)");
+    }
+    let prefix = cfg.service_prefix.as_str();
+    let poses = ipc::subscriber::<PoseMsg>(&node, prefix, Topic::Pose)?;
+    let frames = ipc::subscriber::<CameraFrameMsg>(&node, prefix, Topic::Camera)?;
+    let locals = ipc::subscriber::<LocalCostmapMsg>(&node, prefix, Topic::LocalCostmap)?;
+    let maps = ipc::publisher::<FusedMapMsg>(&node, prefix, Topic::FusedMap)?;
+    let map_service = Topic::FusedMap.service_name(prefix);
+    let (fw, fh) = state.frame_size();
+    eprintln!(
+        "fitam run: serving `{map_service}` ({} bytes per map) from `{prefix}/…`, frames {fw} × {fh}",
+        std::mem::size_of::<FusedMapMsg>()
+    );
+
+    let poll = Duration::from_micros(cfg.poll_interval_us);
+    let mut pending: Vec<Pending> = Vec::new();
+    let mut seq = 0u64;
+    let ipc_err = |what, e: &dyn std::fmt::Debug| IpcError::new(&map_service, what, format!("{e:?}"));
+    loop {
+        match node.wait(poll) {
+            Ok(()) => {}
+            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt) => break,
+        }
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            break;
+        }
+        pending.clear();
+        while let Some(s) = locals.receive().map_err(|e| ipc_err("receive", &e))? {
+            let m = s.payload();
+            let n = (m.header.width as usize * m.header.height as usize).min(m.cost.len());
+            pending.push(Pending::Local(m.header, m.cost[..n].to_vec()));
+        }
+        while let Some(s) = frames.receive().map_err(|e| ipc_err("receive", &e))? {
+            let m = s.payload();
+            let n = (m.header.width as usize * m.header.height as usize)
+                .saturating_mul(m.header.channels as usize)
+                .min(m.data.len());
+            pending.push(Pending::Frame(m.header, m.data[..n].to_vec()));
+        }
+        while let Some(s) = poses.receive().map_err(|e| ipc_err("receive", &e))? {
+            pending.push(Pending::Pose(*s.payload()));
+        }
+        pending.sort_by_key(Pending::key);
+        for p in pending.drain(..) {
+            match p {
+                Pending::Pose(pose) => {
+                    if let Err(e) = state.on_pose(&pose) {
+                        log_rejection(state.stats().poses_rejected, &e);
+                    }
+                }
+                Pending::Local(h, cost) => {
+                    if let Err(e) = state.on_local(&h, &cost) {
+                        log_rejection(state.stats().local_rejected, &e);
+                    }
+                }
+                Pending::Frame(h, px) => {
+                    if let Err(e) = state.on_frame(&h, &px) {
+                        log_rejection(state.stats().frames_rejected, &e);
+                        continue;
+                    }
+                    let mut sample = maps.loan_uninit().map_err(|e| ipc_err("loan", &e))?;
+                    let slot = sample.payload_mut().as_mut_ptr();
+                    // SAFETY: every byte pattern is a valid `FusedMap` (integers and floats
+                    // only), so zeroing initialises it; fill_from_grid then writes every field.
+                    let written = unsafe {
+                        std::ptr::write_bytes(slot, 0, 1);
+                        state.write_map(&mut (*slot).0, seq)
+                    };
+                    if !written {
+                        continue;
+                    }
+                    // SAFETY: initialised just above.
+                    let sample = unsafe { sample.assume_init() };
+                    sample.send().map_err(|e| ipc_err("send", &e))?;
+                    seq += 1;
+                    state.count_published();
+                }
+            }
+        }
+    }
+    let s = state.stats();
+    eprintln!(
+        "fitam run: stopped — {} frames fused, {} maps published, {} local costmaps; rejected {} frames, {} poses, {} local costmaps",
+        s.frames_fused,
+        s.maps_published,
+        s.local_maps,
+        s.frames_rejected,
+        s.poses_rejected,
+        s.local_rejected
+    );
+    Ok(RunSummary {
+        stats: s,
+        cleaned_dead_nodes: cleaned,
+    })
+}

@@ -1,0 +1,511 @@
+//! The perception node's logic, free of any transport: poses, camera frames and local costmaps
+//! in; the rolling Kalman grid fused from the ensemble's predictions; the fused map out.
+//!
+//! Inputs are validated before anything changes: a bad message is rejected with a typed
+//! error, counted in [`NodeStats`], and the map stays as it was.
+//!
+//! Per frame, in the order of the simulator's loop (`fitam_sim::eval::trial`): the window
+//! follows the robot, the ensemble's K · B distributions are decoded to (z, R) and fused, then
+//! one process-noise step. A local costmap freezes its observed cells whenever it arrives: a
+//! frozen cell ends up at its observed cost whichever came first, so the arrival order of
+//! frames and costmaps within a cycle does not change the map.
+
+use std::collections::VecDeque;
+
+use fitam_core::config::FitamConfig;
+use fitam_core::message::{FusedMap, MapStamp};
+use fitam_core::{CellIndex, KalmanGrid, Measurement, PolarGeometry};
+
+use crate::drivelog::RgbImage;
+use crate::ensemble::FarFieldModel;
+use crate::ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_SIDE, PoseMsg};
+
+/// The node's rolling grid.
+pub type NodeGrid = KalmanGrid<MAP_SIDE, MAP_SIDE>;
+
+/// Decodes the ensemble's distributions for the slices of `image` into one measurement per
+/// (slice, bin), slice-major, each variance floored at `min_variance` (which caps the
+/// confidence of a single frame). The one path from image to (z, R), in the node and in the
+/// simulator's FITAM predictor alike.
+pub fn frame_measurements(
+    model: &FarFieldModel,
+    image: &RgbImage,
+    columns: &[u32],
+    fitam: &FitamConfig,
+    min_variance: f32,
+    out: &mut Vec<Measurement>,
+) -> Result<(), String> {
+    out.clear();
+    let p = model
+        .predict(image, columns, None)
+        .map_err(|e| e.to_string())?;
+    let classes = &fitam.classes;
+    for dist in p.chunks_exact(classes.class_count()) {
+        let mut m = classes
+            .decode(dist, classes.variance_model)
+            .map_err(|e| e.to_string())?;
+        m.variance = m.variance.max(min_variance);
+        out.push(m);
+    }
+    Ok(())
+}
+
+/// A rejected input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// A pose with a NaN or infinite coordinate or heading.
+    #[error("pose {seq}: not finite (x {x}, y {y}, yaw {yaw})")]
+    PoseNotFinite {
+        /// Sequence number.
+        seq: u64,
+        /// East.
+        x: f64,
+        /// North.
+        y: f64,
+        /// Heading.
+        yaw: f32,
+    },
+    /// A pose outside the grid's cell range.
+    #[error("pose {seq}: ({x}, {y}) is outside the representable map")]
+    PoseOutOfRange {
+        /// Sequence number.
+        seq: u64,
+        /// East.
+        x: f64,
+        /// North.
+        y: f64,
+    },
+    /// A frame whose size is not what the model reads.
+    #[error(
+        "frame {seq}: {width} × {height} × {channels} px, the model reads {expected_width} × {expected_height} × 3"
+    )]
+    FrameSize {
+        /// Sequence number.
+        seq: u64,
+        /// Width sent.
+        width: u32,
+        /// Height sent.
+        height: u32,
+        /// Channels sent.
+        channels: u32,
+        /// Width expected.
+        expected_width: u32,
+        /// Height expected.
+        expected_height: u32,
+    },
+    /// A frame whose left-edge yaw is NaN or infinite.
+    #[error("frame {seq}: left yaw {yaw} is not finite")]
+    FrameYawNotFinite {
+        /// Sequence number.
+        seq: u64,
+        /// The yaw.
+        yaw: f32,
+    },
+    /// No pose at or before the frame within the allowed age.
+    #[error(
+        "frame {seq} at {stamp_ns} ns: no pose of the current epoch within {max_age_ns} ns before it"
+    )]
+    NoPose {
+        /// Sequence number.
+        seq: u64,
+        /// Frame stamp.
+        stamp_ns: u64,
+        /// Allowed pose age.
+        max_age_ns: u64,
+    },
+    /// A local costmap before any pose (the map has no frame yet) or of another epoch.
+    #[error("local costmap {seq}: epoch {epoch}, the map is at epoch {current:?}")]
+    LocalEpoch {
+        /// Sequence number.
+        seq: u64,
+        /// Its epoch.
+        epoch: u32,
+        /// The map's epoch (None before the first pose).
+        current: Option<u32>,
+    },
+    /// A local costmap whose geometry does not fit.
+    #[error(
+        "local costmap {seq}: {width} × {height} cells at {resolution_m} m, expected ≤ {LOCAL_SIDE} × {LOCAL_SIDE} at {expected_resolution_m} m"
+    )]
+    LocalGeometry {
+        /// Sequence number.
+        seq: u64,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+        /// Resolution sent.
+        resolution_m: f32,
+        /// The map's resolution.
+        expected_resolution_m: f32,
+    },
+    /// A negative cost in a local costmap.
+    #[error("local costmap {seq}: element {index} has cost {cost} (must be NaN, ≥ 0 or +inf)")]
+    LocalCost {
+        /// Sequence number.
+        seq: u64,
+        /// Row-major element.
+        index: usize,
+        /// The value.
+        cost: f32,
+    },
+    /// The model or the fusion failed on a valid frame.
+    #[error("frame {seq}: {reason}")]
+    Fusion {
+        /// Sequence number.
+        seq: u64,
+        /// What failed.
+        reason: String,
+    },
+}
+
+/// Counters of the node, logged at exit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    /// Frames fused.
+    pub frames_fused: u64,
+    /// Frames rejected (size, yaw, no pose, model failure).
+    pub frames_rejected: u64,
+    /// Poses accepted.
+    pub poses: u64,
+    /// Poses rejected (NaN, out of range).
+    pub poses_rejected: u64,
+    /// Local costmaps applied.
+    pub local_maps: u64,
+    /// Local costmaps rejected.
+    pub local_rejected: u64,
+    /// Maps started empty (first pose, epoch changes).
+    pub epochs: u64,
+    /// Fused maps published.
+    pub maps_published: u64,
+}
+
+/// Parameters of [`Perception`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerceptionConfig {
+    /// Bins, classes, Kalman parameters, map resolution.
+    pub fitam: FitamConfig,
+    /// Floor of each measurement's variance (see [`frame_measurements`]).
+    pub min_variance: f32,
+    /// Oldest pose a frame may use, ns before its stamp.
+    pub max_pose_age_ns: u64,
+    /// Identifies the model in the map header.
+    pub model_id: u64,
+    /// Cost at byte 252 of the Nav2 costmap, s/m.
+    pub byte_max_cost: f32,
+}
+
+/// Poses kept for matching frames.
+const POSE_HISTORY: usize = 256;
+
+/// The perception node's state.
+pub struct Perception {
+    model: FarFieldModel,
+    cfg: PerceptionConfig,
+    geometry: PolarGeometry,
+    columns: Vec<u32>,
+    grid: Option<Box<NodeGrid>>,
+    epoch: Option<u32>,
+    poses: VecDeque<PoseMsg>,
+    image: RgbImage,
+    measurements: Vec<Measurement>,
+    newest_stamp_ns: u64,
+    stats: NodeStats,
+}
+
+impl Perception {
+    /// Checks that `model` fits the configuration (bins, classes, slice count).
+    pub fn new(model: FarFieldModel, cfg: PerceptionConfig) -> Result<Self, String> {
+        cfg.fitam.validate().map_err(|e| e.to_string())?;
+        model.card().check_against(&cfg.fitam)?;
+        if !(cfg.min_variance.is_finite() && cfg.min_variance >= 0.0) {
+            return Err(format!(
+                "min_variance must be finite and ≥ 0, got {}",
+                cfg.min_variance
+            ));
+        }
+        let geometry = PolarGeometry::new(&cfg.fitam.polar, cfg.fitam.map.resolution)
+            .map_err(|e| e.to_string())?;
+        let columns = model.frame_columns();
+        if columns.len() != geometry.slice_count() {
+            return Err(format!(
+                "the model cuts {} slices from a panorama but the configuration has K = {}",
+                columns.len(),
+                geometry.slice_count()
+            ));
+        }
+        let (w, h) = (
+            model.card().panorama_width,
+            model.card().spec.input_height as u32,
+        );
+        if (w as usize) * (h as usize) * 3 > crate::ipc::FRAME_CAPACITY {
+            return Err(format!(
+                "the model reads {w} × {h} panoramas, larger than a camera frame message ({} bytes)",
+                crate::ipc::FRAME_CAPACITY
+            ));
+        }
+        Ok(Self {
+            model,
+            cfg,
+            geometry,
+            columns,
+            grid: None,
+            epoch: None,
+            poses: VecDeque::with_capacity(POSE_HISTORY),
+            image: RgbImage {
+                width: w,
+                height: h,
+                data: vec![0; (w * h * 3) as usize],
+            },
+            measurements: Vec::new(),
+            newest_stamp_ns: 0,
+            stats: NodeStats::default(),
+        })
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> NodeStats {
+        self.stats
+    }
+
+    /// Counts a published map.
+    pub fn count_published(&mut self) {
+        self.stats.maps_published += 1;
+    }
+
+    /// The grid (None before the first pose).
+    pub fn grid(&self) -> Option<&NodeGrid> {
+        self.grid.as_deref()
+    }
+
+    /// Frame size the model reads: (width, height).
+    pub fn frame_size(&self) -> (u32, u32) {
+        (self.image.width, self.image.height)
+    }
+
+    /// A pose. A new epoch (or the first pose) starts an empty map centred on it.
+    pub fn on_pose(&mut self, pose: &PoseMsg) -> Result<(), InputError> {
+        let r = self.accept_pose(pose);
+        match r {
+            Ok(()) => self.stats.poses += 1,
+            Err(_) => self.stats.poses_rejected += 1,
+        }
+        r
+    }
+
+    fn accept_pose(&mut self, pose: &PoseMsg) -> Result<(), InputError> {
+        if !(pose.x_m.is_finite() && pose.y_m.is_finite() && pose.yaw_rad.is_finite()) {
+            return Err(InputError::PoseNotFinite {
+                seq: pose.seq,
+                x: pose.x_m,
+                y: pose.y_m,
+                yaw: pose.yaw_rad,
+            });
+        }
+        let robot = self.robot_cell(pose)?;
+        if self.epoch != Some(pose.map_epoch) {
+            let half = MAP_SIDE as i32 / 2;
+            let origin = robot.offset(-half, -half);
+            match self.grid.as_deref_mut() {
+                // Same storage, every cell back to the prior.
+                Some(g) => {
+                    NodeGrid::init_in_place(
+                        // SAFETY: a `&mut NodeGrid` is a valid `&mut MaybeUninit<NodeGrid>`;
+                        // init_in_place overwrites every field.
+                        unsafe { &mut *(g as *mut NodeGrid as *mut std::mem::MaybeUninit<_>) },
+                        self.cfg.fitam.fusion,
+                        origin,
+                    )
+                    .map_err(|e| InputError::Fusion {
+                        seq: pose.seq,
+                        reason: e.to_string(),
+                    })?;
+                }
+                None => {
+                    let mut slot = Box::<NodeGrid>::new_uninit();
+                    NodeGrid::init_in_place(&mut slot, self.cfg.fitam.fusion, origin).map_err(
+                        |e| InputError::Fusion {
+                            seq: pose.seq,
+                            reason: e.to_string(),
+                        },
+                    )?;
+                    // SAFETY: initialised by init_in_place just above.
+                    self.grid = Some(unsafe { slot.assume_init() });
+                }
+            }
+            self.epoch = Some(pose.map_epoch);
+            self.poses.clear();
+            self.stats.epochs += 1;
+        }
+        if self.poses.len() == POSE_HISTORY {
+            self.poses.pop_front();
+        }
+        // Keep the history sorted by stamp (poses may arrive out of order).
+        let at = self.poses.partition_point(|p| p.stamp_ns <= pose.stamp_ns);
+        self.poses.insert(at, *pose);
+        Ok(())
+    }
+
+    fn robot_cell(&self, pose: &PoseMsg) -> Result<CellIndex, InputError> {
+        CellIndex::containing(
+            pose.x_m as f32,
+            pose.y_m as f32,
+            self.cfg.fitam.map.resolution,
+        )
+        .map_err(|_| InputError::PoseOutOfRange {
+            seq: pose.seq,
+            x: pose.x_m,
+            y: pose.y_m,
+        })
+    }
+
+    /// A camera frame (`pixels`: its first `width · height · 3` bytes): predicts and fuses.
+    pub fn on_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<(), InputError> {
+        let r = self.fuse(header, pixels);
+        match r {
+            Ok(()) => self.stats.frames_fused += 1,
+            Err(_) => self.stats.frames_rejected += 1,
+        }
+        r
+    }
+
+    fn fuse(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<(), InputError> {
+        let (w, h) = self.frame_size();
+        let n = (w * h * 3) as usize;
+        if header.width != w || header.height != h || header.channels != 3 || pixels.len() < n {
+            return Err(InputError::FrameSize {
+                seq: header.seq,
+                width: header.width,
+                height: header.height,
+                channels: header.channels,
+                expected_width: w,
+                expected_height: h,
+            });
+        }
+        if !header.left_yaw_rad.is_finite() {
+            return Err(InputError::FrameYawNotFinite {
+                seq: header.seq,
+                yaw: header.left_yaw_rad,
+            });
+        }
+        let max_age = self.cfg.max_pose_age_ns;
+        let pose = self
+            .poses
+            .iter()
+            .rev()
+            .find(|p| p.stamp_ns <= header.stamp_ns)
+            .filter(|p| header.stamp_ns - p.stamp_ns <= max_age)
+            .copied()
+            .ok_or(InputError::NoPose {
+                seq: header.seq,
+                stamp_ns: header.stamp_ns,
+                max_age_ns: max_age,
+            })?;
+        let robot = self.robot_cell(&pose)?;
+        let fail = |reason: String| InputError::Fusion {
+            seq: header.seq,
+            reason,
+        };
+        self.image.data.copy_from_slice(&pixels[..n]);
+        frame_measurements(
+            &self.model,
+            &self.image,
+            &self.columns,
+            &self.cfg.fitam,
+            self.cfg.min_variance,
+            &mut self.measurements,
+        )
+        .map_err(fail)?;
+        let grid = self
+            .grid
+            .as_deref_mut()
+            .ok_or_else(|| fail("no map yet".into()))?;
+        grid.follow(robot);
+        grid.fuse_frame(
+            &self.geometry,
+            robot,
+            header.left_yaw_rad,
+            &self.measurements,
+        )
+        .map_err(|e| fail(e.to_string()))?;
+        grid.process_noise_step();
+        self.newest_stamp_ns = self.newest_stamp_ns.max(header.stamp_ns);
+        Ok(())
+    }
+
+    /// A local costmap (`cost`: its first `width · height` elements): freezes every observed
+    /// cell inside the window at its cost. Returns the cells stored.
+    pub fn on_local(&mut self, header: &LocalHeader, cost: &[f32]) -> Result<usize, InputError> {
+        let r = self.apply_local(header, cost);
+        match r {
+            Ok(_) => self.stats.local_maps += 1,
+            Err(_) => self.stats.local_rejected += 1,
+        }
+        r
+    }
+
+    fn apply_local(&mut self, header: &LocalHeader, cost: &[f32]) -> Result<usize, InputError> {
+        let res = self.cfg.fitam.map.resolution;
+        let (w, h) = (header.width as usize, header.height as usize);
+        if w > LOCAL_SIDE || h > LOCAL_SIDE || header.resolution_m != res || cost.len() < w * h {
+            return Err(InputError::LocalGeometry {
+                seq: header.seq,
+                width: header.width,
+                height: header.height,
+                resolution_m: header.resolution_m,
+                expected_resolution_m: res,
+            });
+        }
+        if self.epoch != Some(header.map_epoch) {
+            return Err(InputError::LocalEpoch {
+                seq: header.seq,
+                epoch: header.map_epoch,
+                current: self.epoch,
+            });
+        }
+        let cells = &cost[..w * h];
+        if let Some(index) = cells.iter().position(|c| *c < 0.0) {
+            return Err(InputError::LocalCost {
+                seq: header.seq,
+                index,
+                cost: cells[index],
+            });
+        }
+        let grid = self.grid.as_deref_mut().expect("an epoch implies a grid");
+        let mut stored = 0;
+        for (i, &c) in cells.iter().enumerate() {
+            if c.is_nan() {
+                continue;
+            }
+            let cell = CellIndex::new(
+                header.origin_cell_x + (i % w) as i32,
+                header.origin_cell_y + (i / w) as i32,
+            );
+            // Costs were checked above: NaN skipped, negatives rejected.
+            if grid.observe_local(cell, c).unwrap_or(false) {
+                stored += 1;
+            }
+        }
+        self.newest_stamp_ns = self.newest_stamp_ns.max(header.stamp_ns);
+        Ok(stored)
+    }
+
+    /// Writes the fused map into `map` (shared memory, in place); false before the first pose.
+    pub fn write_map(&self, map: &mut FusedMap<MAP_SIDE, MAP_SIDE>, seq: u64) -> bool {
+        let Some(grid) = self.grid.as_deref() else {
+            return false;
+        };
+        map.fill_from_grid(
+            grid,
+            MapStamp {
+                seq,
+                stamp_ns: self.newest_stamp_ns,
+                model_id: self.cfg.model_id,
+                resolution_m: self.cfg.fitam.map.resolution,
+                byte_min_cost: 1.0 / self.cfg.fitam.robot_max_speed,
+                byte_max_cost: self.cfg.byte_max_cost,
+            },
+        );
+        true
+    }
+}

@@ -1,0 +1,425 @@
+//! The on-robot path: the perception node's input checks, the node as a process on iceoryx2
+//! with its faults (publisher restart, subscriber crash, bad frames and poses, stale
+//! resources, bad model files), and the sim-in-the-loop drive against the in-process
+//! evaluation.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use candle_core::{Device, Tensor};
+use fitam_core::FitamConfig;
+use fitam_runtime::ipc::{
+    self, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE, LocalCostmapMsg,
+    LocalHeader, MAP_SIDE, PoseMsg, Topic,
+};
+use fitam_runtime::node::NodeConfig;
+use fitam_runtime::perception::{InputError, Perception, PerceptionConfig};
+use fitam_runtime::{BackboneKind, ConvLayer, FarFieldModel, ModelCard, ModelSpec};
+
+const FITAM: &str = env!("CARGO_BIN_EXE_fitam");
+const PANORAMA_W: u32 = 1024;
+const PANORAMA_H: u32 = 64;
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fitam-node-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small untrained model for the default configuration, its heads scaled up so that its
+/// predictions are decisive (confident cells appear, so maps have content).
+fn model(fitam: &FitamConfig) -> FarFieldModel {
+    let spec = ModelSpec {
+        bins: fitam.polar.bin_count(),
+        classes: fitam.classes.class_count(),
+        members: 2,
+        input_height: PANORAMA_H as usize,
+        input_width: 32,
+        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
+        backbone: BackboneKind::Patchify,
+    };
+    let tensors: Vec<Tensor> = spec
+        .init(5, &Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .map(|(name, t)| if name == "heads.weight" { (t * 40.0).unwrap() } else { t })
+        .collect();
+    FarFieldModel::new(ModelCard::new(spec, fitam, PANORAMA_W), tensors).unwrap()
+}
+
+fn saved_model(name: &str) -> PathBuf {
+    let dir = tempdir(name).join("model");
+    model(&FitamConfig::default()).save(&dir).unwrap();
+    dir
+}
+
+fn pose(seq: u64, x: f64, y: f64, epoch: u32) -> PoseMsg {
+    PoseMsg {
+        seq,
+        stamp_ns: seq * 100_000_000,
+        x_m: x,
+        y_m: y,
+        yaw_rad: 0.0,
+        map_epoch: epoch,
+    }
+}
+
+fn frame_header(seq: u64) -> FrameHeader {
+    FrameHeader {
+        seq,
+        stamp_ns: seq * 100_000_000,
+        left_yaw_rad: 0.1 * seq as f32,
+        width: PANORAMA_W,
+        height: PANORAMA_H,
+        channels: 3,
+    }
+}
+
+/// A deterministic striped panorama.
+fn pixels(seq: u64) -> Vec<u8> {
+    (0..(PANORAMA_W * PANORAMA_H * 3) as usize)
+        .map(|i| ((i / 3 % 97) as u64 * 7 + seq * 13 + (i % 3) as u64 * 50) as u8)
+        .collect()
+}
+
+fn grid_digest(p: &Perception) -> Vec<(f32, f32)> {
+    let mut v = Vec::new();
+    p.grid().unwrap().for_each_cell(|_, e| v.push((e.mean, e.variance)));
+    v
+}
+
+#[test]
+fn perception_rejects_bad_input_and_keeps_its_map() {
+    let fitam = FitamConfig::default();
+    let mut p = Perception::new(
+        model(&fitam),
+        PerceptionConfig {
+            fitam: fitam.clone(),
+            min_variance: 0.0,
+            max_pose_age_ns: 150_000_000,
+            model_id: 1,
+            byte_max_cost: 10.0,
+        },
+    )
+    .unwrap();
+    // Nothing to fuse into before the first pose.
+    let err = p.on_frame(&frame_header(1), &pixels(1)).unwrap_err();
+    assert!(matches!(err, InputError::NoPose { seq: 1, .. }), "{err}");
+    let mut nan = pose(1, 300.0, 300.0, 1);
+    nan.y_m = f64::NAN;
+    let err = p.on_pose(&nan).unwrap_err();
+    assert!(err.to_string().contains("not finite"), "{err}");
+    assert!(p.grid().is_none());
+
+    p.on_pose(&pose(1, 300.0, 300.0, 1)).unwrap();
+    let before = grid_digest(&p);
+    // Wrong size, NaN yaw, a local costmap with a negative cost or another epoch: rejected,
+    // and the map is exactly as it was.
+    let mut small = frame_header(1);
+    small.width = 512;
+    let err = p.on_frame(&small, &pixels(1)).unwrap_err();
+    assert!(err.to_string().contains("512 × 64 × 3 px"), "{err}");
+    let mut yaw = frame_header(1);
+    yaw.left_yaw_rad = f32::NAN;
+    assert!(matches!(
+        p.on_frame(&yaw, &pixels(1)),
+        Err(InputError::FrameYawNotFinite { .. })
+    ));
+    let local = |epoch, v: f32| {
+        let h = LocalHeader {
+            seq: 1,
+            stamp_ns: 100_000_000,
+            origin_cell_x: 290,
+            origin_cell_y: 290,
+            width: 20,
+            height: 20,
+            resolution_m: 1.0,
+            map_epoch: epoch,
+        };
+        let mut cost = vec![f32::NAN; 400];
+        cost[21] = v;
+        (h, cost)
+    };
+    let (h, c) = local(1, -1.0);
+    let err = p.on_local(&h, &c).unwrap_err();
+    assert_eq!(
+        err,
+        InputError::LocalCost {
+            seq: 1,
+            index: 21,
+            cost: -1.0
+        }
+    );
+    let (h, c) = local(7, 0.5);
+    assert!(matches!(p.on_local(&h, &c), Err(InputError::LocalEpoch { epoch: 7, .. })));
+    assert_eq!(grid_digest(&p), before);
+    // A frame more than 150 ms after its newest pose has no pose.
+    let mut late = frame_header(3);
+    late.stamp_ns = 100_000_000 + 150_000_001;
+    assert!(matches!(p.on_frame(&late, &pixels(3)), Err(InputError::NoPose { .. })));
+
+    // Valid input changes it: the frame fuses, the local cell freezes at its cost.
+    p.on_frame(&frame_header(1), &pixels(1)).unwrap();
+    assert_ne!(grid_digest(&p), before);
+    let (h, c) = local(1, 0.5);
+    assert_eq!(p.on_local(&h, &c).unwrap(), 1);
+    let cell = fitam_core::CellIndex::new(291, 291);
+    let e = p.grid().unwrap().estimate(cell).unwrap();
+    assert_eq!((e.mean, e.variance), (0.5, 0.0));
+
+    let s = p.stats();
+    assert_eq!((s.frames_fused, s.frames_rejected), (1, 4));
+    assert_eq!((s.poses, s.poses_rejected), (1, 1));
+    assert_eq!((s.local_maps, s.local_rejected), (1, 2));
+
+    // A new epoch starts an empty map at the new pose.
+    p.on_pose(&pose(5, 1000.0, 1000.0, 2)).unwrap();
+    let g = p.grid().unwrap();
+    assert_eq!(g.origin(), fitam_core::CellIndex::new(1000 - 256, 1000 - 256));
+    assert!(g.estimate(cell).is_none());
+    assert_eq!(p.stats().epochs, 2);
+}
+
+/// A test-side robot: publishes poses, frames and local costmaps, receives maps.
+struct Robot {
+    node: fitam_runtime::iceoryx2::node::Node<fitam_runtime::iceoryx2::prelude::ipc::Service>,
+    poses: fitam_runtime::iceoryx2::port::publisher::Publisher<
+        fitam_runtime::iceoryx2::prelude::ipc::Service,
+        PoseMsg,
+        (),
+    >,
+    frames: fitam_runtime::iceoryx2::port::publisher::Publisher<
+        fitam_runtime::iceoryx2::prelude::ipc::Service,
+        CameraFrameMsg,
+        (),
+    >,
+    locals: fitam_runtime::iceoryx2::port::publisher::Publisher<
+        fitam_runtime::iceoryx2::prelude::ipc::Service,
+        LocalCostmapMsg,
+        (),
+    >,
+    maps: fitam_runtime::iceoryx2::port::subscriber::Subscriber<
+        fitam_runtime::iceoryx2::prelude::ipc::Service,
+        FusedMapMsg,
+        (),
+    >,
+    seq: u64,
+}
+
+impl Robot {
+    fn new(prefix: &str) -> Self {
+        ipc::quiet_logging();
+        let (node, _) = ipc::create_node("fitam_test_robot").unwrap();
+        Self {
+            poses: ipc::publisher(&node, prefix, Topic::Pose).unwrap(),
+            frames: ipc::publisher(&node, prefix, Topic::Camera).unwrap(),
+            locals: ipc::publisher(&node, prefix, Topic::LocalCostmap).unwrap(),
+            maps: ipc::subscriber(&node, prefix, Topic::FusedMap).unwrap(),
+            node,
+            seq: 0,
+        }
+    }
+
+    /// One cycle: pose, frame (of `width` pixels; NaN pose when asked), local costmap.
+    fn cycle(&mut self, width: u32, nan_pose: bool) {
+        self.seq += 1;
+        let mut p = pose(self.seq, 300.0 + self.seq as f64, 300.0, 1);
+        if nan_pose {
+            p.x_m = f64::NAN;
+        }
+        self.poses.send_copy(p).unwrap();
+        let mut s = self.frames.loan_uninit().unwrap();
+        let m = s.payload_mut().as_mut_ptr();
+        let px = pixels(self.seq);
+        // SAFETY: header and all bytes written before assume_init.
+        let s = unsafe {
+            let mut h = frame_header(self.seq);
+            h.width = width;
+            std::ptr::addr_of_mut!((*m).header).write(h);
+            let d = std::ptr::addr_of_mut!((*m).data) as *mut u8;
+            std::ptr::write_bytes(d, 0, FRAME_CAPACITY);
+            std::ptr::copy_nonoverlapping(px.as_ptr(), d, px.len());
+            s.assume_init()
+        };
+        s.send().unwrap();
+        let mut s = self.locals.loan_uninit().unwrap();
+        let m = s.payload_mut().as_mut_ptr();
+        // SAFETY: as above.
+        let s = unsafe {
+            std::ptr::addr_of_mut!((*m).header).write(LocalHeader {
+                seq: self.seq,
+                stamp_ns: self.seq * 100_000_000,
+                origin_cell_x: 300,
+                origin_cell_y: 300,
+                width: LOCAL_SIDE as u32,
+                height: LOCAL_SIDE as u32,
+                resolution_m: 1.0,
+                map_epoch: 1,
+            });
+            let c = std::ptr::addr_of_mut!((*m).cost) as *mut f32;
+            for i in 0..LOCAL_SIDE * LOCAL_SIDE {
+                c.add(i).write(if i < 10 { 0.4 } else { f32::NAN });
+            }
+            s.assume_init()
+        };
+        s.send().unwrap();
+    }
+
+    /// Waits for a map stamped with the current cycle; its header and a checked local cell.
+    fn map(&self, within: Duration) -> Option<(u64, u64, f32)> {
+        let deadline = Instant::now() + within;
+        while Instant::now() < deadline {
+            while let Some(s) = self.maps.receive().unwrap() {
+                let m = &s.payload().0;
+                if m.header.stamp_ns == self.seq * 100_000_000 {
+                    assert_eq!(m.header.width as usize, MAP_SIDE);
+                    // World cell (300, 300) in array coordinates.
+                    let col = (300 - m.header.origin_cell_x) as usize;
+                    let row = (300 - m.header.origin_cell_y) as usize;
+                    return Some((m.header.seq, m.header.model_id, m.cost[row][col]));
+                }
+            }
+            let _ = self.node.wait(Duration::from_millis(1));
+        }
+        None
+    }
+}
+
+fn spawn_node(cfg_dir: &Path, cfg: &NodeConfig, name: &str) -> Child {
+    let path = cfg_dir.join(format!("{name}.json"));
+    std::fs::write(&path, serde_json::to_string(cfg).unwrap()).unwrap();
+    Command::new(FITAM)
+        .args(["run", "--config"])
+        .arg(&path)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn terminate(mut child: Child) -> (bool, String) {
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    (status.success(), err)
+}
+
+#[test]
+fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
+    let dir = tempdir("faults");
+    let prefix = format!("fitam_test_{}", std::process::id());
+    let cfg = NodeConfig {
+        model: saved_model("faults-model"),
+        service_prefix: prefix.clone(),
+        ..NodeConfig::default()
+    };
+    let mut robot = Robot::new(&prefix);
+    let node_a = spawn_node(&dir, &cfg, "a");
+    // The node takes a moment to come up: cycle until a map arrives.
+    let first = (0..600).find_map(|_| {
+        robot.cycle(PANORAMA_W, false);
+        robot.map(Duration::from_millis(100))
+    });
+    let (_, model_id, local_cost) = first.expect("no map from the node within a minute");
+    assert_ne!(model_id, 0);
+    // The local costmap's first cell, world (300, 300), is in the map at its cost.
+    assert_eq!(local_cost, 0.4);
+
+    // A subscriber that crashes does not stop the publisher.
+    let mut watcher = Command::new(FITAM)
+        .args(["watch", "--prefix", &prefix])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    robot.cycle(PANORAMA_W, false);
+    assert!(robot.map(Duration::from_secs(20)).is_some());
+    watcher.kill().unwrap();
+    watcher.wait().unwrap();
+    for _ in 0..3 {
+        robot.cycle(PANORAMA_W, false);
+        assert!(robot.map(Duration::from_secs(20)).is_some(), "node stopped after a subscriber crash");
+    }
+
+    // The publisher crashes (SIGKILL): its resources stay behind as a dead node …
+    let mut node_a = node_a;
+    node_a.kill().unwrap();
+    node_a.wait().unwrap();
+    assert!(ipc::dead_nodes() >= 1, "a killed node leaves a dead node entry");
+    // … until the restarted node removes them; our subscriber carries on with it.
+    let node_b = spawn_node(&dir, &cfg, "b");
+    let again = (0..600).find_map(|_| {
+        robot.cycle(PANORAMA_W, false);
+        robot.map(Duration::from_millis(100))
+    });
+    let (seq_b, id_b, _) = again.expect("no map from the restarted node");
+    assert_eq!(id_b, model_id);
+    assert!(seq_b < 600, "the restarted node counts its own maps");
+    assert_eq!(ipc::dead_nodes(), 0, "stale resources were cleaned");
+
+    // Frames of the wrong size and NaN poses are rejected and counted; the node carries on.
+    robot.cycle(PANORAMA_W / 2, false);
+    robot.cycle(PANORAMA_W, true);
+    robot.cycle(PANORAMA_W, false);
+    assert!(robot.map(Duration::from_secs(20)).is_some());
+    let (clean, log) = terminate(node_b);
+    assert!(clean, "SIGTERM ends the node cleanly: {log}");
+    // The killed node (and the killed watcher) were cleaned at start.
+    assert!(log.contains("removed the shared-memory leftovers of"), "{log}");
+    assert!(log.contains("512 × 64 × 3 px"), "{log}");
+    assert!(log.contains("pose") && log.contains("not finite"), "{log}");
+    assert_eq!(ipc::dead_nodes(), 0);
+}
+
+#[test]
+fn a_missing_or_mismatched_model_is_an_error_at_start() {
+    let out = Command::new(FITAM)
+        .args(["run", "--model", "/nonexistent/fitam-model"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/fitam-model"), "{err}");
+
+    // A model trained for four range bins, run under the default three.
+    let mut four = FitamConfig::default();
+    four.polar.range_edges = heapless::Vec::from_slice(&[25.0, 40.0, 60.0, 80.0, 100.0]).unwrap();
+    let dir = tempdir("mismatch").join("model");
+    model(&four).save(&dir).unwrap();
+    let out = Command::new(FITAM)
+        .args(["run", "--model"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model") && err.contains("bin"), "{err}");
+}
+
+#[test]
+fn sim_drive_through_the_node_costs_what_the_in_process_evaluation_does() {
+    let dir = tempdir("simdrive");
+    let model_dir = saved_model("simdrive-model");
+    let mut cfg = fitam_sim::eval::EvalConfig::default();
+    cfg.world = fitam_sim::worldgen::WorldConfig::square(400.0, 0);
+    cfg.queries.min_distance_m = 150.0;
+    let cfg_path = dir.join("eval.json");
+    std::fs::write(&cfg_path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    let out = Command::new(FITAM)
+        .args(["sim-drive", "--spawn-node", "--compare", "--worlds", "1", "--queries", "2"])
+        .args(["--prefix", &format!("fitam_simdrive_{}", std::process::id())])
+        .arg("--model")
+        .arg(&model_dir)
+        .arg("--config")
+        .arg(&cfg_path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert_eq!(stdout.matches("identical").count(), 2, "{stdout}");
+    assert!(!stdout.contains("DIFFERENT"), "{stdout}");
+}
