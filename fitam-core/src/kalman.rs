@@ -22,7 +22,7 @@ use core::mem::MaybeUninit;
 use crate::config::{ConfigError, FusionConfig};
 use crate::cost::Measurement;
 use crate::geometry::CellIndex;
-use crate::polar::{BinRun, PolarGeometry, Swath, SwathError};
+use crate::polar::{FrameRun, PolarGeometry, Swath, SwathError};
 
 /// Stamp that marks a frozen (locally observed) cell.
 const FROZEN: u32 = u32::MAX;
@@ -344,41 +344,57 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             check_measurement(m)
                 .map_err(|fault| FarFieldError::InvalidMeasurement { index, fault })?;
         }
-        // Checks the yaw once, before anything is written.
-        geometry
-            .slice_wedge(left_yaw, 0)
-            .map_err(FarFieldError::Swath)?;
-        let mut total = FarFieldUpdate::default();
-        for slice in 0..k {
-            let wedge = geometry
-                .slice_wedge(left_yaw, slice)
-                .map_err(FarFieldError::Swath)?;
-            let ms = &measurements[slice * b..slice * b + b];
-            if let Some(mut rows) = geometry.slice_rows(robot, wedge) {
-                // All bins of the slice at once, one row at a time.
-                let mut seg = Segment::new();
-                while let Some((y, runs)) = rows.next_row() {
-                    total += self.apply_slice_row(y, runs, ms, &mut seg);
-                }
-                continue;
-            }
-            for bin in 0..b {
-                let swath = geometry
-                    .swath_in_wedge(robot, wedge, bin)
+        // Checks the yaw, before anything is written.
+        let Some(mut rows) = geometry
+            .frame_rows(robot, left_yaw)
+            .map_err(FarFieldError::Swath)?
+        else {
+            // Slices wider than π: one swath at a time.
+            let mut total = FarFieldUpdate::default();
+            for slice in 0..k {
+                let wedge = geometry
+                    .slice_wedge(left_yaw, slice)
                     .map_err(FarFieldError::Swath)?;
-                total += self.apply_swath(&swath, measurements[slice * b + bin]);
+                for bin in 0..b {
+                    let swath = geometry
+                        .swath_in_wedge(robot, wedge, bin)
+                        .map_err(FarFieldError::Swath)?;
+                    for run in swath.runs() {
+                        total += self.apply_run(
+                            run.y,
+                            run.x_start,
+                            run.x_end,
+                            measurements[slice * b + bin],
+                        );
+                    }
+                }
+            }
+            return Ok(total);
+        };
+        let mut total = FarFieldUpdate::default();
+        let mut seg = Segment::new();
+        while let Some(row) = rows.next_row() {
+            if row.disjoint {
+                total += self.apply_frame_row(row.y, row.runs, measurements, b, &mut seg);
+            } else {
+                // Overlapping slices: run by run, in the per-swath order.
+                for r in row.runs {
+                    let m = measurements[r.slice as usize * b + r.bin as usize];
+                    total += self.apply_run(row.y, r.x_start, r.x_end, m);
+                }
             }
         }
         Ok(total)
     }
 
-    /// Fuses the runs of one slice row (west to east, bins' measurements in `ms`): contiguous
+    /// Fuses a disjoint, west-to-east frame row (`ms[slice · B + bin]` for its runs): contiguous
     /// runs are gathered into segments with per-cell z and R, each updated in one loop.
-    fn apply_slice_row(
+    fn apply_frame_row(
         &mut self,
         y: i32,
-        runs: &[BinRun],
+        runs: &[FrameRun],
         ms: &[Measurement],
+        b: usize,
         seg: &mut Segment,
     ) -> FarFieldUpdate {
         let mut report = FarFieldUpdate::default();
@@ -392,7 +408,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         let sy = y.rem_euclid(H as i32) as usize;
         seg.len = 0;
         for run in runs {
-            let m = ms[run.bin];
+            let m = ms[run.slice as usize * b + run.bin as usize];
             let mut x = run.x_start;
             while x < run.x_end {
                 if seg.len == SEGMENT || (seg.len > 0 && seg.x0 + seg.len as i32 != x) {
@@ -402,14 +418,14 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                     seg.x0 = x;
                 }
                 let n = ((run.x_end - x) as usize).min(SEGMENT - seg.len);
-                // Whole groups of four: the padding past `len` is overwritten by the next run
+                // Whole groups of LANES: the padding past `len` is overwritten by the next run
                 // or never read as a cell's measurement.
-                let (zv, rv) = ([m.cost; 4], [m.variance; 4]);
+                let (zv, rv) = ([m.cost; LANES], [m.variance; LANES]);
                 let mut i = seg.len;
                 while i < seg.len + n {
-                    seg.z[i..i + 4].copy_from_slice(&zv);
-                    seg.r[i..i + 4].copy_from_slice(&rv);
-                    i += 4;
+                    seg.z[i..i + LANES].copy_from_slice(&zv);
+                    seg.r[i..i + LANES].copy_from_slice(&rv);
+                    i += LANES;
                 }
                 seg.len += n;
                 x += n as i32;
@@ -460,41 +476,49 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
 
     fn apply_swath(&mut self, swath: &Swath, m: Measurement) -> FarFieldUpdate {
         let mut report = FarFieldUpdate::default();
+        for run in swath.runs() {
+            report += self.apply_run(run.y, run.x_start, run.x_end, m);
+        }
+        report
+    }
+
+    /// Fuses `m` into cells `x_start..x_end` of row `y`.
+    fn apply_run(&mut self, y: i32, x_start: i32, x_end: i32, m: Measurement) -> FarFieldUpdate {
+        let mut report = FarFieldUpdate::default();
         let (ox, oy) = (self.origin.x, self.origin.y);
         let (step, q) = (self.step, self.fusion.process_noise);
-        for run in swath.runs() {
-            let dy = run.y.wrapping_sub(oy);
-            if !(0..H as i32).contains(&dy) {
-                report.outside += run.len();
-                continue;
-            }
-            // Clip the run to the window's columns.
-            let x0 = run.x_start.max(ox);
-            let x1 = run.x_end.min(ox + W as i32);
-            if x1 <= x0 {
-                report.outside += run.len();
-                continue;
-            }
-            report.outside += run.len() - (x1 - x0) as usize;
-            let sy = run.y.rem_euclid(H as i32) as usize;
-            let s0 = x0.rem_euclid(W as i32) as usize;
-            let n = (x1 - x0) as usize;
-            // Circular indexing: the run may wrap around the end of the row.
-            let first = n.min(W - s0);
-            for (start, len) in [(s0, first), (0, n - first)] {
-                let range = start..start + len;
-                let frozen = kalman_update(
-                    &mut self.mean[sy][range.clone()],
-                    &mut self.variance[sy][range.clone()],
-                    &mut self.stamp[sy][range],
-                    m.cost,
-                    m.variance,
-                    q,
-                    step,
-                );
-                report.updated += len - frozen;
-                report.frozen += frozen;
-            }
+        let all = (x_end - x_start) as usize;
+        let dy = y.wrapping_sub(oy);
+        if !(0..H as i32).contains(&dy) {
+            report.outside += all;
+            return report;
+        }
+        // Clip the run to the window's columns.
+        let x0 = x_start.max(ox);
+        let x1 = x_end.min(ox + W as i32);
+        if x1 <= x0 {
+            report.outside += all;
+            return report;
+        }
+        report.outside += all - (x1 - x0) as usize;
+        let sy = y.rem_euclid(H as i32) as usize;
+        let s0 = x0.rem_euclid(W as i32) as usize;
+        let n = (x1 - x0) as usize;
+        // Circular indexing: the run may wrap around the end of the row.
+        let first = n.min(W - s0);
+        for (start, len) in [(s0, first), (0, n - first)] {
+            let range = start..start + len;
+            let frozen = kalman_update(
+                &mut self.mean[sy][range.clone()],
+                &mut self.variance[sy][range.clone()],
+                &mut self.stamp[sy][range],
+                m.cost,
+                m.variance,
+                q,
+                step,
+            );
+            report.updated += len - frozen;
+            report.frozen += frozen;
         }
         report
     }
@@ -632,16 +656,18 @@ fn kalman_update(
     frozen
 }
 
-/// Cells gathered per segment of a slice row (longer runs are split).
-const SEGMENT: usize = 128;
+/// Cells gathered per segment of a frame row (longer rows are split).
+const SEGMENT: usize = 256;
+/// Cells per group of the widest SIMD kernel; segments are padded and filled by whole groups.
+const LANES: usize = 8;
 
 /// A contiguous row segment being gathered: world columns `x0..x0 + len` with per-cell z, R.
 struct Segment {
     x0: i32,
     len: usize,
-    /// Per-cell z and R, padded by a group of four.
-    z: [f32; SEGMENT + 4],
-    r: [f32; SEGMENT + 4],
+    /// Per-cell z and R, padded by a group.
+    z: [f32; SEGMENT + LANES],
+    r: [f32; SEGMENT + LANES],
 }
 
 impl Segment {
@@ -649,22 +675,50 @@ impl Segment {
         Self {
             x0: 0,
             len: 0,
-            z: [0.0; SEGMENT + 4],
-            r: [0.0; SEGMENT + 4],
+            z: [0.0; SEGMENT + LANES],
+            r: [0.0; SEGMENT + LANES],
         }
     }
 }
 
 /// [`kalman_update`] on cells `range` of one grid row, with a measurement per cell (`z[i]`,
-/// `r[i]` for cell `range.start + i`). On x86-64 four cells go at a time in SSE2 (part of the
-/// baseline, so no runtime detection) with the same IEEE operations as the scalar loop, hence
-/// bit-identical results; frozen lanes are kept by bitwise selects, never by arithmetic, so a
-/// frozen +inf mean survives. A last partial group runs as a full one when the row and the
-/// measurement slices extend far enough, its extra lanes masked like frozen ones (their bits
-/// are stored back unchanged). Returns the number of frozen cells in `range`.
+/// `r[i]` for cell `range.start + i`). On x86-64 eight cells go at a time in AVX2 when the CPU
+/// has it, else four in SSE2 (part of the baseline), with the same IEEE operations as the scalar
+/// loop (no fused multiply-add), hence bit-identical results whichever runs. Frozen lanes are
+/// kept by bitwise selects, never by arithmetic, so a frozen +inf mean survives. A last partial
+/// group runs as a full one when the row and the measurement slices extend far enough, its extra
+/// lanes masked like frozen ones (their bits are stored back unchanged). Returns the number of
+/// frozen cells in `range`.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn kalman_update_zr(
+    mean: &mut [f32],
+    variance: &mut [f32],
+    stamp: &mut [u32],
+    range: core::ops::Range<usize>,
+    z: &[f32],
+    r: &[f32],
+    q: f32,
+    step: u32,
+) -> usize {
+    kalman_update_zr_with(Kernel::Auto, mean, variance, stamp, range, z, r, q, step)
+}
+
+/// Which loop [`kalman_update_zr`] runs (tests compare them all).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(test), allow(dead_code))]
+enum Kernel {
+    /// The widest the CPU has.
+    Auto,
+    Scalar,
+    Sse2,
+    Avx2,
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn kalman_update_zr_with(
+    kernel: Kernel,
     mean: &mut [f32],
     variance: &mut [f32],
     stamp: &mut [u32],
@@ -679,80 +733,43 @@ fn kalman_update_zr(
     let start = range.start.min(end);
     let n = (end - start).min(z.len()).min(r.len());
     let end = start + n;
-    let mut frozen = 0usize;
-    #[allow(unused_mut)]
-    let mut done = 0;
+    #[cfg(not(target_arch = "x86_64"))]
+    let (done, mut frozen) = {
+        let _ = kernel;
+        (0, 0)
+    };
     #[cfg(target_arch = "x86_64")]
-    {
-        use core::arch::x86_64::*;
-        // Lanes of the last group that may be computed (and masked) past the range.
-        let room = (row - end).min(z.len() - n).min(r.len() - n);
-        // SAFETY: SSE2 is part of the x86-64 baseline. Group i covers row slots
-        // start + i .. start + i + 4 and measurement slots i .. i + 4; a group runs only when
-        // i + 4 ≤ n + room, so both lie inside the slices (row ≥ end + room, z, r ≥ n + room).
-        // Loads and stores are unaligned.
+    let (done, mut frozen) = {
+        let cells = simd::Cells {
+            // SAFETY: start ≤ row, so the offsets stay inside (or one past) the slices.
+            mean: unsafe { mean.as_mut_ptr().add(start) },
+            variance: unsafe { variance.as_mut_ptr().add(start) },
+            stamp: unsafe { stamp.as_mut_ptr().add(start) },
+            z: z.as_ptr(),
+            r: r.as_ptr(),
+            n,
+            // Cells past n that may be loaded (and stored back unchanged).
+            room: (row - end).min(z.len() - n).min(r.len() - n),
+            q,
+            step,
+        };
+        // SAFETY: the row slices hold start + n + room cells, z and r hold n + room (Cells'
+        // contract); AVX2 runs only where detected.
         unsafe {
-            let ones = _mm_set1_epi32(-1);
-            let stepv = _mm_set1_epi32(step as i32);
-            let qv = _mm_set1_ps(q);
-            let zero = _mm_setzero_ps();
-            let one = _mm_set1_ps(1.0);
-            let lane = _mm_set_epi32(3, 2, 1, 0);
-            let (pm, pv, pt) = (
-                mean.as_mut_ptr().add(start),
-                variance.as_mut_ptr().add(start),
-                stamp.as_mut_ptr().add(start),
-            );
-            // Frozen lanes counted per lane (each mask lane is −1 when counted).
-            let mut count = _mm_setzero_si128();
-            // One group at i; lanes in `outside` are kept as they are and not counted.
-            let mut group = |i: usize, outside: __m128i| {
-                let x = _mm_loadu_ps(pm.add(i));
-                let v = _mm_loadu_ps(pv.add(i));
-                let t = _mm_loadu_si128(pt.add(i) as *const __m128i);
-                let zz = _mm_loadu_ps(z.as_ptr().add(i));
-                let rr = _mm_loadu_ps(r.as_ptr().add(i));
-                let fm = _mm_cmpeq_epi32(t, ones);
-                let keepi = _mm_or_si128(fm, outside);
-                let keep = _mm_castsi128_ps(keepi);
-                let p = _mm_add_ps(v, _mm_mul_ps(qv, _mm_cvtepi32_ps(_mm_sub_epi32(stepv, t))));
-                let sv = _mm_add_ps(p, rr);
-                let k = _mm_and_ps(_mm_div_ps(p, sv), _mm_cmpgt_ps(sv, zero));
-                let xn = _mm_add_ps(x, _mm_mul_ps(k, _mm_sub_ps(zz, x)));
-                let vn = _mm_mul_ps(_mm_sub_ps(one, k), p);
-                let xo = _mm_or_ps(_mm_and_ps(keep, x), _mm_andnot_ps(keep, xn));
-                let vo = _mm_or_ps(_mm_and_ps(keep, v), _mm_andnot_ps(keep, vn));
-                let to = _mm_or_si128(_mm_and_si128(keepi, t), _mm_andnot_si128(keepi, stepv));
-                _mm_storeu_ps(pm.add(i), xo);
-                _mm_storeu_ps(pv.add(i), vo);
-                _mm_storeu_si128(pt.add(i) as *mut __m128i, to);
-                count = _mm_sub_epi32(count, _mm_andnot_si128(outside, fm));
-            };
-            let none = _mm_setzero_si128();
-            while done + 4 <= n {
-                group(done, none);
-                done += 4;
+            match kernel {
+                Kernel::Scalar => (0, 0),
+                Kernel::Sse2 => simd::update_sse2(&cells),
+                Kernel::Auto | Kernel::Avx2 if simd::has_avx2() => simd::update_avx2(&cells),
+                Kernel::Auto | Kernel::Avx2 => simd::update_sse2(&cells),
             }
-            if done < n && n + room >= done + 4 {
-                // Lanes at or past n are outside the range.
-                group(
-                    done,
-                    _mm_cmpgt_epi32(lane, _mm_set1_epi32((n - done) as i32 - 1)),
-                );
-                done = n;
-            }
-            let mut lanes = [0u32; 4];
-            _mm_storeu_si128(lanes.as_mut_ptr() as *mut __m128i, count);
-            frozen += lanes.iter().sum::<u32>() as usize;
         }
-        done = done.min(n);
-    }
+    };
     let (mean, variance, stamp) = (
         &mut mean[start..end],
         &mut variance[start..end],
         &mut stamp[start..end],
     );
-    for i in done..n {
+    for i in done.min(n)..n {
         let (x, v, t) = (mean[i], variance[i], stamp[i]);
         let is_frozen = t == FROZEN;
         let p = v + q * (step.wrapping_sub(t) as i32) as f32;
@@ -764,6 +781,187 @@ fn kalman_update_zr(
         frozen += is_frozen as usize;
     }
     frozen
+}
+
+/// The SIMD kernels of [`kalman_update_zr`].
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::FROZEN;
+    use core::arch::x86_64::*;
+    use core::sync::atomic::{AtomicU8, Ordering};
+
+    /// A stretch of a grid row with a measurement per cell: the filter runs on cells `0..n`;
+    /// all five pointers are valid for reads (the row ones for writes) over `n + room` cells.
+    pub(super) struct Cells {
+        pub mean: *mut f32,
+        pub variance: *mut f32,
+        pub stamp: *mut u32,
+        pub z: *const f32,
+        pub r: *const f32,
+        pub n: usize,
+        pub room: usize,
+        pub q: f32,
+        pub step: u32,
+    }
+
+    /// Whether the CPU and OS support AVX2 (detected once; no std, so by CPUID directly).
+    pub(super) fn has_avx2() -> bool {
+        if cfg!(target_feature = "avx2") {
+            return true;
+        }
+        // 0: not yet detected, 1: no, 2: yes.
+        static DETECTED: AtomicU8 = AtomicU8::new(0);
+        match DETECTED.load(Ordering::Relaxed) {
+            1 => false,
+            2 => true,
+            _ => {
+                let yes = detect_avx2();
+                DETECTED.store(1 + yes as u8, Ordering::Relaxed);
+                yes
+            }
+        }
+    }
+
+    fn detect_avx2() -> bool {
+        // CPUID is part of x86-64 (the unsafe is for toolchains where it was an unsafe fn).
+        #[allow(unused_unsafe)]
+        let (max_leaf, leaf1) = unsafe { (__cpuid(0).eax, __cpuid(1)) };
+        // AVX, and OSXSAVE: the OS saves the YMM registers if XCR0 has bits 1 and 2.
+        if max_leaf < 7 || leaf1.ecx & (1 << 27) == 0 || leaf1.ecx & (1 << 28) == 0 {
+            return false;
+        }
+        // SAFETY: OSXSAVE is set, so XGETBV is enabled.
+        if unsafe { xcr0() } & 0b110 != 0b110 {
+            return false;
+        }
+        #[allow(unused_unsafe)]
+        let leaf7 = unsafe { __cpuid_count(7, 0) };
+        leaf7.ebx & (1 << 5) != 0
+    }
+
+    #[target_feature(enable = "xsave")]
+    unsafe fn xcr0() -> u64 {
+        // SAFETY: the caller checked OSXSAVE.
+        unsafe { _xgetbv(0) }
+    }
+
+    /// Four cells at a time; returns (cells done, frozen among them).
+    ///
+    /// # Safety
+    /// `c` keeps the [`Cells`] contract.
+    pub(super) unsafe fn update_sse2(c: &Cells) -> (usize, usize) {
+        // SAFETY: SSE2 is part of the x86-64 baseline. Group i covers cells i .. i + 4 and runs
+        // only when i + 4 ≤ n + room (Cells' contract). Loads and stores are unaligned.
+        unsafe {
+            let frozen_stamp = _mm_set1_epi32(FROZEN as i32);
+            let stepv = _mm_set1_epi32(c.step as i32);
+            let qv = _mm_set1_ps(c.q);
+            let zero = _mm_setzero_ps();
+            let one = _mm_set1_ps(1.0);
+            let lane = _mm_set_epi32(3, 2, 1, 0);
+            // Frozen lanes counted per lane (each mask lane is −1 when counted).
+            let mut count = _mm_setzero_si128();
+            // One group at i; lanes in `outside` are kept as they are and not counted.
+            let mut group = |i: usize, outside: __m128i| {
+                let x = _mm_loadu_ps(c.mean.add(i));
+                let v = _mm_loadu_ps(c.variance.add(i));
+                let t = _mm_loadu_si128(c.stamp.add(i) as *const __m128i);
+                let z = _mm_loadu_ps(c.z.add(i));
+                let r = _mm_loadu_ps(c.r.add(i));
+                let fm = _mm_cmpeq_epi32(t, frozen_stamp);
+                let keepi = _mm_or_si128(fm, outside);
+                let keep = _mm_castsi128_ps(keepi);
+                let p = _mm_add_ps(v, _mm_mul_ps(qv, _mm_cvtepi32_ps(_mm_sub_epi32(stepv, t))));
+                let s = _mm_add_ps(p, r);
+                let k = _mm_and_ps(_mm_div_ps(p, s), _mm_cmpgt_ps(s, zero));
+                let xn = _mm_add_ps(x, _mm_mul_ps(k, _mm_sub_ps(z, x)));
+                let vn = _mm_mul_ps(_mm_sub_ps(one, k), p);
+                let xo = _mm_or_ps(_mm_and_ps(keep, x), _mm_andnot_ps(keep, xn));
+                let vo = _mm_or_ps(_mm_and_ps(keep, v), _mm_andnot_ps(keep, vn));
+                let to = _mm_or_si128(_mm_and_si128(keepi, t), _mm_andnot_si128(keepi, stepv));
+                _mm_storeu_ps(c.mean.add(i), xo);
+                _mm_storeu_ps(c.variance.add(i), vo);
+                _mm_storeu_si128(c.stamp.add(i) as *mut __m128i, to);
+                count = _mm_sub_epi32(count, _mm_andnot_si128(outside, fm));
+            };
+            let mut done = 0;
+            while done + 4 <= c.n {
+                group(done, _mm_setzero_si128());
+                done += 4;
+            }
+            if done < c.n && c.n + c.room >= done + 4 {
+                // Lanes at or past n are outside the range.
+                group(
+                    done,
+                    _mm_cmpgt_epi32(lane, _mm_set1_epi32((c.n - done) as i32 - 1)),
+                );
+                done = c.n;
+            }
+            let mut lanes = [0u32; 4];
+            _mm_storeu_si128(lanes.as_mut_ptr() as *mut __m128i, count);
+            (done, lanes.iter().sum::<u32>() as usize)
+        }
+    }
+
+    /// Eight cells at a time; returns (cells done, frozen among them).
+    ///
+    /// # Safety
+    /// `c` keeps the [`Cells`] contract and the CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn update_avx2(c: &Cells) -> (usize, usize) {
+        // SAFETY: group i covers cells i .. i + 8 and runs only when i + 8 ≤ n + room (Cells'
+        // contract). Loads and stores are unaligned.
+        unsafe {
+            let frozen_stamp = _mm256_set1_epi32(FROZEN as i32);
+            let stepv = _mm256_set1_epi32(c.step as i32);
+            let qv = _mm256_set1_ps(c.q);
+            let zero = _mm256_setzero_ps();
+            let one = _mm256_set1_ps(1.0);
+            let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            let mut count = _mm256_setzero_si256();
+            let mut group = |i: usize, outside: __m256i| {
+                let x = _mm256_loadu_ps(c.mean.add(i));
+                let v = _mm256_loadu_ps(c.variance.add(i));
+                let t = _mm256_loadu_si256(c.stamp.add(i) as *const __m256i);
+                let z = _mm256_loadu_ps(c.z.add(i));
+                let r = _mm256_loadu_ps(c.r.add(i));
+                let fm = _mm256_cmpeq_epi32(t, frozen_stamp);
+                let keepi = _mm256_or_si256(fm, outside);
+                let keep = _mm256_castsi256_ps(keepi);
+                let p = _mm256_add_ps(
+                    v,
+                    _mm256_mul_ps(qv, _mm256_cvtepi32_ps(_mm256_sub_epi32(stepv, t))),
+                );
+                let s = _mm256_add_ps(p, r);
+                let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
+                let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
+                let vn = _mm256_mul_ps(_mm256_sub_ps(one, k), p);
+                // Mask lanes are all ones or all zeros, so the blends are bitwise selects.
+                _mm256_storeu_ps(c.mean.add(i), _mm256_blendv_ps(xn, x, keep));
+                _mm256_storeu_ps(c.variance.add(i), _mm256_blendv_ps(vn, v, keep));
+                _mm256_storeu_si256(
+                    c.stamp.add(i) as *mut __m256i,
+                    _mm256_blendv_epi8(stepv, t, keepi),
+                );
+                count = _mm256_sub_epi32(count, _mm256_andnot_si256(outside, fm));
+            };
+            let mut done = 0;
+            while done + 8 <= c.n {
+                group(done, _mm256_setzero_si256());
+                done += 8;
+            }
+            if done < c.n && c.n + c.room >= done + 8 {
+                group(
+                    done,
+                    _mm256_cmpgt_epi32(lane, _mm256_set1_epi32((c.n - done) as i32 - 1)),
+                );
+                done = c.n;
+            }
+            let mut lanes = [0u32; 8];
+            _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, count);
+            (done, lanes.iter().sum::<u32>() as usize)
+        }
+    }
 }
 
 #[cfg(test)]
@@ -841,14 +1039,16 @@ mod tests {
         assert!(g.observe_local(c, -1.0).is_err());
     }
 
-    /// The slice-row path of `fuse_frame` equals fusing each (slice, bin) swath on its own, bit
+    /// The frame-row path of `fuse_frame` equals fusing each (slice, bin) swath on its own, bit
     /// for bit and in its report, with frozen (+inf) cells, window clipping and wrap-around.
     #[test]
     fn fuse_frame_equals_per_swath_updates() {
         let mut cfg = PolarConfig::default();
         cfg.range_edges = heapless::Vec::from_slice(&[0.0, 3.0, 9.5, 17.0, 40.0]).unwrap();
-        for slices in [5usize, 8, 13] {
-            cfg.slice_width = core::f32::consts::TAU / slices as f32;
+        // The last two panoramas' last slice overlaps the first (K·Δθ > 2π): those rows go
+        // run by run in slice order.
+        for (slices, widen) in [(5usize, 1.0), (8, 1.0), (13, 1.0), (7, 0.93), (6, 1.07)] {
+            cfg.slice_width = core::f32::consts::TAU / slices as f32 * widen;
             let geo = PolarGeometry::new(&cfg, 1.0).unwrap();
             let k = geo.slice_count() * geo.bin_count();
             let mut seed = 0x1234_5678_u32;
@@ -899,6 +1099,81 @@ mod tests {
                     b.process_noise_step();
                 }
             }
+        }
+    }
+
+    /// The SSE2 and AVX2 loops equal the scalar one bit for bit, frozen counts included, over
+    /// every length and tail (masked lanes past the range, or none to borrow), with frozen
+    /// +inf cells, stale stamps and P + R = 0.
+    #[test]
+    fn simd_kernels_equal_scalar() {
+        const N: usize = 48;
+        let mut seed = 0x2545_f491_u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let mut mean = [0.0f32; N];
+        let mut variance = [0.0f32; N];
+        let mut stamp = [0u32; N];
+        let (mut z, mut r) = ([0.0f32; N], [0.0f32; N]);
+        for i in 0..N {
+            let kind = i % 5;
+            mean[i] = if kind == 0 {
+                f32::INFINITY
+            } else {
+                rnd() * 3.0
+            };
+            variance[i] = if kind == 1 { 0.0 } else { rnd() };
+            // Kind 1 at the current step with variance 0: P = 0, and R = 0 at i = 21.
+            stamp[i] = match kind {
+                0 | 4 => FROZEN,
+                1 => 9,
+                2 => 7,
+                _ => 3,
+            };
+            z[i] = rnd() * 2.0;
+            r[i] = if i % 7 == 0 { 0.0 } else { rnd() };
+        }
+        let kernels = if cfg!(target_arch = "x86_64") {
+            &[Kernel::Sse2, Kernel::Avx2, Kernel::Auto][..]
+        } else {
+            &[Kernel::Auto][..]
+        };
+        let mut compared = 0;
+        for start in 0..5 {
+            for end in start..N {
+                // A measurement slice that ends at the range, or a few cells past it.
+                for extra in [0, 3, 8] {
+                    let zl = (end - start + extra).min(N - start);
+                    let run = |kernel| {
+                        let (mut m, mut v, mut t) = (mean, variance, stamp);
+                        let frozen = kalman_update_zr_with(
+                            kernel,
+                            &mut m,
+                            &mut v,
+                            &mut t,
+                            start..end,
+                            &z[start..start + zl],
+                            &r[start..start + zl],
+                            0.01,
+                            9,
+                        );
+                        (m.map(f32::to_bits), v.map(f32::to_bits), t, frozen)
+                    };
+                    let want = run(Kernel::Scalar);
+                    for &k in kernels {
+                        assert_eq!(run(k), want, "{k:?} {start}..{end} +{extra}");
+                        compared += 1;
+                    }
+                }
+            }
+        }
+        assert!(compared > 1000);
+        #[cfg(target_arch = "x86_64")]
+        if !simd::has_avx2() {
+            extern crate std;
+            std::eprintln!("note: no AVX2 here; Kernel::Avx2 ran the SSE2 loop");
         }
     }
 

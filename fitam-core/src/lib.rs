@@ -19,4 +19,4 @@ pub use geometry::{CellIndex, Pose, PoseError};
 pub use kalman::{CellEstimate, FarFieldError, FarFieldUpdate, KalmanGrid};
 pub use label::{BinLabel, CellObservation, LabelError, LocalCostmap, label_bin};
 pub use message::{FusedMap, MapHeader, SpeedLimitCommand};
-pub use polar::{BinRun, PolarGeometry, SliceLayout, SliceRows, Swath, SwathError};
+pub use polar::{FrameRow, FrameRows, FrameRun, PolarGeometry, SliceLayout, Swath, SwathError};

@@ -24,7 +24,7 @@ use core::ops::Range;
 
 use heapless::Vec;
 
-use crate::config::{CameraModel, ConfigError, MAX_RANGE_BINS, PolarConfig};
+use crate::config::{CameraModel, ConfigError, MAX_RANGE_BINS, MAX_SLICES, PolarConfig};
 use crate::geometry::CellIndex;
 
 /// Precomputed polar geometry for one configuration and grid resolution.
@@ -429,7 +429,9 @@ fn complement(iv: Span, x0: i32, x1: i32) -> Span {
 /// `c(dx) = u0·dy − u1·dx` is monotone in dx (rounding is monotone), decreasing when u1 > 0, so
 /// the set is `dx < crossing` (u1 > 0) or `dx > crossing` (u1 < 0); exact ties (c = 0, at most
 /// one dx per row) are settled by the predicate itself during the walk to the exact end.
-fn ccw_span(u: [f32; 2], dy: i32, x0: i32, x1: i32) -> Span {
+/// `cot` is u0 / u1, which only estimates the crossing (callers that reuse a ray pass it in).
+#[inline]
+fn ccw_span(u: [f32; 2], cot: f32, dy: i32, x0: i32, x1: i32) -> Span {
     let p = |dx: i32| ccw_from(u, dx as f32, dy as f32);
     if x0 > x1 {
         return EMPTY;
@@ -444,11 +446,10 @@ fn ccw_span(u: [f32; 2], dy: i32, x0: i32, x1: i32) -> Span {
             intersect((x0, -1), (x0, x1))
         };
     }
-    let t = u[0] * dy as f32 / u[1];
     // Start at the analytic crossing clamped into the range; the walks then make the end exact
     // whatever the range (so a span over a wider range, clipped, equals the span over a
-    // narrower one, which the slice-level rows rely on).
-    let mut g = (t as i64).clamp(x0 as i64, x1 as i64) as i32;
+    // narrower one, which the frame rows rely on). The float clamp keeps the conversion exact.
+    let mut g = (cot * dy as f32).max(x0 as f32).min(x1 as f32) as i32;
     if u[1] > 0.0 {
         // True on the left: g ends as the last true dx (x0 − 1 when none).
         // The crossing estimate is nearly always right: test one step before walking.
@@ -557,13 +558,15 @@ impl SwathRuns {
             let wedge = match w.kind {
                 WedgeKind::Full => [(x0, x1), EMPTY],
                 WedgeKind::Convex => {
-                    let right = ccw_span(w.right, dy, x0, x1);
-                    let not_left = complement(ccw_span(w.left, dy, x0, x1), x0, x1);
+                    let right = ccw_span(w.right, w.right[0] / w.right[1], dy, x0, x1);
+                    let not_left =
+                        complement(ccw_span(w.left, w.left[0] / w.left[1], dy, x0, x1), x0, x1);
                     [intersect(right, not_left), EMPTY]
                 }
                 WedgeKind::Reflex => {
-                    let right = ccw_span(w.right, dy, x0, x1);
-                    let not_left = complement(ccw_span(w.left, dy, x0, x1), x0, x1);
+                    let right = ccw_span(w.right, w.right[0] / w.right[1], dy, x0, x1);
+                    let not_left =
+                        complement(ccw_span(w.left, w.left[0] / w.left[1], dy, x0, x1), x0, x1);
                     // Union of two spans, each touching an end of [x0, x1].
                     let (a, b) = if right.0 <= not_left.0 {
                         (right, not_left)
@@ -630,168 +633,372 @@ impl Iterator for SwathRuns {
     }
 }
 
-/// One run of a [`SliceRows`] row: cells `x_start..x_end` (world columns) of range bin `bin`.
+/// One run of a [`FrameRows`] row: cells `x_start..x_end` (world columns) of polar bin
+/// (`slice`, `bin`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct BinRun {
+pub struct FrameRun {
+    /// Slice.
+    pub slice: u16,
     /// Range bin.
-    pub bin: usize,
+    pub bin: u16,
     /// First column.
     pub x_start: i32,
     /// One past the last column.
     pub x_end: i32,
 }
 
-const NO_RUN: BinRun = BinRun {
+const NO_RUN: FrameRun = FrameRun {
+    slice: 0,
     bin: 0,
     x_start: 0,
     x_end: 0,
 };
 
-/// The rows of all range bins of one convex slice at once (see [`PolarGeometry::slice_rows`]).
+/// An inclusive dx span of one range bin or one slice in the current row, with its index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Part {
+    span: Span,
+    index: u16,
+}
+
+const NO_PART: Part = Part {
+    span: EMPTY,
+    index: 0,
+};
+
+/// Most slices a row may cross and still be yielded whole.
+const ROW_SLICES: usize = 64;
+/// Runs a [`FrameRows`] row holds at once: a merge of ≤ [`ROW_SLICES`] slice spans with
+/// ≤ 2 · [`MAX_RANGE_BINS`] bin spans.
+const ROW_RUNS: usize = ROW_SLICES + 2 * MAX_RANGE_BINS;
+
+/// One grid row of a frame, as [`FrameRows::next_row`] yields it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameRow<'a> {
+    /// World row.
+    pub y: i32,
+    /// The runs of every (slice, bin) in the row.
+    pub runs: &'a [FrameRun],
+    /// The runs are the whole row, sorted west to east and pairwise disjoint, so they may be
+    /// applied in any order. Otherwise (slices that overlap, as when K·Δθ exceeds 2π, or a row
+    /// crossing more than 64 slices) they are in slice order, each slice's west to east — the
+    /// order per-swath updates touch the cells in — and the same row comes again with the rest.
+    pub disjoint: bool,
+}
+
+/// The runs of every polar bin of a frame, one grid row at a time (see
+/// [`PolarGeometry::frame_rows`]).
 ///
-/// For each row the wedge's span is computed once for all bins and the annulus extents once per
-/// bin edge; row by row, the runs of every bin are exactly those of that bin's
-/// [`Swath::runs`] (same cells; rows bottom to top), ordered west to east.
+/// A row's runs are those of the bins' [`Swath::runs`] in that row (same cells). Row by row
+/// rather than swath by swath, runs of neighbouring slices join into long contiguous segments;
+/// each boundary ray's crossing of the row is computed once for the two slices that share it,
+/// and the row's bin spans once for all slices, then merged with the slices' spans.
 #[derive(Debug, Clone)]
-pub struct SliceRows<'a> {
+pub struct FrameRows<'a> {
     geometry: &'a PolarGeometry,
     origin: CellIndex,
-    wedge: SliceWedge,
-    edges_sq: [f32; MAX_RANGE_BINS + 1],
-    bins: usize,
-    /// Per-bin bounding boxes (those of the bins' swaths).
-    bbox: [[i32; 4]; MAX_RANGE_BINS],
-    /// Union of the bins' column ranges.
-    hull: Span,
+    slices: usize,
+    /// Boundary rays b(0) … b(K) (b(K) is b(0) when the slices close the circle) and their
+    /// cotangents u0 / u1.
+    rays: [[f32; 2]; MAX_SLICES + 1],
+    cots: [f32; MAX_SLICES + 1],
+    /// Offset rows each slice can reach, inclusive (its sector's bounding box).
+    slice_dy: [(i32, i32); MAX_SLICES],
     dy: i32,
     dy_end: i32,
-    runs: [BinRun; 2 * MAX_RANGE_BINS],
+    /// The current row's annulus: its outermost extent and bin spans, west to east.
+    hull: Span,
+    bin_parts: [Part; 2 * MAX_RANGE_BINS],
+    n_bin_parts: usize,
+    /// The current row is being yielded in slice order; the next part starts at this slice.
+    resume: Option<usize>,
+    slice_parts: [Part; ROW_SLICES],
+    runs: [FrameRun; ROW_RUNS],
 }
 
 impl PolarGeometry {
-    /// The rows of all bins of slice `wedge` around `origin`, or None when the wedge is not
-    /// convex (Δθ > π; use the per-bin [`Swath`]s then).
-    pub fn slice_rows(&self, origin: CellIndex, wedge: SliceWedge) -> Option<SliceRows<'_>> {
-        if wedge.kind != WedgeKind::Convex {
-            return None;
+    /// The rows of all K × B polar bins of a frame taken at `origin` with its left edge along
+    /// `left_yaw`, or None when the slices are wider than π (use the per-bin [`Swath`]s then).
+    pub fn frame_rows(
+        &self,
+        origin: CellIndex,
+        left_yaw: f32,
+    ) -> Result<Option<FrameRows<'_>>, SwathError> {
+        // Checks the yaw (and K ≥ 1).
+        if self.slice_wedge(left_yaw, 0)?.kind != WedgeKind::Convex {
+            return Ok(None);
         }
-        let bins = self.bin_count();
-        let mut edges_sq = [0.0; MAX_RANGE_BINS + 1];
-        edges_sq[..=bins].copy_from_slice(&self.edges_sq);
-        let mut bbox = [[0; 4]; MAX_RANGE_BINS];
-        let (mut hull, mut dy0, mut dy1) = (EMPTY, i32::MAX, i32::MIN);
-        for (b, bb) in bbox.iter_mut().enumerate().take(bins) {
-            *bb = Swath::new(origin, wedge, edges_sq[b], edges_sq[b + 1]).bbox;
-            hull = (hull.0.min(bb[0]), hull.1.max(bb[1]));
+        let (slices, bins) = (self.slice_count, self.bin_count());
+        let mut rays = [[0.0; 2]; MAX_SLICES + 1];
+        let mut cots = [0.0; MAX_SLICES + 1];
+        for i in 0..=slices.min(MAX_SLICES) {
+            // The same vectors as slice_wedge's, so membership is the swaths' bit for bit.
+            rays[i] = self.boundary(left_yaw, i);
+            cots[i] = rays[i][0] / rays[i][1];
+        }
+        let (r2_in, r2_out) = (self.edges_sq[0], self.edges_sq[bins]);
+        let mut slice_dy = [(1, 0); MAX_SLICES];
+        let (mut dy0, mut dy1) = (i32::MAX, i32::MIN);
+        for (s, rows) in slice_dy.iter_mut().enumerate().take(slices) {
+            let wedge = SliceWedge {
+                right: rays[s + 1],
+                left: rays[s],
+                kind: WedgeKind::Convex,
+            };
+            let bb = Swath::new(origin, wedge, r2_in, r2_out).bbox;
+            *rows = (bb[2], bb[3]);
             dy0 = dy0.min(bb[2]);
             dy1 = dy1.max(bb[3]);
         }
-        if bins == 0 {
-            hull = EMPTY;
-        }
-        Some(SliceRows {
+        Ok(Some(FrameRows {
             geometry: self,
             origin,
-            wedge,
-            edges_sq,
-            bins,
-            bbox,
-            hull,
+            slices,
+            rays,
+            cots,
+            slice_dy,
             dy: dy0.saturating_sub(1),
             dy_end: dy1,
-            runs: [NO_RUN; 2 * MAX_RANGE_BINS],
-        })
+            hull: EMPTY,
+            bin_parts: [NO_PART; 2 * MAX_RANGE_BINS],
+            n_bin_parts: 0,
+            resume: None,
+            slice_parts: [NO_PART; ROW_SLICES],
+            runs: [NO_RUN; ROW_RUNS],
+        }))
     }
 }
 
-impl SliceRows<'_> {
-    /// `outer_extent(dy², edges_sq[e])`, from the geometry's table where it has one.
+impl FrameRows<'_> {
+    /// `outer_extent(dy², edges_sq[e])`, −1 for None, from the geometry's table where it has one.
     #[inline(always)]
-    fn extent(&self, dy: i32, dy2: i32, e: usize) -> Option<i32> {
+    fn extent(&self, dy: i32, e: usize) -> i32 {
         let g = self.geometry;
         let ady = dy.unsigned_abs() as usize;
         if ady < g.extent_rows {
-            let a = g.extents[ady * (self.bins + 1) + e];
-            (a >= 0).then_some(a as i32)
+            g.extents[ady * g.edges_sq.len() + e] as i32
         } else {
-            outer_extent(dy2, self.edges_sq[e])
+            outer_extent(dy * dy, g.edges_sq[e]).unwrap_or(-1)
         }
     }
 
-    /// The next row with member cells: its world row and its runs, west to east.
-    pub fn next_row(&mut self) -> Option<(i32, &[BinRun])> {
+    /// Sets up row `dy`: its hull and bin spans. False when no bin reaches it.
+    fn start_row(&mut self, dy: i32) -> bool {
+        self.dy = dy;
+        let bins = self.geometry.bin_count();
+        let mut outer = self.extent(dy, bins);
+        if outer < 0 {
+            return false;
+        }
+        self.hull = (-outer, outer);
+        let mut east = [NO_PART; MAX_RANGE_BINS];
+        let (mut n, mut n_east) = (0, 0);
+        // Bins outer to inner: west parts come out west to east, east parts east to west.
+        for b in (0..bins).rev() {
+            let a_out = outer;
+            if a_out < 0 {
+                // Inside every edge below too: no inner bin reaches this row.
+                break;
+            }
+            let inner = self.extent(dy, b);
+            outer = inner;
+            let index = b as u16;
+            if inner < 0 {
+                // The row misses the bin's inner circle: one span, less the robot's own cell,
+                // which belongs to no swath.
+                if dy == 0 {
+                    if a_out > 0 {
+                        self.bin_parts[n] = Part {
+                            span: (-a_out, -1),
+                            index,
+                        };
+                        east[n_east] = Part {
+                            span: (1, a_out),
+                            index,
+                        };
+                        (n, n_east) = (n + 1, n_east + 1);
+                    }
+                } else {
+                    self.bin_parts[n] = Part {
+                        span: (-a_out, a_out),
+                        index,
+                    };
+                    n += 1;
+                }
+            } else if inner < a_out {
+                self.bin_parts[n] = Part {
+                    span: (-a_out, -inner - 1),
+                    index,
+                };
+                east[n_east] = Part {
+                    span: (inner + 1, a_out),
+                    index,
+                };
+                (n, n_east) = (n + 1, n_east + 1);
+            }
+        }
+        for p in east[..n_east].iter().rev() {
+            self.bin_parts[n] = *p;
+            n += 1;
+        }
+        self.n_bin_parts = n;
+        true
+    }
+
+    /// The dx of the current row inside slice `s`'s wedge, within the hull. `cache` holds the
+    /// last boundary ray's span (ray index, span): neighbouring slices share a ray, so the ray
+    /// the next slice shares (its right one going backwards, else its left) goes last.
+    #[inline(always)]
+    fn wedge_span(&self, s: usize, backwards: bool, cache: &mut (usize, Span)) -> Span {
+        let (dy, (hx0, hx1)) = (self.dy, self.hull);
+        let right_first = backwards;
+        let mut ray = |j: usize| {
+            if cache.0 != j {
+                *cache = (j, ccw_span(self.rays[j], self.cots[j], dy, hx0, hx1));
+            }
+            cache.1
+        };
+        let (right, left) = if right_first {
+            let r = ray(s + 1);
+            (r, ray(s))
+        } else {
+            let l = ray(s);
+            (ray(s + 1), l)
+        };
+        intersect(right, complement(left, hx0, hx1))
+    }
+
+    #[inline(always)]
+    fn slice_in_row(&self, s: usize) -> bool {
+        let (lo, hi) = self.slice_dy[s];
+        lo <= self.dy && self.dy <= hi
+    }
+
+    /// Collects the current row's runs from slice `from` on, in slice order, until the buffer
+    /// could overflow: (runs collected, slice to continue from).
+    fn collect_in_slice_order(&mut self, from: usize) -> (usize, Option<usize>) {
+        let mut cache = (usize::MAX, EMPTY);
+        let mut len = 0;
+        for s in from..self.slices {
+            if !self.slice_in_row(s) {
+                continue;
+            }
+            if len + self.n_bin_parts > ROW_RUNS {
+                return (len, Some(s));
+            }
+            let w = self.wedge_span(s, false, &mut cache);
+            for j in 0..self.n_bin_parts {
+                let b = self.bin_parts[j];
+                let (lo, hi) = intersect(w, b.span);
+                if lo <= hi {
+                    self.runs[len] = self.run(s as u16, b.index, lo, hi);
+                    len += 1;
+                }
+            }
+        }
+        (len, None)
+    }
+
+    #[inline(always)]
+    fn run(&self, slice: u16, bin: u16, lo: i32, hi: i32) -> FrameRun {
+        FrameRun {
+            slice,
+            bin,
+            x_start: self.origin.x + lo,
+            x_end: self.origin.x + hi + 1,
+        }
+    }
+
+    /// Collects the whole current row west to east; None when its slices overlap or are too
+    /// many.
+    fn collect_disjoint(&mut self) -> Option<usize> {
+        let mut cache = (usize::MAX, EMPTY);
+        let mut ns = 0;
+        // Slices follow each other clockwise: west to east along an upper row, east to west
+        // along a lower one, so collecting lower rows backwards leaves little to sort.
+        let backwards = self.dy < 0;
+        for i in 0..self.slices {
+            let s = if backwards { self.slices - 1 - i } else { i };
+            if !self.slice_in_row(s) {
+                continue;
+            }
+            let span = self.wedge_span(s, backwards, &mut cache);
+            if span.0 > span.1 {
+                continue;
+            }
+            if ns == ROW_SLICES {
+                return None;
+            }
+            self.slice_parts[ns] = Part {
+                span,
+                index: s as u16,
+            };
+            ns += 1;
+        }
+        // Insertion sort: the spans are in order but for slices past the circle's seam.
+        let parts = &mut self.slice_parts[..ns];
+        for i in 1..ns {
+            let p = parts[i];
+            let mut j = i;
+            while j > 0 && parts[j - 1].span.0 > p.span.0 {
+                parts[j] = parts[j - 1];
+                j -= 1;
+            }
+            parts[j] = p;
+        }
+        if !parts.windows(2).all(|w| w[0].span.1 < w[1].span.0) {
+            return None;
+        }
+        // Merge two sorted partitions: each step ends a slice span or a bin span.
+        let (mut i, mut j, mut len) = (0, 0, 0);
+        while i < ns && j < self.n_bin_parts {
+            let (a, b) = (self.slice_parts[i], self.bin_parts[j]);
+            let (lo, hi) = intersect(a.span, b.span);
+            if lo <= hi {
+                self.runs[len] = self.run(a.index, b.index, lo, hi);
+                len += 1;
+            }
+            if a.span.1 < b.span.1 {
+                i += 1;
+            } else {
+                j += 1;
+            }
+        }
+        Some(len)
+    }
+
+    /// The next row with member cells, or the next part of a row given in slice order.
+    pub fn next_row(&mut self) -> Option<FrameRow<'_>> {
         loop {
+            if let Some(from) = self.resume {
+                let (len, next) = self.collect_in_slice_order(from);
+                self.resume = next;
+                if len == 0 {
+                    continue;
+                }
+                return Some(FrameRow {
+                    y: self.origin.y + self.dy,
+                    runs: &self.runs[..len],
+                    disjoint: false,
+                });
+            }
             if self.dy >= self.dy_end {
                 return None;
             }
-            self.dy += 1;
-            let dy = self.dy;
-            let dy2 = dy * dy;
-            let (hx0, hx1) = self.hull;
-            let w = &self.wedge;
-            let right = ccw_span(w.right, dy, hx0, hx1);
-            let not_left = complement(ccw_span(w.left, dy, hx0, hx1), hx0, hx1);
-            let wedge = intersect(right, not_left);
-            if wedge.0 > wedge.1 {
+            if !self.start_row(self.dy + 1) {
                 continue;
             }
-            // Bins outer to inner: west parts go to the front in that order, east parts to the
-            // back (read forwards, inner to outer); then the east parts move up behind the west.
-            let ox = self.origin.x;
-            let cap = self.runs.len();
-            let (mut len, mut back) = (0, cap);
-            // Outer extent of the bin's outer edge; the next bin in shares it as its inner one.
-            let mut outer = self.extent(dy, dy2, self.bins);
-            for b in (0..self.bins).rev() {
-                let Some(a_out) = outer else {
-                    // Inside every edge below too: no inner bin reaches this row.
-                    break;
-                };
-                let inner = self.extent(dy, dy2, b);
-                outer = inner;
-                let a_in = inner.map_or(0, |a| a + 1);
-                let bb = &self.bbox[b];
-                if dy < bb[2] || dy > bb[3] || a_in > a_out {
-                    continue;
+            match self.collect_disjoint() {
+                Some(0) => continue,
+                Some(len) => {
+                    return Some(FrameRow {
+                        y: self.origin.y + self.dy,
+                        runs: &self.runs[..len],
+                        disjoint: true,
+                    });
                 }
-                let (x0, x1) = (bb[0].max(-a_out), bb[1].min(a_out));
-                let (wv, ev) = if a_in == 0 {
-                    let r = intersect((x0, x1), wedge);
-                    if dy == 0 && r.0 <= 0 && r.1 >= 0 {
-                        // The robot's own cell belongs to no swath.
-                        ((r.0, -1), (1, r.1))
-                    } else {
-                        (r, EMPTY)
-                    }
-                } else {
-                    (intersect((x0, -a_in), wedge), intersect((a_in, x1), wedge))
-                };
-                if wv.0 <= wv.1 {
-                    self.runs[len] = BinRun {
-                        bin: b,
-                        x_start: ox + wv.0,
-                        x_end: ox + wv.1 + 1,
-                    };
-                    len += 1;
-                }
-                if ev.0 <= ev.1 {
-                    back -= 1;
-                    self.runs[back] = BinRun {
-                        bin: b,
-                        x_start: ox + ev.0,
-                        x_end: ox + ev.1 + 1,
-                    };
-                }
+                None => self.resume = Some(0),
             }
-            if len == 0 && back == cap {
-                continue;
-            }
-            // At most one east run per bin: a short loop beats a memmove call.
-            for i in back..cap {
-                self.runs[len] = self.runs[i];
-                len += 1;
-            }
-            return Some((self.origin.y + dy, &self.runs[..len]));
         }
     }
 }
@@ -1011,58 +1218,99 @@ mod tests {
         }
     }
 
-    /// The slice-level rows yield, bin by bin, exactly the runs of the bins' swaths.
+    /// A frame's rows yield, for every (slice, bin), exactly the runs of that bin's swath in
+    /// order; disjoint rows are sorted and non-overlapping, and the other rows come in slice
+    /// order. Covers panoramas that close the circle, panoramas whose last slice overlaps the
+    /// first (K·Δθ > 2π), forward cameras, rows past the extent table and tiny run buffers.
     #[test]
-    fn slice_rows_equal_per_bin_swath_runs() {
-        // The last set is too large for the geometry's extent table.
+    fn frame_rows_equal_per_swath_runs() {
+        extern crate std;
+        use std::vec::Vec as StdVec;
         let edge_sets: [&[f32]; 5] = [
             &[25.0, 50.0, 75.0, 100.0],
             &[0.0, 2.5, 7.0, 13.3],
             &[1.0, 1.5, 30.0],
             &[3.0, 9.0, 17.0, 30.0],
+            // Too large for the geometry's extent table.
             &[10.0, 40.0, 80.0, 400.0],
         ];
-        let mut yaw_seed = 0x9e37_79b9_u32;
-        let mut checked = 0;
+        let cameras = [
+            (CameraModel::Panorama, 1.0),
+            (CameraModel::Panorama, 0.93),
+            (CameraModel::Panorama, 1.07),
+            (CameraModel::Forward { fov: 1.5 }, 1.0),
+        ];
+        let mut seed = 0x9e37_79b9_u32;
+        let (mut checked, mut overlapping, mut ordered) = (0, 0, 0);
         for (e, edges) in edge_sets.iter().enumerate() {
-            for slices in [3usize, 4, 5, 7, 8, 13, 32, 41] {
-                let mut cfg = PolarConfig::default();
-                cfg.range_edges = Vec::from_slice(edges).unwrap();
-                cfg.slice_width = TAU / slices as f32 * if e % 2 == 0 { 1.0 } else { 0.93 };
-                let g = PolarGeometry::new(&cfg, 1.0).unwrap();
-                assert_eq!(g.extent_rows == 0, e == 4);
-                for _ in 0..6 {
-                    yaw_seed = yaw_seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                    let yaw = (yaw_seed >> 8) as f32 / (1u32 << 24) as f32 * 40.0 - 20.0;
-                    let o = CellIndex::new((yaw_seed % 7) as i32 - 3, (yaw_seed % 5) as i32 - 2);
-                    for s in 0..g.slice_count() {
-                        let wedge = g.slice_wedge(yaw, s).unwrap();
-                        for b in 0..g.bin_count() {
-                            let mut rows = g.slice_rows(o, wedge).unwrap();
-                            let mut expected = g.swath_in_wedge(o, wedge, b).unwrap().runs();
-                            while let Some((y, runs)) = rows.next_row() {
-                                let mut last = i32::MIN;
-                                for r in runs {
-                                    assert!(r.x_start > last && r.x_start < r.x_end);
-                                    last = r.x_end - 1;
-                                    if r.bin == b {
-                                        let want = expected.next().unwrap();
-                                        assert_eq!(
-                                            (want.y, want.x_start, want.x_end),
-                                            (y, r.x_start, r.x_end),
-                                            "edges {edges:?} K {slices} yaw {yaw} slice {s} bin {b}"
-                                        );
-                                        checked += 1;
-                                    }
+            for slices in [1usize, 3, 4, 5, 7, 8, 13, 32, 41] {
+                for (camera, factor) in cameras {
+                    let mut cfg = PolarConfig::default();
+                    cfg.range_edges = Vec::from_slice(edges).unwrap();
+                    cfg.camera = camera;
+                    cfg.slice_width = camera.fov() / slices as f32 * factor;
+                    if cfg.validate(1.0).is_err() {
+                        continue;
+                    }
+                    let g = PolarGeometry::new(&cfg, 1.0).unwrap();
+                    assert_eq!(g.extent_rows == 0, e == 4);
+                    let (k, b) = (g.slice_count(), g.bin_count());
+                    let rounds = if e == 4 { 1 } else { 4 };
+                    for _ in 0..rounds {
+                        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                        let yaw = (seed >> 8) as f32 / (1u32 << 24) as f32 * 40.0 - 20.0;
+                        let o = CellIndex::new((seed % 7) as i32 - 3, (seed % 5) as i32 - 2);
+                        let Some(mut rows) = g.frame_rows(o, yaw).unwrap() else {
+                            // Slices wider than π.
+                            assert!(cfg.slice_width > core::f32::consts::PI);
+                            continue;
+                        };
+                        let mut expected: StdVec<_> = (0..k * b)
+                            .map(|i| g.swath(o, yaw, i / b, i % b).unwrap().runs())
+                            .collect();
+                        let mut last_y = i32::MIN;
+                        let mut last_slice = 0;
+                        while let Some(row) = rows.next_row() {
+                            assert!(!row.runs.is_empty() && row.y >= last_y);
+                            if row.disjoint {
+                                assert!(row.y > last_y);
+                                assert!(row.runs.windows(2).all(|w| w[0].x_end <= w[1].x_start));
+                                ordered += 1;
+                            } else {
+                                // Parts of one row continue in slice order.
+                                if row.y > last_y {
+                                    last_slice = 0;
                                 }
+                                assert!(row.runs.windows(2).all(|w| w[0].slice <= w[1].slice));
+                                assert!(row.runs[0].slice >= last_slice);
+                                last_slice = row.runs[row.runs.len() - 1].slice;
+                                overlapping += 1;
                             }
-                            assert_eq!(expected.next(), None);
+                            last_y = row.y;
+                            for r in row.runs {
+                                assert!(r.x_start < r.x_end);
+                                let want = expected[r.slice as usize * b + r.bin as usize]
+                                    .next()
+                                    .unwrap();
+                                assert_eq!(
+                                    (want.y, want.x_start, want.x_end),
+                                    (row.y, r.x_start, r.x_end),
+                                    "edges {edges:?} K {slices} yaw {yaw} run {r:?}"
+                                );
+                                checked += 1;
+                            }
+                        }
+                        for runs in &mut expected {
+                            assert_eq!(runs.next(), None, "edges {edges:?} K {slices} yaw {yaw}");
                         }
                     }
                 }
             }
         }
-        assert!(checked > 10_000, "{checked}");
+        assert!(
+            checked > 50_000 && ordered > 1000 && overlapping > 100,
+            "{checked} {ordered} {overlapping}"
+        );
     }
 
     #[test]
