@@ -418,14 +418,17 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                     seg.x0 = x;
                 }
                 let n = ((run.x_end - x) as usize).min(SEGMENT - seg.len);
-                // Whole groups of LANES: the padding past `len` is overwritten by the next run
-                // or never read as a cell's measurement.
+                // Whole groups of LANES (len + n ≤ SEGMENT, so they fit the padding): what lands
+                // past `len` is overwritten by the next run or never read as a measurement.
+                let cells = seg.len..seg.len + n.next_multiple_of(LANES);
                 let (zv, rv) = ([m.cost; LANES], [m.variance; LANES]);
-                let mut i = seg.len;
-                while i < seg.len + n {
-                    seg.z[i..i + LANES].copy_from_slice(&zv);
-                    seg.r[i..i + LANES].copy_from_slice(&rv);
-                    i += LANES;
+                // Group by group, so each is a few vector stores.
+                for (z, r) in seg.z[cells.clone()]
+                    .chunks_exact_mut(LANES)
+                    .zip(seg.r[cells].chunks_exact_mut(LANES))
+                {
+                    z.copy_from_slice(&zv);
+                    r.copy_from_slice(&rv);
                 }
                 seg.len += n;
                 x += n as i32;

@@ -448,8 +448,16 @@ fn ccw_span(u: [f32; 2], cot: f32, dy: i32, x0: i32, x1: i32) -> Span {
     }
     // Start at the analytic crossing clamped into the range; the walks then make the end exact
     // whatever the range (so a span over a wider range, clipped, equals the span over a
-    // narrower one, which the frame rows rely on). The float clamp keeps the conversion exact.
-    let mut g = (cot * dy as f32).max(x0 as f32).min(x1 as f32) as i32;
+    // narrower one, which the frame rows rely on). The clamp keeps the conversion in range;
+    // the offset makes truncation a floor (|x| ≤ MAX_RANGE_CELLS + 1), so the first test below
+    // nearly always holds whichever side of the robot the crossing is.
+    let t = (cot * dy as f32).max(x0 as f32).min(x1 as f32);
+    let floor = (t + 8192.0) as i32 - 8192;
+    let mut g = if u[1] > 0.0 {
+        floor
+    } else {
+        (floor + 1).min(x1)
+    };
     if u[1] > 0.0 {
         // True on the left: g ends as the last true dx (x0 − 1 when none).
         // The crossing estimate is nearly always right: test one step before walking.
@@ -704,6 +712,13 @@ pub struct FrameRows<'a> {
     cots: [f32; MAX_SLICES + 1],
     /// Offset rows each slice can reach, inclusive (its sector's bounding box).
     slice_dy: [(i32, i32); MAX_SLICES],
+    /// Slices in the order they enter (first row) and leave (last row) as rows go north.
+    by_entry: [u16; MAX_SLICES],
+    by_exit: [u16; MAX_SLICES],
+    entered: usize,
+    exited: usize,
+    /// Slices whose rows include the current one, one bit each.
+    active: ActiveSlices,
     dy: i32,
     dy_end: i32,
     /// The current row's annulus: its outermost extent and bin spans, west to east.
@@ -714,6 +729,45 @@ pub struct FrameRows<'a> {
     resume: Option<usize>,
     slice_parts: [Part; ROW_SLICES],
     runs: [FrameRun; ROW_RUNS],
+}
+
+/// A set of slices, one bit each.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct ActiveSlices([u64; MAX_SLICES.div_ceil(64)]);
+
+impl ActiveSlices {
+    #[inline(always)]
+    fn set(&mut self, s: usize, on: bool) {
+        let (w, bit) = (s / 64 % self.0.len(), 1u64 << (s % 64));
+        if on {
+            self.0[w] |= bit;
+        } else {
+            self.0[w] &= !bit;
+        }
+    }
+
+    /// Removes and returns the lowest slice (the highest when `highest`).
+    #[inline(always)]
+    fn pop(&mut self, highest: bool) -> Option<usize> {
+        if highest {
+            for (w, word) in self.0.iter_mut().enumerate().rev() {
+                if *word != 0 {
+                    let bit = 63 - word.leading_zeros() as usize;
+                    *word &= !(1 << bit);
+                    return Some(w * 64 + bit);
+                }
+            }
+        } else {
+            for (w, word) in self.0.iter_mut().enumerate() {
+                if *word != 0 {
+                    let bit = word.trailing_zeros() as usize;
+                    *word &= *word - 1;
+                    return Some(w * 64 + bit);
+                }
+            }
+        }
+        None
+    }
 }
 
 impl PolarGeometry {
@@ -750,6 +804,10 @@ impl PolarGeometry {
             dy0 = dy0.min(bb[2]);
             dy1 = dy1.max(bb[3]);
         }
+        let mut by_entry: [u16; MAX_SLICES] = core::array::from_fn(|s| s as u16);
+        let mut by_exit = by_entry;
+        by_entry[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].0);
+        by_exit[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].1);
         Ok(Some(FrameRows {
             geometry: self,
             origin,
@@ -757,6 +815,11 @@ impl PolarGeometry {
             rays,
             cots,
             slice_dy,
+            by_entry,
+            by_exit,
+            entered: 0,
+            exited: 0,
+            active: ActiveSlices::default(),
             dy: dy0.saturating_sub(1),
             dy_end: dy1,
             hull: EMPTY,
@@ -782,9 +845,23 @@ impl FrameRows<'_> {
         }
     }
 
-    /// Sets up row `dy`: its hull and bin spans. False when no bin reaches it.
+    /// Sets up row `dy` (the one after the current): its active slices, hull and bin spans.
+    /// False when no bin reaches it.
     fn start_row(&mut self, dy: i32) -> bool {
         self.dy = dy;
+        // A slice is active from its first row to its last, so every slice with cells in the
+        // row is (a slice may be active without any).
+        while self.entered < self.slices
+            && self.slice_dy[self.by_entry[self.entered] as usize].0 <= dy
+        {
+            self.active.set(self.by_entry[self.entered] as usize, true);
+            self.entered += 1;
+        }
+        while self.exited < self.slices && self.slice_dy[self.by_exit[self.exited] as usize].1 < dy
+        {
+            self.active.set(self.by_exit[self.exited] as usize, false);
+            self.exited += 1;
+        }
         let bins = self.geometry.bin_count();
         let mut outer = self.extent(dy, bins);
         if outer < 0 {
@@ -917,11 +994,8 @@ impl FrameRows<'_> {
         // Slices follow each other clockwise: west to east along an upper row, east to west
         // along a lower one, so collecting lower rows backwards leaves little to sort.
         let backwards = self.dy < 0;
-        for i in 0..self.slices {
-            let s = if backwards { self.slices - 1 - i } else { i };
-            if !self.slice_in_row(s) {
-                continue;
-            }
+        let mut active = self.active;
+        while let Some(s) = active.pop(backwards) {
             let span = self.wedge_span(s, backwards, &mut cache);
             if span.0 > span.1 {
                 continue;
