@@ -111,7 +111,9 @@ fn frame_to_map(c: &mut Criterion) {
         map_epoch: 1,
     })
     .unwrap();
-    let pixels: Vec<u8> = (0..1024 * 64 * 3).map(|i| ((i * 131) % 251) as u8).collect();
+    let pixels: Vec<u8> = (0..1024 * 64 * 3)
+        .map(|i| ((i * 131) % 251) as u8)
+        .collect();
     let mut map = Box::new(fitam_core::message::FusedMap::<512, 512>::zeroed());
     let mut seq = 0;
     c.bench_function("node/frame_to_published_map", |b| {

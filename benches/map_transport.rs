@@ -145,6 +145,6 @@ fn main() {
     row::<{ 64 * 1024 }>(epoch);
     row::<{ 256 * 1024 }>(epoch);
     row::<{ 1024 * 1024 }>(epoch);
-    row::<{ 2359376 }>(epoch);
+    row::<{ std::mem::size_of::<fitam_runtime::ipc::FusedMapMsg>() }>(epoch);
     row::<{ 4 * 1024 * 1024 }>(epoch);
 }

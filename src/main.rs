@@ -312,8 +312,14 @@ fn bridge(interface: &str, prefix: &str) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("sender configuration: {e}"))?;
     // SAFETY: the handler only stores to an atomic.
     unsafe {
-        libc::signal(libc::SIGINT, request_stop as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, request_stop as libc::sighandler_t);
+        libc::signal(
+            libc::SIGINT,
+            request_stop as *const () as libc::sighandler_t,
+        );
+        libc::signal(
+            libc::SIGTERM,
+            request_stop as *const () as libc::sighandler_t,
+        );
     }
     eprintln!("fitam bridge: `{prefix}/fused_map` + `{prefix}/pose` → {interface}");
     sender.run_until(&STOP);
@@ -664,7 +670,9 @@ fn run(cli: Cli) -> Result<()> {
                 bail!("a trial through the node failed: {f:?}");
             }
             if mismatches > 0 {
-                bail!("{mismatches} trial(s) differ between the node and the in-process evaluation");
+                bail!(
+                    "{mismatches} trial(s) differ between the node and the in-process evaluation"
+                );
             }
         }
         Command::Watch { prefix, count } => watch(&prefix, count)?,

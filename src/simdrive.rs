@@ -275,7 +275,7 @@ pub fn drive(
 
     let panorama = PanoramaConfig::default();
     let fitam = &cfg.trial.fitam;
-    let predictor = crate::learning::FitamFarField::new(model, panorama.clone(), fitam)?;
+    let predictor = crate::learning::FitamFarField::new(model, panorama, fitam)?;
     let policy = Policy::FarField(std::sync::Arc::new(predictor));
     let runner = TrialRunner::new(cfg.trial.clone())?;
     let mut belief = RemoteBelief::connect(prefix, panorama, fitam.map.resolution, timeout)?;
@@ -285,7 +285,8 @@ pub fn drive(
         let scene = Scene::new(&tw.world)?;
         for (q, pq) in tw.queries.iter().enumerate() {
             let seed = trial_seed(cfg, w, q);
-            let remote = runner.run_with_belief(&tw.world, Some(&scene), pq.query, &mut belief, seed);
+            let remote =
+                runner.run_with_belief(&tw.world, Some(&scene), pq.query, &mut belief, seed);
             let in_process = compare
                 .then(|| runner.run_with_scene(&tw.world, Some(&scene), pq.query, &policy, seed));
             let r = DriveResult {

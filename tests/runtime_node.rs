@@ -33,7 +33,7 @@ fn tempdir(name: &str) -> PathBuf {
 /// predictions are decisive (confident cells appear, so maps have content).
 fn model(fitam: &FitamConfig) -> FarFieldModel {
     let spec = ModelSpec {
-        bins: fitam.polar.bin_count(),
+        bins: fitam.polar.range_bin_count(),
         classes: fitam.classes.class_count(),
         members: 2,
         input_height: PANORAMA_H as usize,
@@ -45,7 +45,13 @@ fn model(fitam: &FitamConfig) -> FarFieldModel {
         .init(5, &Device::Cpu)
         .unwrap()
         .into_iter()
-        .map(|(name, t)| if name == "heads.weight" { (t * 40.0).unwrap() } else { t })
+        .map(|(name, t)| {
+            if name == "heads.weight" {
+                (t * 40.0).unwrap()
+            } else {
+                t
+            }
+        })
         .collect();
     FarFieldModel::new(ModelCard::new(spec, fitam, PANORAMA_W), tensors).unwrap()
 }
@@ -87,7 +93,9 @@ fn pixels(seq: u64) -> Vec<u8> {
 
 fn grid_digest(p: &Perception) -> Vec<(f32, f32)> {
     let mut v = Vec::new();
-    p.grid().unwrap().for_each_cell(|_, e| v.push((e.mean, e.variance)));
+    p.grid()
+        .unwrap()
+        .for_each_cell(|_, e| v.push((e.mean, e.variance)));
     v
 }
 
@@ -154,12 +162,18 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
         }
     );
     let (h, c) = local(7, 0.5);
-    assert!(matches!(p.on_local(&h, &c), Err(InputError::LocalEpoch { epoch: 7, .. })));
+    assert!(matches!(
+        p.on_local(&h, &c),
+        Err(InputError::LocalEpoch { epoch: 7, .. })
+    ));
     assert_eq!(grid_digest(&p), before);
     // A frame more than 150 ms after its newest pose has no pose.
     let mut late = frame_header(3);
     late.stamp_ns = 100_000_000 + 150_000_001;
-    assert!(matches!(p.on_frame(&late, &pixels(3)), Err(InputError::NoPose { .. })));
+    assert!(matches!(
+        p.on_frame(&late, &pixels(3)),
+        Err(InputError::NoPose { .. })
+    ));
 
     // Valid input changes it: the frame fuses, the local cell freezes at its cost.
     p.on_frame(&frame_header(1), &pixels(1)).unwrap();
@@ -178,7 +192,10 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
     // A new epoch starts an empty map at the new pose.
     p.on_pose(&pose(5, 1000.0, 1000.0, 2)).unwrap();
     let g = p.grid().unwrap();
-    assert_eq!(g.origin(), fitam_core::CellIndex::new(1000 - 256, 1000 - 256));
+    assert_eq!(
+        g.origin(),
+        fitam_core::CellIndex::new(1000 - 256, 1000 - 256)
+    );
     assert!(g.estimate(cell).is_none());
     assert_eq!(p.stats().epochs, 2);
 }
@@ -288,7 +305,25 @@ impl Robot {
     }
 }
 
-fn spawn_node(cfg_dir: &Path, cfg: &NodeConfig, name: &str) -> Child {
+/// A child process killed when dropped (a failing test leaves no node behind).
+struct Guard(Option<Child>);
+
+impl Guard {
+    fn take(mut self) -> Child {
+        self.0.take().unwrap()
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spawn_node(cfg_dir: &Path, cfg: &NodeConfig, name: &str) -> Guard {
     let path = cfg_dir.join(format!("{name}.json"));
     std::fs::write(&path, serde_json::to_string(cfg).unwrap()).unwrap();
     Command::new(FITAM)
@@ -296,6 +331,7 @@ fn spawn_node(cfg_dir: &Path, cfg: &NodeConfig, name: &str) -> Child {
         .arg(&path)
         .stderr(Stdio::piped())
         .spawn()
+        .map(|c| Guard(Some(c)))
         .unwrap()
 }
 
@@ -304,7 +340,12 @@ fn terminate(mut child: Child) -> (bool, String) {
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let status = child.wait().unwrap();
     let mut err = String::new();
-    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
     (status.success(), err)
 }
 
@@ -324,31 +365,43 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
         robot.cycle(PANORAMA_W, false);
         robot.map(Duration::from_millis(100))
     });
-    let (_, model_id, local_cost) = first.expect("no map from the node within a minute");
+    let (_, model_id, _) = first.expect("no map from the node within a minute");
     assert_ne!(model_id, 0);
-    // The local costmap's first cell, world (300, 300), is in the map at its cost.
+    // The local costmap's first cell, world (300, 300), is in the next map at its cost (this
+    // cycle's costmap may arrive after the frame that triggered the map).
+    robot.cycle(PANORAMA_W, false);
+    let (_, _, local_cost) = robot.map(Duration::from_secs(20)).expect("no second map");
     assert_eq!(local_cost, 0.4);
 
     // A subscriber that crashes does not stop the publisher.
-    let mut watcher = Command::new(FITAM)
-        .args(["watch", "--prefix", &prefix])
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
+    let watcher = Guard(Some(
+        Command::new(FITAM)
+            .args(["watch", "--prefix", &prefix])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    ));
     robot.cycle(PANORAMA_W, false);
     assert!(robot.map(Duration::from_secs(20)).is_some());
+    let mut watcher = watcher.take();
     watcher.kill().unwrap();
     watcher.wait().unwrap();
     for _ in 0..3 {
         robot.cycle(PANORAMA_W, false);
-        assert!(robot.map(Duration::from_secs(20)).is_some(), "node stopped after a subscriber crash");
+        assert!(
+            robot.map(Duration::from_secs(20)).is_some(),
+            "node stopped after a subscriber crash"
+        );
     }
 
     // The publisher crashes (SIGKILL): its resources stay behind as a dead node …
-    let mut node_a = node_a;
+    let mut node_a = node_a.take();
     node_a.kill().unwrap();
     node_a.wait().unwrap();
-    assert!(ipc::dead_nodes() >= 1, "a killed node leaves a dead node entry");
+    assert!(
+        ipc::dead_nodes() >= 1,
+        "a killed node leaves a dead node entry"
+    );
     // … until the restarted node removes them; our subscriber carries on with it.
     let node_b = spawn_node(&dir, &cfg, "b");
     let again = (0..600).find_map(|_| {
@@ -365,10 +418,13 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     robot.cycle(PANORAMA_W, true);
     robot.cycle(PANORAMA_W, false);
     assert!(robot.map(Duration::from_secs(20)).is_some());
-    let (clean, log) = terminate(node_b);
+    let (clean, log) = terminate(node_b.take());
     assert!(clean, "SIGTERM ends the node cleanly: {log}");
     // The killed node (and the killed watcher) were cleaned at start.
-    assert!(log.contains("removed the shared-memory leftovers of"), "{log}");
+    assert!(
+        log.contains("removed the shared-memory leftovers of"),
+        "{log}"
+    );
     assert!(log.contains("512 × 64 × 3 px"), "{log}");
     assert!(log.contains("pose") && log.contains("not finite"), "{log}");
     assert_eq!(ipc::dead_nodes(), 0);
@@ -403,14 +459,27 @@ fn a_missing_or_mismatched_model_is_an_error_at_start() {
 fn sim_drive_through_the_node_costs_what_the_in_process_evaluation_does() {
     let dir = tempdir("simdrive");
     let model_dir = saved_model("simdrive-model");
-    let mut cfg = fitam_sim::eval::EvalConfig::default();
-    cfg.world = fitam_sim::worldgen::WorldConfig::square(400.0, 0);
+    let mut cfg = fitam_sim::eval::EvalConfig {
+        world: fitam_sim::worldgen::WorldConfig::square(400.0, 0),
+        ..Default::default()
+    };
     cfg.queries.min_distance_m = 150.0;
     let cfg_path = dir.join("eval.json");
     std::fs::write(&cfg_path, serde_json::to_string(&cfg).unwrap()).unwrap();
     let out = Command::new(FITAM)
-        .args(["sim-drive", "--spawn-node", "--compare", "--worlds", "1", "--queries", "2"])
-        .args(["--prefix", &format!("fitam_simdrive_{}", std::process::id())])
+        .args([
+            "sim-drive",
+            "--spawn-node",
+            "--compare",
+            "--worlds",
+            "1",
+            "--queries",
+            "2",
+        ])
+        .args([
+            "--prefix",
+            &format!("fitam_simdrive_{}", std::process::id()),
+        ])
         .arg("--model")
         .arg(&model_dir)
         .arg("--config")

@@ -7,9 +7,9 @@
 pub mod dataset;
 pub mod drivelog;
 pub mod ensemble;
+pub mod model;
 pub mod node;
 pub mod perception;
-pub mod model;
 pub mod train;
 
 pub use fitam_core as core;

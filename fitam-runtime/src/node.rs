@@ -12,7 +12,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use fitam_core::config::FitamConfig;
-use iceoryx2::node::NodeWaitFailure;
 use serde::{Deserialize, Serialize};
 
 use crate::ensemble::FarFieldModel;
@@ -188,12 +187,10 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
     let poll = Duration::from_micros(cfg.poll_interval_us);
     let mut pending: Vec<Pending> = Vec::new();
     let mut seq = 0u64;
-    let ipc_err = |what, e: &dyn std::fmt::Debug| IpcError::new(&map_service, what, format!("{e:?}"));
-    loop {
-        match node.wait(poll) {
-            Ok(()) => {}
-            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt) => break,
-        }
+    let ipc_err =
+        |what, e: &dyn std::fmt::Debug| IpcError::new(&map_service, what, format!("{e:?}"));
+    // `wait` fails on SIGINT/SIGTERM (iceoryx2's signal handling): the clean way out.
+    while node.wait(poll).is_ok() {
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             break;
         }

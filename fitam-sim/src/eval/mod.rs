@@ -17,8 +17,8 @@ pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, Predict
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
 pub use trial::{
-    BeliefView, FarFieldBelief, KalmanBelief, Policy, Query, TrialConfig, TrialFailure, TrialOutcome,
-    TrialRunner,
+    BeliefView, FarFieldBelief, KalmanBelief, Policy, Query, TrialConfig, TrialFailure,
+    TrialOutcome, TrialRunner,
 };
 
 use crate::world::World;

@@ -446,7 +446,13 @@ impl<'p> KalmanBelief<'p> {
         }
     }
 
-    fn list(listed: &mut [u32], iteration: u32, world: &World, c: CellIndex, out: &mut Vec<CellIndex>) {
+    fn list(
+        listed: &mut [u32],
+        iteration: u32,
+        world: &World,
+        c: CellIndex,
+        out: &mut Vec<CellIndex>,
+    ) {
         if let Some(idx) = world.index(c)
             && listed[idx] != iteration
         {
@@ -460,12 +466,8 @@ impl FarFieldBelief for KalmanBelief<'_> {
     fn begin(&mut self, start: CellIndex) -> Result<(), String> {
         let mut slot = Box::<FarFieldGrid>::new_uninit();
         let half = FAR_FIELD_WINDOW as i32 / 2;
-        FarFieldGrid::init_in_place(
-            &mut slot,
-            self.fusion,
-            start.offset(-half, -half),
-        )
-        .map_err(|e| e.to_string())?;
+        FarFieldGrid::init_in_place(&mut slot, self.fusion, start.offset(-half, -half))
+            .map_err(|e| e.to_string())?;
         // SAFETY: initialised by init_in_place just above.
         self.grid = Some(unsafe { slot.assume_init() });
         self.listed.clear();
@@ -495,18 +497,33 @@ impl FarFieldBelief for KalmanBelief<'_> {
                 .map_err(|e| e.to_string())?;
             grid.observe_swath(&swath, *m).map_err(|e| e.to_string())?;
             for c in swath.cells() {
-                Self::list(&mut self.listed, self.iteration, ctx.world, c, &mut self.candidates);
+                Self::list(
+                    &mut self.listed,
+                    self.iteration,
+                    ctx.world,
+                    c,
+                    &mut self.candidates,
+                );
             }
         }
         grid.process_noise_step();
         for &c in &self.confident {
-            Self::list(&mut self.listed, self.iteration, ctx.world, c, &mut self.candidates);
+            Self::list(
+                &mut self.listed,
+                self.iteration,
+                ctx.world,
+                c,
+                &mut self.candidates,
+            );
         }
         Ok(())
     }
 
     fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
-        let grid = self.grid.as_deref_mut().ok_or("local observation before begin")?;
+        let grid = self
+            .grid
+            .as_deref_mut()
+            .ok_or("local observation before begin")?;
         for &(c, cost) in observation {
             grid.observe_local(c, cost).map_err(|e| e.to_string())?;
         }
