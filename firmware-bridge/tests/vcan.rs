@@ -228,6 +228,7 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
             let mut timeline = Vec::new();
             let mut received = 0u32;
             let mut next_status = 0u32;
+            let mut last_limit = None;
             while !stop.load(Ordering::Relaxed) {
                 let now = ms();
                 if let Ok(f) = vehicle_socket.read_frame_timeout(Duration::from_millis(5))
@@ -235,7 +236,11 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
                 {
                     received += 1;
                     let w = WireFrame::new(SPEED_LIMIT_ID, f.data()).unwrap();
-                    let _ = rx.on_frame(&w, ms());
+                    let at = ms();
+                    let _ = rx.on_frame(&w, at);
+                    // The limit as of this frame: judged after the loop, a scheduling pause of
+                    // the TCG guest longer than the receiver's timeout would read as a timeout.
+                    last_limit = Some(rx.limit(at));
                     timeline.push((clock.now(), SpeedLimitFrame::decode(&w).unwrap()));
                 }
                 if now >= next_status {
@@ -249,7 +254,7 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
                     vehicle_socket.write_frame(&f).unwrap();
                 }
             }
-            (received, rx.rejected(), rx.limit(ms()), timeline)
+            (received, rx.rejected(), last_limit, timeline)
         })
     };
 
@@ -321,6 +326,16 @@ fn sender_to_vehicle_over_vcan0_with_watchdog() {
         "VCAN watchdog: first safe-speed frame at the vehicle {since_last_pose:?} after the last pose (timeout 200 ms, period 20 ms), carried input age {} ms",
         safe.input_age_ms
     );
+    // After the watchdog fired, every command is the safe speed, and the vehicle was tracking
+    // them (not falling back on its own timeout) when the last one arrived.
+    assert!(
+        timeline
+            .iter()
+            .filter(|(t, _)| *t >= t_safe)
+            .all(|(_, c)| c.source != LimitSource::Map && c.limit.raw() == 0),
+        "a non-safe command after the pose went stale"
+    );
+    let final_limit = final_limit.expect("no speed-limit frame received");
     assert_eq!(final_limit.limit.raw(), 0);
     assert_eq!(
         final_limit.state,
