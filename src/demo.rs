@@ -1,20 +1,25 @@
 //! `fitam demo`: the whole experiment on an embedded default — a training world, a No-FF
 //! robot's exploration, hindsight labels and balanced datasets, the ensemble trained on them,
-//! its held-out scores, and the closed-loop evaluation of No FF, FITAM, GT FF and Perfect
-//! Vision on held-out worlds.
+//! its held-out scores, the Hadsell et al. spatial-label baseline trained on the same drive,
+//! and the closed-loop evaluation of No FF, FITAM, Hadsell, GT FF and Perfect Vision on
+//! held-out worlds.
 
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use fitam_runtime::{Dataset, DatasetConfig, FarFieldModel, ModelCard, TrainConfig};
+use fitam_runtime::{
+    Dataset, DatasetConfig, FarFieldModel, HadsellConfig, ModelCard, SpatialLabelReport,
+    TrainConfig,
+};
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy, TrialRecord};
 use fitam_sim::explore::{ExploreConfig, explore};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::worldgen::{WorldConfig, generate};
 use serde::{Deserialize, Serialize};
 
+use crate::hadsell::{HadsellFarField, train_baseline};
 use crate::learning::{FitamFarField, drive_log, heldout_metrics};
 
 /// Everything the demo does, with its defaults.
@@ -33,6 +38,8 @@ pub struct DemoConfig {
     pub eval: EvalConfig,
     /// Held-out panoramas per test world for the AUC and confidence figures.
     pub heldout_poses: usize,
+    /// The Hadsell et al. baseline (trained on the same drive log).
+    pub hadsell: HadsellConfig,
 }
 
 impl Default for DemoConfig {
@@ -44,7 +51,18 @@ impl Default for DemoConfig {
             train: TrainConfig::default(),
             eval: EvalConfig::default(),
             heldout_poses: 20,
+            hadsell: HadsellConfig::default(),
         }
+    }
+}
+
+impl DemoConfig {
+    /// Terrain relief of `amplitude_m` metres (worldgen's rolling hills) on the training world
+    /// and every test world; land cover is laid out as without it.
+    pub fn with_relief(mut self, amplitude_m: f32) -> Self {
+        self.train_world.relief.amplitude_m = amplitude_m;
+        self.eval.world.relief.amplitude_m = amplitude_m;
+        self
     }
 }
 
@@ -54,6 +72,8 @@ pub struct DemoResult {
     pub model: Arc<FarFieldModel>,
     /// The dataset it was trained on.
     pub dataset: Dataset,
+    /// How the Hadsell baseline trained.
+    pub hadsell: SpatialLabelReport,
     /// Every trial.
     pub records: Vec<TrialRecord>,
     /// The Table-I-style summary, Markdown.
@@ -129,7 +149,6 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
         );
     }
     let (spec, weights, report) = fitam_runtime::train(&dataset, &log, &cfg.train, progress)?;
-    drop(log);
     if progress {
         eprintln!(
             "  best epoch {} of {}, validation loss {:.4}, {:.0} s",
@@ -143,6 +162,35 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     card.training = Some(report);
     let mut model = FarFieldModel::new(card, weights)?;
     stage("train", &mut t);
+
+    if progress {
+        eprintln!("3b/5 training the Hadsell et al. baseline on the same drive…");
+    }
+    let (baseline, hadsell_report) =
+        train_baseline(&log, &panorama, &cfg.hadsell, progress).context("Hadsell baseline")?;
+    drop(log);
+    if progress {
+        eprintln!(
+            "  {} patches ({} free / {} obstacle labelled), best epoch {} of {}, held-out accuracy {:.3}, {:.0} s",
+            hadsell_report.samples,
+            hadsell_report.labelled.0,
+            hadsell_report.labelled.1,
+            hadsell_report.best_epoch,
+            hadsell_report.history.len(),
+            hadsell_report.val_accuracy,
+            hadsell_report.seconds
+        );
+    }
+    if let Some(out) = out {
+        let dir = out.join("hadsell");
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(
+            dir.join("report.json"),
+            serde_json::to_string_pretty(&hadsell_report)?,
+        )?;
+        baseline.net().save(dir.join("model.safetensors"))?;
+    }
+    stage("hadsell", &mut t);
 
     if progress {
         eprintln!("4/5 generating held-out worlds and scoring the model…");
@@ -165,7 +213,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("score", &mut t);
 
     if progress {
-        eprintln!("5/5 evaluating No FF, FITAM, GT FF and Perfect Vision…");
+        eprintln!("5/5 evaluating No FF, FITAM, Hadsell, GT FF and Perfect Vision…");
     }
     let policies = vec![
         Policy::NoFarField,
@@ -173,6 +221,10 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
             model.clone(),
             panorama,
             fitam,
+        )?)),
+        Policy::MostRecent(Arc::new(HadsellFarField::new(
+            Arc::new(baseline),
+            panorama,
         )?)),
         Policy::FarField(Arc::new(GroundTruthFarField)),
         Policy::PerfectVision,
@@ -194,6 +246,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     Ok(DemoResult {
         model,
         dataset,
+        hadsell: hadsell_report,
         records,
         table,
         stage_seconds: stages,

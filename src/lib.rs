@@ -3,6 +3,7 @@
 //! end-to-end demo.
 
 pub mod demo;
+pub mod hadsell;
 pub mod learning;
 
 use indicatif::{ProgressBar, ProgressStyle};

@@ -31,8 +31,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The whole experiment on the embedded default: explore a training world, label, train
-    /// the ensemble, score it on held-out worlds and evaluate No FF, FITAM, GT FF and Perfect
-    /// Vision; prints the table and writes the model, dataset, results and plots.
+    /// the ensemble and the Hadsell et al. baseline, score the ensemble on held-out worlds and
+    /// evaluate No FF, FITAM, Hadsell, GT FF and Perfect Vision; prints the table and writes
+    /// the models, dataset, results and plots.
     Demo {
         /// Demo config (JSON, see `fitam demo-config`); default: the embedded one.
         #[arg(long)]
@@ -49,6 +50,10 @@ enum Command {
         /// Override the training epoch limit.
         #[arg(long)]
         epochs: Option<usize>,
+        /// Terrain relief (rolling hills) of this many metres on the training and test worlds,
+        /// where the Hadsell baseline's flat-ground projection misplaces far-field cells.
+        #[arg(long)]
+        relief: Option<f32>,
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
@@ -232,12 +237,16 @@ fn run(cli: Cli) -> Result<()> {
             worlds,
             queries,
             epochs,
+            relief,
             out,
         } => {
             let mut cfg: DemoConfig = match config {
                 Some(path) => read_json(&path, "demo config")?,
                 None => DemoConfig::default(),
             };
+            if let Some(r) = relief {
+                cfg = cfg.with_relief(r);
+            }
             if let Some(s) = explore_seconds {
                 cfg.explore.duration_s = s;
             }

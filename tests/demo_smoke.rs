@@ -22,12 +22,14 @@ fn tiny_demo_runs_every_stage() {
     cfg.eval.queries.count = 2;
     cfg.eval.queries.min_distance_m = 150.0;
     cfg.heldout_poses = 3;
+    cfg.hadsell.max_per_class = 150;
+    cfg.hadsell.max_epochs = 2;
     let out = std::env::temp_dir().join(format!("fitam-demo-smoke-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let result = run(&cfg, Some(&out), false).unwrap();
 
     let policies: Vec<&str> = result.records.iter().map(|r| r.policy.as_str()).collect();
-    for p in ["No FF", "FITAM", "GT FF", "Perfect Vision"] {
+    for p in ["No FF", "FITAM", "Hadsell", "GT FF", "Perfect Vision"] {
         assert_eq!(
             policies.iter().filter(|&&q| q == p).count(),
             2,
@@ -35,6 +37,9 @@ fn tiny_demo_runs_every_stage() {
         );
     }
     assert!(result.table.contains("| FITAM |"), "{}", result.table);
+    assert!(result.table.contains("| Hadsell |"), "{}", result.table);
+    assert!(result.hadsell.samples > 0 && result.hadsell.samples <= 300);
+    assert!(result.hadsell.history.len() <= 2);
     let m = &result.model.card().metrics;
     assert_eq!(m.auc_per_bin.len(), 3);
     assert!(m.confidence_in_distribution.unwrap() > 1.0 / 3.0 - 1e-6);
@@ -46,6 +51,8 @@ fn tiny_demo_runs_every_stage() {
         "eval/table.md",
         "eval/scatter.png",
         "eval/paths.png",
+        "hadsell/report.json",
+        "hadsell/model.safetensors",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

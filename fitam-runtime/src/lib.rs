@@ -7,6 +7,7 @@
 pub mod dataset;
 pub mod drivelog;
 pub mod ensemble;
+pub mod hadsell;
 pub mod model;
 pub mod train;
 
@@ -15,6 +16,10 @@ pub use fitam_core as core;
 pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
 pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap, RgbImage};
 pub use ensemble::{FarFieldModel, ModelCard, ModelDirError, ModelMetrics, weighted_auc};
+pub use hadsell::{
+    HadsellConfig, HadsellError, PanoramaCamera, PatchDataset, PatchLayout, SpatialLabelBaseline,
+    SpatialLabelNet, SpatialLabelReport, SpatialLabelUpdate,
+};
 pub use model::{BackboneKind, ConvLayer, ModelError, ModelSpec, Network};
 pub use train::{
     ClassWeighting, FrozenBackbone, OptimizerConfig, TrainConfig, TrainError, TrainReport, train,

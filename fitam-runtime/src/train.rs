@@ -157,10 +157,31 @@ impl From<candle_core::Error> for TrainError {
     }
 }
 
+/// Labelled samples as the epoch loop sees them: a sample trains one bin's heads with one
+/// class label and a loss weight (`frame` and `column` only matter to `logits_of`).
+pub(crate) struct Labelled<'a> {
+    /// The samples.
+    pub samples: &'a [Sample],
+    /// Range bins B.
+    pub bins: usize,
+    /// Classes G.
+    pub classes: usize,
+}
+
+impl<'a> From<&'a Dataset> for Labelled<'a> {
+    fn from(ds: &'a Dataset) -> Self {
+        Self {
+            samples: &ds.samples,
+            bins: ds.bins,
+            classes: ds.classes,
+        }
+    }
+}
+
 /// Per-sample membership and loss factors.
-struct Plan {
+pub(crate) struct Plan {
     /// `inbag[s · M + m]`: sample s trains member m (else validates it).
-    inbag: Vec<bool>,
+    pub inbag: Vec<bool>,
     /// γ\[bin\]\[member\]\[class\].
     gamma: Vec<Vec<Vec<f32>>>,
 }
@@ -185,7 +206,7 @@ pub fn train(
         backbone: BackboneKind::Patchify,
     };
     spec.validate()?;
-    let plan = make_plan(ds, cfg);
+    let plan = make_plan(&ds.into(), cfg);
 
     let device = Device::Cpu;
     let vars: Vec<Var> = spec
@@ -199,7 +220,7 @@ pub fn train(
         let x = batch_input(ds, log, &samples, &device)?;
         Ok(net.head_logits(&net.features(&x)?)?)
     };
-    let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
+    let fitted = fit(&ds.into(), cfg, &plan, vars, &logits_of, progress)?;
     let (weights, report) = fitted.into_report(cfg, samples_per_bin, plan, started);
     Ok((spec, weights, report))
 }
@@ -265,18 +286,18 @@ fn missing_classes(plan: &Plan) -> Vec<(usize, usize, usize)> {
 }
 
 /// Batch logits \[n, B, M, G\] from the current tensors and the batch's sample indices.
-type LogitsOf<'a> = dyn Fn(&[Tensor], &[usize]) -> Result<Tensor, TrainError> + 'a;
+pub(crate) type LogitsOf<'a> = dyn Fn(&[Tensor], &[usize]) -> Result<Tensor, TrainError> + 'a;
 
-struct Fitted {
-    weights: Vec<Tensor>,
-    history: Vec<EpochStats>,
-    best_epoch: usize,
-    best_val_loss: f64,
+pub(crate) struct Fitted {
+    pub weights: Vec<Tensor>,
+    pub history: Vec<EpochStats>,
+    pub best_epoch: usize,
+    pub best_val_loss: f64,
 }
 
 impl Fitted {
     /// The best weights and the training record.
-    fn into_report(
+    pub(crate) fn into_report(
         self,
         cfg: &TrainConfig,
         samples_per_bin: Vec<usize>,
@@ -299,8 +320,8 @@ impl Fitted {
 
 /// The epoch loop shared by joint and frozen-backbone training: `logits_of(current
 /// tensors, sample indices)` gives the batch's logits \[n, B, M, G\].
-fn fit(
-    ds: &Dataset,
+pub(crate) fn fit(
+    ds: &Labelled<'_>,
     cfg: &TrainConfig,
     plan: &Plan,
     vars: Vec<Var>,
@@ -395,7 +416,7 @@ fn fit(
     })
 }
 
-fn make_plan(ds: &Dataset, cfg: &TrainConfig) -> Plan {
+pub(crate) fn make_plan(ds: &Labelled<'_>, cfg: &TrainConfig) -> Plan {
     let m_count = cfg.members;
     let mut inbag = vec![false; ds.samples.len() * m_count];
     let mut gamma = vec![vec![vec![0.0f32; ds.classes]; m_count]; ds.bins];
@@ -463,7 +484,7 @@ fn batch_input(
 /// training subsets (`train`) or validation sets, and the number of such pairs.
 fn weighted_nll_sum(
     logits: &Tensor,
-    ds: &Dataset,
+    ds: &Labelled<'_>,
     plan: &Plan,
     chunk: &[usize],
     train: bool,
@@ -618,7 +639,7 @@ pub fn train_frozen(
     let features = Tensor::cat(&chunks, 0)?;
     drop(chunks);
 
-    let plan = make_plan(ds, cfg);
+    let plan = make_plan(&ds.into(), cfg);
     let vars: Vec<Var> = head_init(&spec, cfg.seed, &device)?
         .iter()
         .map(Var::from_tensor)
@@ -637,7 +658,7 @@ pub fn train_frozen(
             &f,
         )?)
     };
-    let fitted = fit(ds, cfg, &plan, vars, &logits_of, progress)?;
+    let fitted = fit(&ds.into(), cfg, &plan, vars, &logits_of, progress)?;
     let (weights, report) = fitted.into_report(cfg, samples_per_bin, plan, started);
     let mut card = card(spec);
     card.training = Some(report.clone());

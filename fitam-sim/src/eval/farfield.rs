@@ -59,6 +59,28 @@ pub trait FarFieldPredictor: Send + Sync {
     ) -> Result<(), PredictError>;
 }
 
+/// A far-field method that writes costs into cells directly, the most recent write of a cell
+/// winning (the reference's `MapFusionType::MOST_RECENT`): the Hadsell et al. spatial-label
+/// baseline. Locally observed cells are never written (the trial also ignores such writes).
+pub trait MostRecentFarField: Send + Sync {
+    /// Short name used in reports.
+    fn name(&self) -> &str;
+
+    /// Whether the method renders images, so the evaluation prepares a [`Scene`] per world.
+    fn needs_scene(&self) -> bool {
+        false
+    }
+
+    /// Fills `out` (cleared first) with the frame's (cell, cost) writes, in order; cells for
+    /// which `is_local` holds must not be among them.
+    fn observe(
+        &self,
+        ctx: &FrameContext<'_>,
+        is_local: &dyn Fn(CellIndex) -> bool,
+        out: &mut Vec<(CellIndex, f32)>,
+    ) -> Result<(), PredictError>;
+}
+
 /// The true map as a fully observed local costmap (ground-truth labels).
 pub struct TrueMap<'a>(pub &'a World);
 

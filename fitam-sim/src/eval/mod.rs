@@ -13,7 +13,9 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use farfield::{FarFieldPredictor, FrameContext, GroundTruthFarField, PredictError, TrueMap};
+pub use farfield::{
+    FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, TrueMap,
+};
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
 pub use trial::{Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner};
@@ -196,9 +198,7 @@ pub fn run_trials(
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
     let runner = TrialRunner::new(cfg.trial.clone())?;
-    let needs_scene = policies
-        .iter()
-        .any(|p| matches!(p, Policy::FarField(f) if f.needs_scene()));
+    let needs_scene = policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
         pool(cfg.threads)?.install(|| {
             worlds

@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::farfield::{FarFieldPredictor, FrameContext};
+use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
 use crate::planner::{CostGrid, DStarLite, SearchBudget};
 use crate::render::Scene;
 use crate::sensing::{LocalSensor, OcclusionModel, PERFECT_VISION_RADIUS_M};
@@ -37,6 +37,9 @@ pub enum Policy {
     PerfectVision,
     /// Local observations plus a far-field predictor fused by the Kalman grid.
     FarField(Arc<dyn FarFieldPredictor>),
+    /// Local observations plus a far-field method whose cell writes are fused most recent
+    /// wins (the Hadsell baseline).
+    MostRecent(Arc<dyn MostRecentFarField>),
 }
 
 impl Policy {
@@ -46,6 +49,16 @@ impl Policy {
             Policy::NoFarField => "No FF".into(),
             Policy::PerfectVision => "Perfect Vision".into(),
             Policy::FarField(p) => p.name().into(),
+            Policy::MostRecent(p) => p.name().into(),
+        }
+    }
+
+    /// Whether the policy renders images (the evaluation then prepares a scene per world).
+    pub fn needs_scene(&self) -> bool {
+        match self {
+            Policy::FarField(p) => p.needs_scene(),
+            Policy::MostRecent(p) => p.needs_scene(),
+            Policy::NoFarField | Policy::PerfectVision => false,
         }
     }
 }
@@ -230,6 +243,13 @@ impl TrialRunner {
             Policy::FarField(p) => Some(p.as_ref()),
             _ => None,
         };
+        let most_recent = match policy {
+            Policy::MostRecent(p) => Some(p.as_ref()),
+            _ => None,
+        };
+        // Most-recent far-field costs (NaN = never written).
+        let mut overlay = vec![f32::NAN; if most_recent.is_some() { n } else { 0 }];
+        let mut writes: Vec<(CellIndex, f32)> = Vec::new();
         let mut kalman: Option<Box<FarFieldGrid>> = far_field.map(|_| {
             let mut slot = Box::<FarFieldGrid>::new_uninit();
             let half = FAR_FIELD_WINDOW as i32 / 2;
@@ -240,7 +260,14 @@ impl TrialRunner {
         });
         // Candidate cells whose planning cost may have changed this iteration, deduplicated by
         // stamping each cell with the iteration that listed it.
-        let mut listed = vec![u32::MAX; if far_field.is_some() { n } else { 0 }];
+        let mut listed = vec![
+            u32::MAX;
+            if far_field.is_some() || most_recent.is_some() {
+                n
+            } else {
+                0
+            }
+        ];
         let mut candidates: Vec<CellIndex> = Vec::new();
         let mut confident: Vec<CellIndex> = Vec::new();
         let mut changes: Vec<(CellIndex, f32)> = Vec::new();
@@ -315,6 +342,36 @@ impl TrialRunner {
                 }
             }
 
+            if let Some(method) = most_recent {
+                let left_yaw = rng.random_range(0.0..TAU);
+                let (px, py) = robot.centre(res);
+                let ctx = FrameContext {
+                    world,
+                    pose: Pose::new(px, py, yaw),
+                    robot,
+                    left_yaw,
+                    geometry: &self.geometry,
+                    config: cfg,
+                    frame_seed: rng.random(),
+                    scene,
+                };
+                let is_local = |c: CellIndex| world.index(c).is_some_and(|i| !known[i].is_nan());
+                if let Err(e) = method.observe(&ctx, &is_local, &mut writes) {
+                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
+                }
+                for &(c, cost) in &writes {
+                    let Some(idx) = world.index(c) else { continue };
+                    if !known[idx].is_nan() || !cost.is_finite() {
+                        continue;
+                    }
+                    overlay[idx] = cost;
+                    if listed[idx] != iteration {
+                        listed[idx] = iteration;
+                        candidates.push(c);
+                    }
+                }
+            }
+
             // 2. Local observation.
             sensor.observe_into(world, robot, &mut observation);
             for &(c, cost) in &observation {
@@ -348,6 +405,19 @@ impl TrialRunner {
                         }
                         _ => unknown.max(min_cost),
                     };
+                    if planner.cost(c) != cost {
+                        changes.push((c, cost));
+                    }
+                }
+            }
+            if most_recent.is_some() {
+                for &c in &candidates {
+                    let idx = world.index(c).expect("candidates are in the world");
+                    if !known[idx].is_nan() {
+                        continue;
+                    }
+                    let v = overlay[idx];
+                    let cost = if v.is_nan() { unknown } else { v }.max(min_cost);
                     if planner.cost(c) != cost {
                         changes.push((c, cost));
                     }
