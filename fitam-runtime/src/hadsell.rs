@@ -260,7 +260,7 @@ impl HadsellConfig {
             ("patch_rows", self.patch_rows),
             ("patch_cols", self.patch_cols),
         ] {
-            if v < 10 || v % 2 != 0 || v > 256 {
+            if v < 10 || !v.is_multiple_of(2) || v > 256 {
                 return bad(field, format!("{v} must be even and in 10..=256"));
             }
         }
@@ -723,7 +723,7 @@ impl SpatialLabelNet {
 
     /// Seeded initial weights (uniform ±1/√fan_in, PyTorch's default scale; zero biases).
     pub fn init(rows: usize, cols: usize, seed: u64) -> Result<Self, HadsellError> {
-        if rows < 10 || cols < 10 || rows % 2 != 0 || cols % 2 != 0 {
+        if rows < 10 || cols < 10 || !rows.is_multiple_of(2) || !cols.is_multiple_of(2) {
             return Err(HadsellError::Config {
                 field: "patch_rows",
                 reason: format!("{rows} × {cols} patches: both even and ≥ 10"),
@@ -803,7 +803,7 @@ impl SpatialLabelNet {
     /// P(obstacle) of each of the `data.len() / (rows · cols · 3)` patches in `data`.
     pub fn obstacle_probability(&self, data: &[f32]) -> Result<Vec<f32>, HadsellError> {
         let len = self.rows * self.cols * 3;
-        if data.is_empty() || data.len() % len != 0 {
+        if data.is_empty() || !data.len().is_multiple_of(len) {
             return Err(HadsellError::Input(format!(
                 "{} values are not a whole number of {} × {} × 3 patches",
                 data.len(),
