@@ -4,7 +4,9 @@
 //! same frame through candle's general 3 × 3 stride-2 convolution stack the first version
 //! used. Weights are seeded (latency does not depend on their values). candle runs on 2
 //! threads: run with `RAYON_NUM_THREADS=2` (set here if unset). `node/frame_to_published_map`
-//! adds what the perception node does around it, up to the finished map.
+//! adds what the perception node does around it, up to the finished map. `hadsell/*`: the
+//! Hadsell baseline's patch CNN on one frame's 175 patches, and one training step (forward and
+//! backward) of a 256-patch batch.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -133,6 +135,46 @@ fn frame_to_map(c: &mut Criterion) {
     });
 }
 
+fn hadsell(c: &mut Criterion) {
+    use fitam_runtime::SpatialLabelNet;
+    let (rows, cols) = (10, 20);
+    let net = SpatialLabelNet::init(rows, cols, 1).unwrap();
+    let patches = |n: usize| -> Vec<f32> {
+        (0..n * rows * cols * 3)
+            .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+            .collect()
+    };
+    let frame = patches(175);
+    c.bench_function("hadsell/classify_175_patches", |b| {
+        b.iter(|| black_box(net.obstacle_probability(&frame).unwrap()))
+    });
+    let vars: Vec<candle_core::Var> = net
+        .tensors()
+        .iter()
+        .map(|t| candle_core::Var::from_tensor(t).unwrap())
+        .collect();
+    let tracked = SpatialLabelNet::from_tensors(
+        rows,
+        cols,
+        vars.iter().map(|v| v.as_tensor().clone()).collect(),
+    )
+    .unwrap();
+    let x = Tensor::from_vec(patches(256), (256, rows, cols, 3), &Device::Cpu).unwrap();
+    let labels = Tensor::from_vec(
+        (0..256u32).map(|i| i % 2).collect::<Vec<_>>(),
+        256,
+        &Device::Cpu,
+    )
+    .unwrap();
+    c.bench_function("hadsell/train_step_256_patches", |b| {
+        b.iter(|| {
+            let logits = tracked.logits(&x).unwrap();
+            let loss = candle_nn::loss::cross_entropy(&logits, &labels).unwrap();
+            black_box(loss.backward().unwrap())
+        })
+    });
+}
+
 fn config() -> Criterion {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: set before any other thread exists (criterion's main calls this first).
@@ -147,6 +189,6 @@ fn config() -> Criterion {
 criterion_group! {
     name = benches;
     config = config();
-    targets = frame, frame_to_map
+    targets = frame, frame_to_map, hadsell
 }
 criterion_main!(benches);

@@ -3,6 +3,7 @@
 //! end-to-end demo, and the simulator driven through the perception node over iceoryx2.
 
 pub mod demo;
+pub mod hadsell;
 pub mod learning;
 pub mod simdrive;
 

@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::farfield::{FarFieldPredictor, FrameContext};
+use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
 use crate::planner::{CostGrid, DStarLite, SearchBudget};
 use crate::render::Scene;
 use crate::sensing::{LocalSensor, OcclusionModel, PERFECT_VISION_RADIUS_M};
@@ -37,6 +37,9 @@ pub enum Policy {
     PerfectVision,
     /// Local observations plus a far-field predictor fused by the Kalman grid.
     FarField(Arc<dyn FarFieldPredictor>),
+    /// Local observations plus a far-field method whose cell writes are fused most recent
+    /// wins (the Hadsell et al. baseline).
+    MostRecent(Arc<dyn MostRecentFarField>),
 }
 
 impl Policy {
@@ -46,6 +49,16 @@ impl Policy {
             Policy::NoFarField => "No FF".into(),
             Policy::PerfectVision => "Perfect Vision".into(),
             Policy::FarField(p) => p.name().into(),
+            Policy::MostRecent(p) => p.name().into(),
+        }
+    }
+
+    /// Whether the policy renders images (the evaluation then prepares a scene per world).
+    pub fn needs_scene(&self) -> bool {
+        match self {
+            Policy::FarField(p) => p.needs_scene(),
+            Policy::MostRecent(p) => p.needs_scene(),
+            Policy::NoFarField | Policy::PerfectVision => false,
         }
     }
 }
@@ -195,6 +208,10 @@ impl TrialRunner {
             Policy::FarField(p) => {
                 let mut belief =
                     KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion);
+                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
+            }
+            Policy::MostRecent(m) => {
+                let mut belief = MostRecentBelief::new(m.as_ref());
                 self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
             }
         }
@@ -547,6 +564,126 @@ impl FarFieldBelief for KalmanBelief<'_> {
                     e.mean.max(view.min_cost)
                 }
                 _ => view.unknown_cost,
+            };
+            if view.planner.cost(c) != cost {
+                out.push((c, cost));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The belief of a most-recent method: a cost overlay in which the newest write of a cell
+/// wins (NaN = never written), cells observed locally never written. Only this frame's writes
+/// can change a planning cost, so only they are re-checked.
+pub struct MostRecentBelief<'p> {
+    method: &'p dyn MostRecentFarField,
+    /// Far-field cost per world cell, NaN where nothing was written.
+    overlay: Vec<f32>,
+    /// Per world cell, whether the local sensor has observed it.
+    local: Vec<bool>,
+    width: usize,
+    height: usize,
+    /// Per world cell, the iteration that listed it as a candidate (deduplication).
+    listed: Vec<u32>,
+    iteration: u32,
+    writes: Vec<(CellIndex, f32)>,
+    candidates: Vec<CellIndex>,
+}
+
+impl<'p> MostRecentBelief<'p> {
+    /// A belief fed by `method`.
+    pub fn new(method: &'p dyn MostRecentFarField) -> Self {
+        Self {
+            method,
+            overlay: Vec::new(),
+            local: Vec::new(),
+            width: 0,
+            height: 0,
+            listed: Vec::new(),
+            iteration: 0,
+            writes: Vec::new(),
+            candidates: Vec::new(),
+        }
+    }
+
+    fn index(&self, c: CellIndex) -> Option<usize> {
+        (c.x >= 0 && c.y >= 0 && (c.x as usize) < self.width && (c.y as usize) < self.height)
+            .then(|| c.y as usize * self.width + c.x as usize)
+    }
+}
+
+impl FarFieldBelief for MostRecentBelief<'_> {
+    fn begin(&mut self, _start: CellIndex) -> Result<(), String> {
+        self.overlay.clear();
+        self.local.clear();
+        self.listed.clear();
+        self.candidates.clear();
+        self.iteration = 0;
+        Ok(())
+    }
+
+    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String> {
+        let n = ctx.world.width * ctx.world.height;
+        if self.overlay.len() != n {
+            (self.width, self.height) = (ctx.world.width, ctx.world.height);
+            self.overlay = vec![f32::NAN; n];
+            self.local = vec![false; n];
+            self.listed = vec![u32::MAX; n];
+        }
+        self.iteration += 1;
+        self.candidates.clear();
+        let local = &self.local;
+        let (w, h) = (self.width, self.height);
+        let is_local = |c: CellIndex| {
+            c.x >= 0
+                && c.y >= 0
+                && (c.x as usize) < w
+                && (c.y as usize) < h
+                && local[c.y as usize * w + c.x as usize]
+        };
+        self.method
+            .observe(ctx, &is_local, &mut self.writes)
+            .map_err(|e| e.to_string())?;
+        for i in 0..self.writes.len() {
+            let (c, cost) = self.writes[i];
+            let Some(idx) = self.index(c) else { continue };
+            if self.local[idx] || !cost.is_finite() {
+                continue;
+            }
+            self.overlay[idx] = cost;
+            if self.listed[idx] != self.iteration {
+                self.listed[idx] = self.iteration;
+                self.candidates.push(c);
+            }
+        }
+        Ok(())
+    }
+
+    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
+        for &(c, _) in observation {
+            if let Some(idx) = self.index(c) {
+                self.local[idx] = true;
+            }
+        }
+        Ok(())
+    }
+
+    fn changes(
+        &mut self,
+        view: &BeliefView<'_>,
+        out: &mut Vec<(CellIndex, f32)>,
+    ) -> Result<(), String> {
+        for &c in &self.candidates {
+            if view.is_known(c) {
+                continue;
+            }
+            let Some(idx) = self.index(c) else { continue };
+            let v = self.overlay[idx];
+            let cost = if v.is_nan() {
+                view.unknown_cost
+            } else {
+                v.max(view.min_cost)
             };
             if view.planner.cost(c) != cost {
                 out.push((c, cost));
