@@ -388,7 +388,7 @@ fn frozen_backbones_train_heads_on_cached_features() {
     let dev = Device::Cpu;
     let varmap = candle_nn::VarMap::new();
     let vb = candle_nn::VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &dev);
-    candle_transformers::models::resnet::resnet18_no_final_layer(vb).unwrap();
+    fitam_runtime::resnet::ResNet18::new(vb).unwrap();
     let mut named: Vec<(String, Tensor)> = varmap
         .data()
         .lock()

@@ -138,7 +138,7 @@ pub struct FarFieldModel {
     card: ModelCard,
     tensors: Vec<Tensor>,
     /// A frozen ResNet-18 backbone and its named tensors (None for the patchify backbone).
-    resnet: Option<(candle_nn::Func<'static>, Vec<(String, Tensor)>)>,
+    resnet: Option<(crate::resnet::ResNet18, Vec<(String, Tensor)>)>,
     device: Device,
 }
 
@@ -182,7 +182,7 @@ impl FarFieldModel {
     pub fn with_resnet(
         card: ModelCard,
         heads: Vec<Tensor>,
-        resnet: candle_nn::Func<'static>,
+        resnet: crate::resnet::ResNet18,
         resnet_tensors: Vec<(String, Tensor)>,
     ) -> Result<Self, ModelError> {
         Network::with_resnet(&card.spec, &heads, &resnet)?;

@@ -11,6 +11,7 @@ pub mod hadsell;
 pub mod model;
 pub mod node;
 pub mod perception;
+pub mod resnet;
 pub mod train;
 
 pub use fitam_core as core;

@@ -241,7 +241,7 @@ impl ModelSpec {
 pub struct Network<'a> {
     spec: &'a ModelSpec,
     tensors: &'a [Tensor],
-    resnet: Option<&'a candle_nn::Func<'static>>,
+    resnet: Option<&'a crate::resnet::ResNet18>,
 }
 
 impl<'a> Network<'a> {
@@ -279,7 +279,7 @@ impl<'a> Network<'a> {
     pub fn with_resnet(
         spec: &'a ModelSpec,
         heads: &'a [Tensor],
-        resnet: &'a candle_nn::Func<'static>,
+        resnet: &'a crate::resnet::ResNet18,
     ) -> Result<Self, ModelError> {
         let shapes = spec.tensor_shapes();
         if spec.backbone != BackboneKind::ResNet18 || heads.len() != 2 {
@@ -502,7 +502,7 @@ pub fn load_resnet18(
     path: &std::path::Path,
     prefix: &str,
     device: &Device,
-) -> Result<(candle_nn::Func<'static>, Vec<(String, Tensor)>), ModelError> {
+) -> Result<(crate::resnet::ResNet18, Vec<(String, Tensor)>), ModelError> {
     let err = |reason: String| ModelError::Weights {
         path: path.display().to_string(),
         reason,
@@ -527,7 +527,7 @@ pub fn load_resnet18(
     }
     named.sort_by(|a, b| a.0.cmp(&b.0));
     let vb = candle_nn::VarBuilder::from_tensors(own, DType::F32, device);
-    let net = candle_transformers::models::resnet::resnet18_no_final_layer(vb)
+    let net = crate::resnet::ResNet18::new(vb)
         .map_err(|e| err(format!("not a ResNet-18 state dict: {e}")))?;
     Ok((net, named))
 }

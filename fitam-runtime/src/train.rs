@@ -553,7 +553,7 @@ pub enum FrozenBackbone {
     /// A ResNet-18 (see [`crate::model::load_resnet18`]).
     ResNet18 {
         /// The network.
-        net: candle_nn::Func<'static>,
+        net: crate::resnet::ResNet18,
         /// Its tensors, named for saving.
         tensors: Vec<(String, Tensor)>,
     },
