@@ -22,7 +22,7 @@ use core::mem::MaybeUninit;
 use crate::config::{ConfigError, FusionConfig};
 use crate::cost::Measurement;
 use crate::geometry::CellIndex;
-use crate::polar::{FrameRun, PolarGeometry, Swath, SwathError};
+use crate::polar::{FrameRun, PaintedRow, PolarGeometry, RowWork, Swath, SwathError};
 
 /// Stamp that marks a frozen (locally observed) cell.
 const FROZEN: u32 = u32::MAX;
@@ -373,14 +373,21 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         };
         let mut total = FarFieldUpdate::default();
         let mut seg = Segment::new();
-        while let Some(row) = rows.next_row() {
-            if row.disjoint {
-                total += self.apply_frame_row(row.y, row.runs, measurements, b, &mut seg);
-            } else {
-                // Overlapping slices: run by run, in the per-swath order.
-                for r in row.runs {
-                    let m = measurements[r.slice as usize * b + r.bin as usize];
-                    total += self.apply_run(row.y, r.x_start, r.x_end, m);
+        // Per-cell z and R of a painted row, padded by a group.
+        let mut zb = [0.0f32; PAINT + LANES];
+        let mut rb = [0.0f32; PAINT + LANES];
+        while let Some(work) = rows.next_row_painted(measurements, b, &mut zb, &mut rb) {
+            match work {
+                RowWork::Painted(row) => total += self.apply_painted_row(&row, &zb, &rb),
+                RowWork::Runs(row) if row.disjoint => {
+                    total += self.apply_frame_row(row.y, row.runs, measurements, b, &mut seg)
+                }
+                RowWork::Runs(row) => {
+                    // Overlapping slices: run by run, in the per-swath order.
+                    for r in row.runs {
+                        let m = measurements[r.slice as usize * b + r.bin as usize];
+                        total += self.apply_run(row.y, r.x_start, r.x_end, m);
+                    }
                 }
             }
         }
@@ -438,6 +445,32 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         report
     }
 
+    /// Fuses a painted frame row: each segment's cells with their z and R from the buffers.
+    fn apply_painted_row(&mut self, row: &PaintedRow, z: &[f32], r: &[f32]) -> FarFieldUpdate {
+        let mut report = FarFieldUpdate::default();
+        let dy = row.y.wrapping_sub(self.origin.y);
+        if !(0..H as i32).contains(&dy) {
+            for &(lo, hi) in row.segments {
+                report.outside += (hi - lo + 1) as usize;
+            }
+            return report;
+        }
+        let sy = row.y.rem_euclid(H as i32) as usize;
+        for &(lo, hi) in row.segments {
+            let x0 = row.dx_to_x + lo;
+            let o = (x0 - row.x_base) as usize;
+            self.update_stretch(
+                sy,
+                x0,
+                (hi - lo + 1) as usize,
+                &z[o.min(z.len())..],
+                &r[o.min(r.len())..],
+                &mut report,
+            );
+        }
+        report
+    }
+
     /// Updates the gathered segment (clipped to the window, circularly indexed) and empties it.
     fn flush_segment(&mut self, sy: usize, seg: &mut Segment, report: &mut FarFieldUpdate) {
         let n_all = seg.len;
@@ -445,16 +478,35 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         if n_all == 0 {
             return;
         }
+        let (z, r) = (&seg.z[..], &seg.r[..]);
+        // Split borrow: the segment's buffers are read while the grid is written.
+        self.update_stretch(sy, seg.x0, n_all, z, r, report);
+    }
+
+    /// Updates cells `x_start .. x_start + n_all` of slot row `sy` (clipped to the window,
+    /// circularly indexed) with per-cell `z[i]`, `r[i]` for cell `x_start + i`.
+    fn update_stretch(
+        &mut self,
+        sy: usize,
+        x_start: i32,
+        n_all: usize,
+        z: &[f32],
+        r: &[f32],
+        report: &mut FarFieldUpdate,
+    ) {
+        if n_all == 0 {
+            return;
+        }
         let ox = self.origin.x;
-        let x0 = seg.x0.max(ox);
-        let x1 = (seg.x0 + n_all as i32).min(ox + W as i32);
+        let x0 = x_start.max(ox);
+        let x1 = (x_start + n_all as i32).min(ox + W as i32);
         if x1 <= x0 {
             report.outside += n_all;
             return;
         }
         let n = (x1 - x0) as usize;
         report.outside += n_all - n;
-        let off = (x0 - seg.x0) as usize;
+        let off = (x0 - x_start) as usize;
         let s0 = x0.rem_euclid(W as i32) as usize;
         let (step, q) = (self.step, self.fusion.process_noise);
         let first = n.min(W - s0);
@@ -467,8 +519,8 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                 &mut self.variance[sy],
                 &mut self.stamp[sy],
                 start..start + len,
-                &seg.z[o..],
-                &seg.r[o..],
+                &z[o.min(z.len())..],
+                &r[o.min(r.len())..],
                 q,
                 step,
             );
@@ -673,6 +725,8 @@ fn kalman_update(
 
 /// Cells gathered per segment of a frame row (longer rows are split).
 const SEGMENT: usize = 256;
+/// Widest row hull painted whole (wider rows go through [`Segment`]s).
+const PAINT: usize = 512;
 /// Cells per group of the widest SIMD kernel; segments are padded and filled by whole groups.
 const LANES: usize = 8;
 

@@ -25,6 +25,7 @@ use core::ops::Range;
 use heapless::Vec;
 
 use crate::config::{CameraModel, ConfigError, MAX_RANGE_BINS, MAX_SLICES, PolarConfig};
+use crate::cost::Measurement;
 use crate::geometry::CellIndex;
 
 /// Precomputed polar geometry for one configuration and grid resolution.
@@ -694,6 +695,32 @@ pub struct FrameRow<'a> {
     pub disjoint: bool,
 }
 
+/// Cells per group in which [`FrameRows::next_row_painted`] writes z and R.
+pub(crate) const PAINT_LANES: usize = 8;
+
+/// A disjoint row whose measurements [`FrameRows::next_row_painted`] wrote into per-cell
+/// buffers: world cell x of the row has its z and R at index `x − x_base`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PaintedRow<'a> {
+    /// World row.
+    pub y: i32,
+    /// World column of buffer index 0.
+    pub x_base: i32,
+    /// Contiguous stretches of member cells, west to east, as inclusive dx spans.
+    pub segments: &'a [(i32, i32)],
+    /// World column of dx = 0.
+    pub dx_to_x: i32,
+}
+
+/// One row of work from [`FrameRows::next_row_painted`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum RowWork<'a> {
+    /// Painted into the caller's buffers.
+    Painted(PaintedRow<'a>),
+    /// As runs (see [`FrameRows::next_row`]).
+    Runs(FrameRow<'a>),
+}
+
 /// The runs of every polar bin of a frame, one grid row at a time (see
 /// [`PolarGeometry::frame_rows`]).
 ///
@@ -729,6 +756,8 @@ pub struct FrameRows<'a> {
     resume: Option<usize>,
     slice_parts: [Part; ROW_SLICES],
     runs: [FrameRun; ROW_RUNS],
+    /// Contiguous segments of a painted row (dx, inclusive).
+    segments: [Span; ROW_RUNS],
 }
 
 /// A set of slices, one bit each.
@@ -828,6 +857,7 @@ impl PolarGeometry {
             resume: None,
             slice_parts: [NO_PART; ROW_SLICES],
             runs: [NO_RUN; ROW_RUNS],
+            segments: [EMPTY; ROW_RUNS],
         }))
     }
 }
@@ -986,9 +1016,10 @@ impl FrameRows<'_> {
         }
     }
 
-    /// Collects the whole current row west to east; None when its slices overlap or are too
-    /// many.
-    fn collect_disjoint(&mut self) -> Option<usize> {
+    /// Gathers the current row's slice spans west to east into `slice_parts`; None when they
+    /// overlap or are too many.
+    #[inline(always)]
+    fn sorted_slice_parts(&mut self) -> Option<usize> {
         let mut cache = (usize::MAX, EMPTY);
         let mut ns = 0;
         // Slices follow each other clockwise: west to east along an upper row, east to west
@@ -1023,6 +1054,13 @@ impl FrameRows<'_> {
         if !parts.windows(2).all(|w| w[0].span.1 < w[1].span.0) {
             return None;
         }
+        Some(ns)
+    }
+
+    /// Collects the whole current row west to east; None when its slices overlap or are too
+    /// many.
+    fn collect_disjoint(&mut self) -> Option<usize> {
+        let ns = self.sorted_slice_parts()?;
         // Merge two sorted partitions: each step ends a slice span or a bin span.
         let (mut i, mut j, mut len) = (0, 0, 0);
         while i < ns && j < self.n_bin_parts {
@@ -1039,6 +1077,120 @@ impl FrameRows<'_> {
             }
         }
         Some(len)
+    }
+
+    /// Like [`collect_disjoint`](Self::collect_disjoint), but writes each run's measurement
+    /// straight into `z` and `r` (cell dx at index dx − hull start, whole groups of
+    /// [`PAINT_LANES`] at a time, so a run may spill into the cells after it, which the next run
+    /// overwrites) and gathers the runs into contiguous segments: the number of segments in
+    /// `segments`, or None when the slices overlap or are too many. The caller has checked that
+    /// the hull, plus a group, fits the buffers.
+    fn collect_painted(
+        &mut self,
+        ms: &[Measurement],
+        bins: usize,
+        z: &mut [f32],
+        r: &mut [f32],
+    ) -> Option<usize> {
+        let ns = self.sorted_slice_parts()?;
+        let base = self.hull.0;
+        let (mut i, mut j, mut n_seg) = (0, 0, 0);
+        let mut seg: Span = EMPTY;
+        while i < ns && j < self.n_bin_parts {
+            let (a, b) = (self.slice_parts[i], self.bin_parts[j]);
+            let (lo, hi) = intersect(a.span, b.span);
+            if lo <= hi {
+                let m = ms[a.index as usize * bins + b.index as usize];
+                let off = (lo - base) as usize;
+                let cells = off..off + ((hi - lo + 1) as usize).next_multiple_of(PAINT_LANES);
+                let (zv, rv) = ([m.cost; PAINT_LANES], [m.variance; PAINT_LANES]);
+                for (zc, rc) in z[cells.clone()]
+                    .chunks_exact_mut(PAINT_LANES)
+                    .zip(r[cells].chunks_exact_mut(PAINT_LANES))
+                {
+                    zc.copy_from_slice(&zv);
+                    rc.copy_from_slice(&rv);
+                }
+                if seg.0 > seg.1 {
+                    seg = (lo, hi);
+                } else if lo == seg.1 + 1 {
+                    seg.1 = hi;
+                } else {
+                    self.segments[n_seg] = seg;
+                    n_seg += 1;
+                    seg = (lo, hi);
+                }
+            }
+            if a.span.1 < b.span.1 {
+                i += 1;
+            } else {
+                j += 1;
+            }
+        }
+        if seg.0 <= seg.1 {
+            self.segments[n_seg] = seg;
+            n_seg += 1;
+        }
+        Some(n_seg)
+    }
+
+    /// Like [`next_row`](Self::next_row), but a disjoint row whose hull fits `z` and `r` (less
+    /// a group of [`PAINT_LANES`]) comes painted: per-cell z and R written into the buffers
+    /// (see [`PaintedRow`]) rather than as runs.
+    pub(crate) fn next_row_painted<'s>(
+        &'s mut self,
+        ms: &[Measurement],
+        bins: usize,
+        z: &mut [f32],
+        r: &mut [f32],
+    ) -> Option<RowWork<'s>> {
+        loop {
+            if let Some(from) = self.resume {
+                let (len, next) = self.collect_in_slice_order(from);
+                self.resume = next;
+                if len == 0 {
+                    continue;
+                }
+                return Some(RowWork::Runs(FrameRow {
+                    y: self.origin.y + self.dy,
+                    runs: &self.runs[..len],
+                    disjoint: false,
+                }));
+            }
+            if self.dy >= self.dy_end {
+                return None;
+            }
+            if !self.start_row(self.dy + 1) {
+                continue;
+            }
+            let width = (self.hull.1 - self.hull.0 + 1) as usize;
+            if width + PAINT_LANES <= z.len().min(r.len()) {
+                match self.collect_painted(ms, bins, z, r) {
+                    Some(0) => continue,
+                    Some(n) => {
+                        return Some(RowWork::Painted(PaintedRow {
+                            y: self.origin.y + self.dy,
+                            x_base: self.origin.x + self.hull.0,
+                            segments: &self.segments[..n],
+                            dx_to_x: self.origin.x,
+                        }));
+                    }
+                    None => self.resume = Some(0),
+                }
+            } else {
+                match self.collect_disjoint() {
+                    Some(0) => continue,
+                    Some(len) => {
+                        return Some(RowWork::Runs(FrameRow {
+                            y: self.origin.y + self.dy,
+                            runs: &self.runs[..len],
+                            disjoint: true,
+                        }));
+                    }
+                    None => self.resume = Some(0),
+                }
+            }
+        }
     }
 
     /// The next row with member cells, or the next part of a row given in slice order.
