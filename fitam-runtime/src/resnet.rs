@@ -58,16 +58,14 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self
-            .bn2
-            .forward_t(
-                &self
-                    .bn1
-                    .forward_t(&self.conv1.forward(x)?, false)?
-                    .relu()?
-                    .apply(&self.conv2)?,
-                false,
-            )?;
+        let y = self.bn2.forward_t(
+            &self
+                .bn1
+                .forward_t(&self.conv1.forward(x)?, false)?
+                .relu()?
+                .apply(&self.conv2)?,
+            false,
+        )?;
         let shortcut = match &self.downsample {
             Some((c, bn)) => bn.forward_t(&c.forward(x)?, false)?,
             None => x.clone(),
