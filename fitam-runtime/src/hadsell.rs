@@ -50,6 +50,7 @@ use crate::drivelog::{DriveLog, ObservedMap, RgbImage};
 use crate::model::{IMAGENET_MEAN, IMAGENET_STD, ModelError};
 use crate::train::{
     ClassWeighting, EpochStats, Labelled, OptimizerConfig, TrainConfig, TrainError, fit, make_plan,
+    select_rows,
 };
 
 /// Range bins start this far before their footline (the reference's `footline − 1 m`), and
@@ -1061,12 +1062,7 @@ pub fn train_net(
         .collect::<Result<_, _>>()?;
     let (rows, cols) = (ds.rows, ds.cols);
     let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
-        let idx = Tensor::from_vec(
-            chunk.iter().map(|&i| i as u32).collect::<Vec<_>>(),
-            chunk.len(),
-            &device,
-        )?;
-        let xb = x.index_select(&idx, 0)?;
+        let xb = select_rows(&x, chunk)?;
         let logits = forward(tensors, rows, cols, &xb).map_err(|e| match e {
             HadsellError::Model(m) => TrainError::Model(m),
             other => TrainError::Data(other.to_string()),
@@ -1079,13 +1075,8 @@ pub fn train_net(
     let val: Vec<usize> = (0..ds.len()).filter(|&i| !plan.inbag[i]).collect();
     let mut correct = 0usize;
     for chunk in val.chunks(cfg.batch_size) {
-        let idx = Tensor::from_vec(
-            chunk.iter().map(|&i| i as u32).collect::<Vec<_>>(),
-            chunk.len(),
-            &device,
-        )?;
         let pred = net
-            .logits(&x.index_select(&idx, 0)?)?
+            .logits(&select_rows(&x, chunk)?)?
             .argmax(D::Minus1)?
             .to_vec1::<u32>()?;
         correct += chunk

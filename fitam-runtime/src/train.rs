@@ -645,12 +645,7 @@ pub fn train_frozen(
         .map(Var::from_tensor)
         .collect::<Result<_, _>>()?;
     let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
-        let idx = Tensor::from_vec(
-            chunk.iter().map(|&i| i as u32).collect::<Vec<_>>(),
-            chunk.len(),
-            &device,
-        )?;
-        let f = features.index_select(&idx, 0)?;
+        let f = select_rows(&features, chunk)?;
         Ok(crate::model::head_logits(
             &spec,
             &tensors[0],
@@ -675,6 +670,16 @@ pub fn train_frozen(
 }
 
 /// Seeded initial head tensors (weight, bias) of `spec`.
+/// The rows `rows` of `t` (dim 0), in that order: a batch of cached inputs or features.
+pub(crate) fn select_rows(t: &Tensor, rows: &[usize]) -> candle_core::Result<Tensor> {
+    let idx = Tensor::from_vec(
+        rows.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+        rows.len(),
+        t.device(),
+    )?;
+    t.index_select(&idx, 0)
+}
+
 fn head_init(spec: &ModelSpec, seed: u64, device: &Device) -> Result<Vec<Tensor>, ModelError> {
     let all = spec.init(seed, device)?;
     let n = all.len();

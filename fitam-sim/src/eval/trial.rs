@@ -573,6 +573,12 @@ impl FarFieldBelief for KalmanBelief<'_> {
     }
 }
 
+/// Row-major index of `c` in a `width × height` world, if it lies inside.
+fn cell_index(width: usize, height: usize, c: CellIndex) -> Option<usize> {
+    (c.x >= 0 && c.y >= 0 && (c.x as usize) < width && (c.y as usize) < height)
+        .then(|| c.y as usize * width + c.x as usize)
+}
+
 /// The belief of a most-recent method: a cost overlay in which the newest write of a cell
 /// wins (NaN = never written), cells observed locally never written. Only this frame's writes
 /// can change a planning cost, so only they are re-checked.
@@ -608,8 +614,7 @@ impl<'p> MostRecentBelief<'p> {
     }
 
     fn index(&self, c: CellIndex) -> Option<usize> {
-        (c.x >= 0 && c.y >= 0 && (c.x as usize) < self.width && (c.y as usize) < self.height)
-            .then(|| c.y as usize * self.width + c.x as usize)
+        cell_index(self.width, self.height, c)
     }
 }
 
@@ -635,13 +640,7 @@ impl FarFieldBelief for MostRecentBelief<'_> {
         self.candidates.clear();
         let local = &self.local;
         let (w, h) = (self.width, self.height);
-        let is_local = |c: CellIndex| {
-            c.x >= 0
-                && c.y >= 0
-                && (c.x as usize) < w
-                && (c.y as usize) < h
-                && local[c.y as usize * w + c.x as usize]
-        };
+        let is_local = |c: CellIndex| cell_index(w, h, c).is_some_and(|i| local[i]);
         self.method
             .observe(ctx, &is_local, &mut self.writes)
             .map_err(|e| e.to_string())?;
