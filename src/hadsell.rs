@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use fitam_core::CellIndex;
-use fitam_runtime::drivelog::{DriveLog, RgbImage};
+use fitam_runtime::drivelog::DriveLog;
 use fitam_runtime::hadsell::{build_dataset, train_net};
 use fitam_runtime::{
     HadsellConfig, PanoramaCamera, PatchLayout, SpatialLabelBaseline, SpatialLabelReport,
@@ -15,6 +15,8 @@ use fitam_runtime::{
 };
 use fitam_sim::eval::{FrameContext, MostRecentFarField, PredictError};
 use fitam_sim::render::{PanoramaConfig, Renderer};
+
+use crate::learning::render_frame;
 
 /// The panorama camera of a renderer configuration (panoramas only).
 pub fn camera_of(panorama: &PanoramaConfig) -> Result<PanoramaCamera> {
@@ -94,19 +96,7 @@ impl MostRecentFarField for HadsellFarField {
             predictor: self.name.clone(),
             reason,
         };
-        let scene = ctx
-            .scene
-            .ok_or_else(|| err("no scene to render the frame from".into()))?;
-        let pose = fitam_core::Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw);
-        let image = self
-            .renderer
-            .render(scene, pose, ctx.frame_seed)
-            .map_err(|e| err(e.to_string()))?;
-        let image = RgbImage {
-            width: image.width,
-            height: image.height,
-            data: image.rgb,
-        };
+        let image = render_frame(&self.renderer, ctx).map_err(err)?;
         self.baseline
             .frame_writes(
                 &image,

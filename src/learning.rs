@@ -55,6 +55,20 @@ pub(crate) fn to_rgb(image: Image) -> RgbImage {
     }
 }
 
+/// The frame's panorama: rendered from the evaluation's scene at the robot's position, its left
+/// edge at the frame's heading.
+pub(crate) fn render_frame(
+    renderer: &Renderer,
+    ctx: &FrameContext<'_>,
+) -> Result<RgbImage, String> {
+    let scene = ctx.scene.ok_or("no scene to render the frame from")?;
+    let pose = Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw);
+    renderer
+        .render(scene, pose, ctx.frame_seed)
+        .map(to_rgb)
+        .map_err(|e| e.to_string())
+}
+
 /// FITAM's far-field predictor: renders the panorama at the frame's pose, runs the ensemble
 /// on its K slices in one batch and decodes each (slice, bin) distribution into (z, R).
 pub struct FitamFarField {
@@ -138,18 +152,11 @@ impl FarFieldPredictor for FitamFarField {
             predictor: self.name.clone(),
             reason,
         };
-        let scene = ctx
-            .scene
-            .ok_or_else(|| err("no scene to render the frame from".into()))?;
-        let pose = Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw);
-        let image = self
-            .renderer
-            .render(scene, pose, ctx.frame_seed)
-            .map_err(|e| err(e.to_string()))?;
+        let image = render_frame(&self.renderer, ctx).map_err(err)?;
         let mut ms = Vec::new();
         frame_measurements(
             &self.model,
-            &to_rgb(image),
+            &image,
             &self.columns,
             ctx.config,
             self.min_variance,
