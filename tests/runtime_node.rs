@@ -22,6 +22,14 @@ const FITAM: &str = env!("CARGO_BIN_EXE_fitam");
 const PANORAMA_W: u32 = 1024;
 const PANORAMA_H: u32 = 64;
 
+/// Held by the tests that start node processes: a node starting cleans every dead node in
+/// shared memory, which would race with a test that counts the dead nodes it made.
+static NODE_PROCESSES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn node_processes() -> std::sync::MutexGuard<'static, ()> {
+    NODE_PROCESSES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn tempdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fitam-node-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -351,11 +359,14 @@ fn terminate(mut child: Child) -> (bool, String) {
 
 #[test]
 fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
+    let _serial = node_processes();
     let dir = tempdir("faults");
     let prefix = format!("fitam_test_{}", std::process::id());
     let cfg = NodeConfig {
         model: saved_model("faults-model"),
         service_prefix: prefix.clone(),
+        // Dead nodes are counted by this name: other tests' nodes come and go meanwhile.
+        node_name: format!("{prefix}_perception"),
         ..NodeConfig::default()
     };
     let mut robot = Robot::new(&prefix);
@@ -399,7 +410,7 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     node_a.kill().unwrap();
     node_a.wait().unwrap();
     assert!(
-        ipc::dead_nodes() >= 1,
+        ipc::dead_nodes_named(&cfg.node_name) >= 1,
         "a killed node leaves a dead node entry"
     );
     // … until the restarted node removes them; our subscriber carries on with it.
@@ -411,10 +422,14 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     let (seq_b, id_b, _) = again.expect("no map from the restarted node");
     assert_eq!(id_b, model_id);
     assert!(seq_b < 600, "the restarted node counts its own maps");
-    assert_eq!(ipc::dead_nodes(), 0, "stale resources were cleaned");
+    assert_eq!(ipc::dead_nodes_named(&cfg.node_name), 0, "stale resources were cleaned");
 
     // Frames of the wrong size and NaN poses are rejected and counted; the node carries on.
+    // At most two frames are in flight at once: the camera queue holds two and drops the
+    // oldest (a slow node loses old frames), which would lose the bad one unseen.
     robot.cycle(PANORAMA_W / 2, false);
+    robot.cycle(PANORAMA_W, false);
+    assert!(robot.map(Duration::from_secs(20)).is_some());
     robot.cycle(PANORAMA_W, true);
     robot.cycle(PANORAMA_W, false);
     assert!(robot.map(Duration::from_secs(20)).is_some());
@@ -427,7 +442,7 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     );
     assert!(log.contains("512 × 64 × 3 px"), "{log}");
     assert!(log.contains("pose") && log.contains("not finite"), "{log}");
-    assert_eq!(ipc::dead_nodes(), 0);
+    assert_eq!(ipc::dead_nodes_named(&cfg.node_name), 0);
 }
 
 #[test]
@@ -457,6 +472,7 @@ fn a_missing_or_mismatched_model_is_an_error_at_start() {
 
 #[test]
 fn sim_drive_through_the_node_costs_what_the_in_process_evaluation_does() {
+    let _serial = node_processes();
     let dir = tempdir("simdrive");
     let model_dir = saved_model("simdrive-model");
     let mut cfg = fitam_sim::eval::EvalConfig {

@@ -14,7 +14,7 @@
 //! opens a service with [`Qos::for_service`], so whoever comes first creates it with the same
 //! bounded sizes (iceoryx2's defaults would reserve tens of MB per service).
 
-use iceoryx2::node::Node;
+use iceoryx2::node::{Node, NodeView};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -299,11 +299,16 @@ pub fn cleanup_dead_nodes() -> usize {
     cleaned
 }
 
-/// Number of dead nodes whose resources are still in shared memory.
-pub fn dead_nodes() -> usize {
+/// Number of dead nodes named `name` whose resources are still in shared memory (by name: other
+/// processes' nodes, or a node in the middle of exiting, may be listed as dead too).
+pub fn dead_nodes_named(name: &str) -> usize {
     let mut dead = 0;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(_) = state {
+        if let NodeState::Dead(view) = state
+            && NodeView::details(&view)
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == name)
+        {
             dead += 1;
         }
         CallbackProgression::Continue
