@@ -422,7 +422,11 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     let (seq_b, id_b, _) = again.expect("no map from the restarted node");
     assert_eq!(id_b, model_id);
     assert!(seq_b < 600, "the restarted node counts its own maps");
-    assert_eq!(ipc::dead_nodes_named(&cfg.node_name), 0, "stale resources were cleaned");
+    assert_eq!(
+        ipc::dead_nodes_named(&cfg.node_name),
+        0,
+        "stale resources were cleaned"
+    );
 
     // Frames of the wrong size and NaN poses are rejected and counted; the node carries on.
     // At most two frames are in flight at once: the camera queue holds two and drops the
