@@ -18,16 +18,26 @@ use fitam_runtime::iceoryx2::node::NodeWaitFailure;
 use fitam_runtime::ipc::{self, FusedMapMsg, MAP_SIDE, Topic};
 use fitam_runtime::perception::NodeGrid;
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
+/// Publishes a fused map of known content (see the module documentation).
+#[derive(clap::Parser)]
+struct Args {
+    /// Service prefix: the map goes to `<prefix>/fused_map`.
+    #[arg(long, default_value = "fitam_fixture")]
+    prefix: String,
+    /// How long to keep publishing.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Writes the header and a few cells as JSON here, for the client to compare with.
+    #[arg(long)]
+    expect: Option<std::path::PathBuf>,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().collect();
-    let prefix = arg(&args, "--prefix").unwrap_or_else(|| "fitam_fixture".into());
-    let seconds: f64 = arg(&args, "--seconds").map_or(Ok(30.0), |s| s.parse())?;
+    let Args {
+        prefix,
+        seconds,
+        expect,
+    } = clap::Parser::parse();
 
     let cfg = FitamConfig::default();
     let origin = CellIndex::new(-200, 100);
@@ -64,7 +74,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         byte_max_cost: 10.0,
     };
 
-    if let Some(path) = arg(&args, "--expect") {
+    if let Some(path) = expect {
         let mut map = Box::new(fitam_core::message::FusedMap::<MAP_SIDE, MAP_SIDE>::zeroed());
         map.fill_from_grid(&grid, stamp(0));
         let cell = |c: CellIndex| {

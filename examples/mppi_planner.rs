@@ -144,25 +144,34 @@ fn gauss(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
+/// Plans with MPPI on the node's fused map (see the module documentation).
+#[derive(clap::Parser)]
+struct Args {
+    /// Goal, world x in metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    goal_x: f32,
+    /// Goal, world y in metres.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    goal_y: f32,
+    /// A map older than this (against the newest pose) stops the robot.
+    #[arg(long, default_value_t = 500.0)]
+    max_age_ms: f64,
+    /// Top speed of the rollouts, m/s.
+    #[arg(long, default_value_t = 5.0)]
+    max_speed: f32,
+    /// Plans this many times, then exits (0: until SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0)]
+    count: u64,
+    /// Service prefix of the node's topics.
+    #[arg(long, default_value = "fitam")]
+    prefix: String,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().collect();
-    let num = |name: &str, default: f32| -> Result<f32, String> {
-        arg(&args, name).map_or(Ok(default), |v| {
-            v.parse()
-                .map_err(|_| format!("{name} expects a number, got `{v}`"))
-        })
-    };
-    let goal = (num("--goal-x", 0.0)?, num("--goal-y", 0.0)?);
-    let max_age_ns = (num("--max-age-ms", 500.0)? as f64 * 1e6) as u64;
-    let max_speed = num("--max-speed", 5.0)?;
-    let count = num("--count", 0.0)? as u64;
-    let prefix = arg(&args, "--prefix").unwrap_or_else(|| "fitam".into());
+    let args: Args = clap::Parser::parse();
+    let goal = (args.goal_x, args.goal_y);
+    let max_age_ns = (args.max_age_ms * 1e6) as u64;
+    let (max_speed, count, prefix) = (args.max_speed, args.count, args.prefix);
 
     ipc::quiet_logging();
     let (node, _) = ipc::create_node("fitam_mppi_example")?;
