@@ -12,7 +12,7 @@
 
 use std::time::Duration;
 
-use fitam_core::message::MapStamp;
+use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{CellIndex, FitamConfig, Measurement, PolarGeometry};
 use fitam_runtime::iceoryx2::node::NodeWaitFailure;
 use fitam_runtime::ipc::{self, FusedMapMsg, MAP_SIDE, Topic};
@@ -75,7 +75,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
 
     if let Some(path) = expect {
-        let mut map = Box::new(fitam_core::message::FusedMap::<MAP_SIDE, MAP_SIDE>::zeroed());
+        let mut map = Box::new(FusedMap::<MAP_SIDE, MAP_SIDE>::zeroed());
         map.fill_from_grid(&grid, stamp(0));
         let cell = |c: CellIndex| {
             let (col, row) = ((c.x - origin.x) as usize, (c.y - origin.y) as usize);
@@ -111,11 +111,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt) => break,
         }
         let mut sample = maps.loan_uninit()?;
-        let p = sample.payload_mut().as_mut_ptr();
-        // SAFETY: any bit pattern is a valid map; zeroed, then filled in place.
+        // SAFETY: `FusedMapMsg` is a `repr(transparent)` `FusedMap`, so is its `MaybeUninit`;
+        // init_from_grid writes every field in place, so the sample is initialised after it.
         let sample = unsafe {
-            std::ptr::write_bytes(p, 0, 1);
-            (*p).0.fill_from_grid(&grid, stamp(seq));
+            let slot = &mut *sample
+                .payload_mut()
+                .as_mut_ptr()
+                .cast::<std::mem::MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>>();
+            FusedMap::init_from_grid(slot, &grid, stamp(seq));
             sample.assume_init()
         };
         sample.send()?;

@@ -197,21 +197,47 @@ pub mod nav2 {
 /// clamp to 0, dearer finite costs to 252, +inf is 254 (lethal) and NaN or `None` 255 (unknown).
 /// `min_cost` is 1 / robot max speed; `max_cost` the slowest cost a consumer should tell apart.
 pub fn cost_to_nav2_byte(cost: Option<f32>, min_cost: f32, max_cost: f32) -> u8 {
-    let Some(c) = cost else { return nav2::UNKNOWN };
-    if c.is_nan() {
-        return nav2::UNKNOWN;
+    Nav2Scale::new(min_cost, max_cost).byte(cost)
+}
+
+/// [`cost_to_nav2_byte`] for one `[min_cost, max_cost]`, its constant logarithm computed once:
+/// a whole map's bytes, the same to the bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nav2Scale {
+    min_cost: f32,
+    max_cost: f32,
+    log_range: f32,
+}
+
+impl Nav2Scale {
+    /// The scale of [`cost_to_nav2_byte`] with these ends.
+    pub fn new(min_cost: f32, max_cost: f32) -> Self {
+        Self {
+            min_cost,
+            max_cost,
+            log_range: libm::logf(max_cost / min_cost),
+        }
     }
-    if c == f32::INFINITY {
-        return nav2::LETHAL;
+
+    /// The byte of `cost` (see [`cost_to_nav2_byte`]).
+    #[inline]
+    pub fn byte(&self, cost: Option<f32>) -> u8 {
+        let Some(c) = cost else { return nav2::UNKNOWN };
+        if c.is_nan() {
+            return nav2::UNKNOWN;
+        }
+        if c == f32::INFINITY {
+            return nav2::LETHAL;
+        }
+        if c <= self.min_cost {
+            return nav2::FREE;
+        }
+        if c >= self.max_cost {
+            return nav2::MAX_TRAVERSABLE;
+        }
+        let t = libm::logf(c / self.min_cost) / self.log_range;
+        libm::roundf(t * nav2::MAX_TRAVERSABLE as f32) as u8
     }
-    if c <= min_cost {
-        return nav2::FREE;
-    }
-    if c >= max_cost {
-        return nav2::MAX_TRAVERSABLE;
-    }
-    let t = libm::logf(c / min_cost) / libm::logf(max_cost / min_cost);
-    libm::roundf(t * nav2::MAX_TRAVERSABLE as f32) as u8
 }
 
 #[cfg(test)]

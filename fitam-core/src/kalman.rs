@@ -666,15 +666,25 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     /// Visits every cell of the window in row-major order from the south-west corner, with its
     /// world cell and estimate. This is how maps are exported without knowing the slot layout.
     pub fn for_each_cell(&self, mut f: impl FnMut(CellIndex, &CellEstimate)) {
+        // Slots advance with the cells and wrap at the end of a row (no division per cell).
+        let sx0 = self.origin.x.rem_euclid(W as i32) as usize;
+        let mut sy = self.origin.y.rem_euclid(H as i32) as usize;
         for r in 0..H as i32 {
             let y = self.origin.y + r;
-            let sy = y.rem_euclid(H as i32) as usize;
+            let mut sx = sx0;
             for c in 0..W as i32 {
-                let x = self.origin.x + c;
                 f(
-                    CellIndex::new(x, y),
-                    &self.estimate_at(x.rem_euclid(W as i32) as usize, sy),
+                    CellIndex::new(self.origin.x + c, y),
+                    &self.estimate_at(sx, sy),
                 );
+                sx += 1;
+                if sx == W {
+                    sx = 0;
+                }
+            }
+            sy += 1;
+            if sy == H {
+                sy = 0;
             }
         }
     }
@@ -1280,6 +1290,25 @@ mod tests {
             (g.mean, g.variance, g.stamp),
             (before.mean, before.variance, before.stamp)
         );
+    }
+
+    #[test]
+    fn for_each_cell_visits_the_window_in_row_major_order() {
+        let mut g = grid();
+        g.observe_local(CellIndex::new(1, 1), 0.3).unwrap();
+        // An origin that is no multiple of the size, so slots wrap inside rows and columns.
+        g.move_window(CellIndex::new(-3, 5));
+        g.observe_local(CellIndex::new(-2, 7), 0.7).unwrap();
+        g.process_noise_step();
+        let (w, h) = (g.mean[0].len() as i32, g.mean.len() as i32);
+        let mut n = 0;
+        g.for_each_cell(|cell, e| {
+            let (c, r) = (n % w, n / w);
+            assert_eq!(cell, CellIndex::new(-3 + c, 5 + r));
+            assert_eq!(Some(*e), g.estimate(cell));
+            n += 1;
+        });
+        assert_eq!(n, w * h);
     }
 
     #[test]

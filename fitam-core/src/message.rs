@@ -5,10 +5,14 @@
 //! into a caller's buffer.
 
 use core::fmt;
+use core::mem::MaybeUninit;
+use core::ptr::addr_of_mut;
 
 use serde::{Deserialize, Serialize};
 
-use crate::cost::{cost_to_nav2_byte, nav2};
+#[cfg(test)]
+use crate::cost::cost_to_nav2_byte;
+use crate::cost::{Nav2Scale, nav2};
 use crate::kalman::KalmanGrid;
 
 /// Version of the [`FusedMap`] layout; bump on any change to it.
@@ -116,8 +120,21 @@ impl<const W: usize, const H: usize> FusedMap<W, H> {
 
     /// Writes the grid's planning view into this (possibly shared-memory) map in place.
     pub fn fill_from_grid(&mut self, grid: &KalmanGrid<W, H>, stamp: MapStamp) {
+        // SAFETY: `MaybeUninit<Self>` has the layout of `Self`, and only valid values are
+        // written through it.
+        let slot = unsafe { &mut *(self as *mut Self).cast::<MaybeUninit<Self>>() };
+        Self::init_from_grid(slot, grid, stamp);
+    }
+
+    /// Writes the grid's planning view into uninitialised storage (a loaned shared-memory
+    /// sample), every field, so nothing needs zeroing first; returns the initialised map.
+    pub fn init_from_grid<'a>(
+        slot: &'a mut MaybeUninit<Self>,
+        grid: &KalmanGrid<W, H>,
+        stamp: MapStamp,
+    ) -> &'a mut Self {
         let o = grid.origin();
-        self.header = MapHeader {
+        let header = MapHeader {
             seq: stamp.seq,
             stamp_ns: stamp.stamp_ns,
             origin_x_m: o.x as f64 * stamp.resolution_m as f64,
@@ -134,22 +151,39 @@ impl<const W: usize, const H: usize> FusedMap<W, H> {
             byte_max_cost: stamp.byte_max_cost,
             reserved: 0,
         };
-        let (mut r, mut c) = (0, 0);
-        grid.for_each_cell(|_, e| {
-            let confident = grid.is_confident(e);
-            self.cost[r][c] = grid.planning_cost_of(e);
-            self.variance[r][c] = e.variance;
-            self.costmap[r][c] = if confident {
-                cost_to_nav2_byte(Some(e.mean), stamp.byte_min_cost, stamp.byte_max_cost)
-            } else {
-                nav2::UNKNOWN
-            };
-            c += 1;
-            if c == W {
-                c = 0;
-                r += 1;
-            }
-        });
+        let p = slot.as_mut_ptr();
+        // SAFETY: every field is written through raw pointers before the map is assumed
+        // initialised: the header whole, then W · H cells of each array, since `for_each_cell`
+        // visits each cell of the window exactly once; `i` is clamped below W · H all the same,
+        // so no write leaves the arrays. All fields are plain numbers.
+        unsafe {
+            addr_of_mut!((*p).header).write(header);
+            let cost = addr_of_mut!((*p).cost).cast::<f32>();
+            let variance = addr_of_mut!((*p).variance).cast::<f32>();
+            let costmap = addr_of_mut!((*p).costmap).cast::<u8>();
+            let mut i = 0usize;
+            let scale = Nav2Scale::new(stamp.byte_min_cost, stamp.byte_max_cost);
+            // Many cells share a mean (the prior, the classes' costs of local cells): the last
+            // mean's byte is kept, the same value either way.
+            let mut last = (f32::NAN, nav2::UNKNOWN);
+            grid.for_each_cell(|_, e| {
+                let k = i.min(W * H - 1);
+                let byte = if !grid.is_confident(e) {
+                    nav2::UNKNOWN
+                } else if e.mean.to_bits() == last.0.to_bits() {
+                    last.1
+                } else {
+                    let b = scale.byte(Some(e.mean));
+                    last = (e.mean, b);
+                    b
+                };
+                cost.add(k).write(grid.planning_cost_of(e));
+                variance.add(k).write(e.variance);
+                costmap.add(k).write(byte);
+                i += 1;
+            });
+            slot.assume_init_mut()
+        }
     }
 }
 
@@ -310,5 +344,17 @@ mod tests {
         m.fill_from_grid(&g, stamp);
         assert_eq!(m.costmap[0][0], nav2::UNKNOWN);
         assert_eq!(m.cost[0][0], 1.0);
+
+        // Into storage full of garbage (a reused shared-memory sample): the same map.
+        let mut slot = MaybeUninit::<FusedMap<4, 3>>::uninit();
+        // SAFETY: writes bytes only.
+        unsafe { core::ptr::write_bytes(slot.as_mut_ptr(), 0xA5, 1) };
+        let fresh = FusedMap::init_from_grid(&mut slot, &g, stamp);
+        assert_eq!(fresh.header, m.header);
+        assert_eq!(fresh.costmap, m.costmap);
+        // Bit for bit: the +inf local cell and every float.
+        let bits = |a: &[[f32; 4]; 3]| a.map(|r| r.map(f32::to_bits));
+        assert_eq!(bits(&fresh.cost), bits(&m.cost));
+        assert_eq!(bits(&fresh.variance), bits(&m.variance));
     }
 }

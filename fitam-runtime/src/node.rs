@@ -7,17 +7,19 @@
 //! shared-memory sample. SIGINT and SIGTERM end the loop cleanly; dead nodes' leftovers are
 //! removed at start.
 
+use std::mem::MaybeUninit;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use fitam_core::config::FitamConfig;
+use fitam_core::message::FusedMap;
 use serde::{Deserialize, Serialize};
 
 use crate::ensemble::FarFieldModel;
 use crate::ipc::{
     self, CameraFrameMsg, FrameHeader, FusedMapMsg, IpcError, LocalCostmapMsg, LocalHeader,
-    PoseMsg, Topic,
+    MAP_SIDE, PoseMsg, Topic,
 };
 use crate::perception::{InputError, NodeStats, Perception, PerceptionConfig};
 
@@ -229,14 +231,16 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
                         continue;
                     }
                     let mut sample = maps.loan_uninit().map_err(|e| ipc_err("loan", &e))?;
-                    let slot = sample.payload_mut().as_mut_ptr();
-                    // SAFETY: every byte pattern is a valid `FusedMap` (integers and floats
-                    // only), so zeroing initialises it; fill_from_grid then writes every field.
-                    let written = unsafe {
-                        std::ptr::write_bytes(slot, 0, 1);
-                        state.write_map(&mut (*slot).0, seq)
+                    // SAFETY: `FusedMapMsg` is a `repr(transparent)` `FusedMap`, so is its
+                    // `MaybeUninit`.
+                    let slot = unsafe {
+                        &mut *sample
+                            .payload_mut()
+                            .as_mut_ptr()
+                            .cast::<MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>>()
                     };
-                    if !written {
+                    // Every field is written in place: no 2.4 MB zeroing first.
+                    if state.init_map(slot, seq).is_none() {
                         continue;
                     }
                     // SAFETY: initialised just above.

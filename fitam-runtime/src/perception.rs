@@ -11,6 +11,7 @@
 //! frames and costmaps within a cycle does not change the map.
 
 use std::collections::VecDeque;
+use std::mem::MaybeUninit;
 
 use fitam_core::config::FitamConfig;
 use fitam_core::message::{FusedMap, MapStamp};
@@ -495,17 +496,29 @@ impl Perception {
         let Some(grid) = self.grid.as_deref() else {
             return false;
         };
-        map.fill_from_grid(
-            grid,
-            MapStamp {
-                seq,
-                stamp_ns: self.newest_stamp_ns,
-                model_id: self.cfg.model_id,
-                resolution_m: self.cfg.fitam.map.resolution,
-                byte_min_cost: 1.0 / self.cfg.fitam.robot_max_speed,
-                byte_max_cost: self.cfg.byte_max_cost,
-            },
-        );
+        map.fill_from_grid(grid, self.map_stamp(seq));
         true
+    }
+
+    /// Writes the fused map into uninitialised storage (a loaned shared-memory sample), every
+    /// field, so it needs no zeroing first; None (and nothing written) before the first pose.
+    pub fn init_map<'a>(
+        &self,
+        slot: &'a mut MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>,
+        seq: u64,
+    ) -> Option<&'a mut FusedMap<MAP_SIDE, MAP_SIDE>> {
+        let grid = self.grid.as_deref()?;
+        Some(FusedMap::init_from_grid(slot, grid, self.map_stamp(seq)))
+    }
+
+    fn map_stamp(&self, seq: u64) -> MapStamp {
+        MapStamp {
+            seq,
+            stamp_ns: self.newest_stamp_ns,
+            model_id: self.cfg.model_id,
+            resolution_m: self.cfg.fitam.map.resolution,
+            byte_min_cost: 1.0 / self.cfg.fitam.robot_max_speed,
+            byte_max_cost: self.cfg.byte_max_cost,
+        }
     }
 }
