@@ -92,10 +92,7 @@ impl MostRecentFarField for HadsellFarField {
         out: &mut Vec<(CellIndex, f32)>,
     ) -> Result<(), PredictError> {
         out.clear();
-        let err = |reason: String| PredictError {
-            predictor: self.name.clone(),
-            reason,
-        };
+        let err = |reason| PredictError::new(&self.name, reason);
         let image = render_frame(&self.renderer, ctx).map_err(err)?;
         self.baseline
             .frame_writes(

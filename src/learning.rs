@@ -148,10 +148,7 @@ impl FarFieldPredictor for FitamFarField {
         out: &mut Vec<Option<Measurement>>,
     ) -> Result<(), PredictError> {
         out.clear();
-        let err = |reason: String| PredictError {
-            predictor: self.name.clone(),
-            reason,
-        };
+        let err = |reason| PredictError::new(&self.name, reason);
         let image = render_frame(&self.renderer, ctx).map_err(err)?;
         let mut ms = Vec::new();
         frame_measurements(

@@ -1195,36 +1195,10 @@ impl FrameRows<'_> {
 
     /// The next row with member cells, or the next part of a row given in slice order.
     pub fn next_row(&mut self) -> Option<FrameRow<'_>> {
-        loop {
-            if let Some(from) = self.resume {
-                let (len, next) = self.collect_in_slice_order(from);
-                self.resume = next;
-                if len == 0 {
-                    continue;
-                }
-                return Some(FrameRow {
-                    y: self.origin.y + self.dy,
-                    runs: &self.runs[..len],
-                    disjoint: false,
-                });
-            }
-            if self.dy >= self.dy_end {
-                return None;
-            }
-            if !self.start_row(self.dy + 1) {
-                continue;
-            }
-            match self.collect_disjoint() {
-                Some(0) => continue,
-                Some(len) => {
-                    return Some(FrameRow {
-                        y: self.origin.y + self.dy,
-                        runs: &self.runs[..len],
-                        disjoint: true,
-                    });
-                }
-                None => self.resume = Some(0),
-            }
+        // With no buffers to paint into, every row comes as runs.
+        match self.next_row_painted(&[], 0, &mut [], &mut []) {
+            Some(RowWork::Runs(row)) => Some(row),
+            Some(RowWork::Painted(_)) | None => None,
         }
     }
 }

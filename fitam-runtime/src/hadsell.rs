@@ -40,14 +40,14 @@ use std::time::Instant;
 use candle_core::{D, Device, Tensor, Var};
 use fitam_core::config::{CameraModel, PolarConfig};
 use fitam_core::{CellIndex, PolarGeometry};
+use rand::SeedableRng;
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Sample;
 use crate::drivelog::{DriveLog, ObservedMap, RgbImage};
-use crate::model::{IMAGENET_MEAN, IMAGENET_STD, ModelError};
+use crate::model::{IMAGENET_MEAN, IMAGENET_STD, ModelError, seeded_uniform};
 use crate::train::{
     ClassWeighting, EpochStats, Labelled, OptimizerConfig, TrainConfig, TrainError, fit, make_plan,
     select_rows,
@@ -730,20 +730,16 @@ impl SpatialLabelNet {
                 reason: format!("{rows} × {cols} patches: both even and ≥ 10"),
             });
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let tensors = Self::tensor_shapes(rows, cols)
-            .into_iter()
-            .map(|(name, shape)| {
-                let n: usize = shape.iter().product();
-                let data: Vec<f32> = if name.ends_with(".bias") {
-                    vec![0.0; n]
-                } else {
-                    let a = 1.0 / (shape[1..].iter().product::<usize>() as f32).sqrt();
-                    (0..n).map(|_| rng.random_range(-a..a)).collect()
-                };
-                Tensor::from_vec(data, shape, &Device::Cpu)
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        // PyTorch's default: uniform in ±1/√fan_in.
+        let tensors = seeded_uniform(
+            Self::tensor_shapes(rows, cols),
+            seed,
+            &Device::Cpu,
+            |_, shape| 1.0 / (shape[1..].iter().product::<usize>() as f32).sqrt(),
+        )?
+        .into_iter()
+        .map(|(_, t)| t)
+        .collect();
         Ok(Self {
             rows,
             cols,

@@ -209,32 +209,47 @@ impl ModelSpec {
     /// biases (candle's CPU generator cannot be seeded, so initialisation is done here).
     pub fn init(&self, seed: u64, device: &Device) -> Result<Vec<(String, Tensor)>, ModelError> {
         self.validate()?;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        self.tensor_shapes()
-            .into_iter()
-            .map(|(name, shape)| {
-                let n: usize = shape.iter().product();
-                let data: Vec<f32> = if name.ends_with(".bias") {
-                    vec![0.0; n]
+        let feature_dim = self.feature_dim();
+        Ok(seeded_uniform(
+            self.tensor_shapes(),
+            seed,
+            device,
+            |name, shape| {
+                // The heads see the feature vector; the backbone's He-uniform gain is √6.
+                if name == "heads.weight" {
+                    1.0 / (feature_dim as f32).sqrt()
                 } else {
-                    let fan_in: usize = shape[1..].iter().product();
-                    let fan_in = if name == "heads.weight" {
-                        self.feature_dim()
-                    } else {
-                        fan_in
-                    };
-                    let gain = if name == "heads.weight" {
-                        1.0
-                    } else {
-                        6f32.sqrt()
-                    };
-                    let a = gain / (fan_in as f32).sqrt();
-                    (0..n).map(|_| rng.random_range(-a..a)).collect()
-                };
-                Ok((name, Tensor::from_vec(data, shape, device)?))
-            })
-            .collect()
+                    6f32.sqrt() / (shape[1..].iter().product::<usize>() as f32).sqrt()
+                }
+            },
+        )?)
     }
+}
+
+/// Seeded initial tensors in `shapes` order, drawn from one ChaCha8 stream: biases zero, every
+/// other tensor uniform in ±`bound(name, shape)`.
+pub(crate) fn seeded_uniform<N: Into<String>>(
+    shapes: Vec<(N, Vec<usize>)>,
+    seed: u64,
+    device: &Device,
+    bound: impl Fn(&str, &[usize]) -> f32,
+) -> Result<Vec<(String, Tensor)>, candle_core::Error> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    shapes
+        .into_iter()
+        .map(|(name, shape)| {
+            let name: String = name.into();
+            let n: usize = shape.iter().product();
+            let data: Vec<f32> = if name.ends_with(".bias") {
+                vec![0.0; n]
+            } else {
+                let a = bound(&name, &shape);
+                (0..n).map(|_| rng.random_range(-a..a)).collect()
+            };
+            let t = Tensor::from_vec(data, shape, device)?;
+            Ok((name, t))
+        })
+        .collect()
 }
 
 /// The network's tensors, in [`ModelSpec::tensor_shapes`] order, borrowed for a forward pass.

@@ -39,6 +39,16 @@ pub struct PredictError {
     pub reason: String,
 }
 
+impl PredictError {
+    /// `predictor` failed for `reason`.
+    pub fn new(predictor: &str, reason: String) -> Self {
+        Self {
+            predictor: predictor.into(),
+            reason,
+        }
+    }
+}
+
 /// A far-field predictor: for a frame, one measurement per (slice, bin) or None where it has
 /// nothing to say. Implemented by the ground truth here, and by FITAM's ensemble and the
 /// Hadsell baseline elsewhere; shared by the trial threads, so it takes `&self`.
@@ -106,10 +116,7 @@ impl FarFieldPredictor for GroundTruthFarField {
         out: &mut Vec<Option<Measurement>>,
     ) -> Result<(), PredictError> {
         out.clear();
-        let err = |reason: String| PredictError {
-            predictor: self.name().into(),
-            reason,
-        };
+        let err = |reason| PredictError::new(self.name(), reason);
         let classes = &ctx.config.classes;
         for slice in 0..ctx.geometry.slice_count() {
             let wedge = ctx
