@@ -22,7 +22,7 @@ use core::mem::MaybeUninit;
 use crate::config::{ConfigError, FusionConfig};
 use crate::cost::Measurement;
 use crate::geometry::CellIndex;
-use crate::polar::{FrameRun, PaintedRow, PolarGeometry, RowWork, Swath, SwathError};
+use crate::polar::{FrameRows, FrameRun, PaintedRow, PolarGeometry, RowWork, Swath, SwathError};
 
 /// Stamp that marks a frozen (locally observed) cell.
 const FROZEN: u32 = u32::MAX;
@@ -371,6 +371,47 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             }
             return Ok(total);
         };
+        Ok(self.fuse_rows(&mut rows, measurements, b))
+    }
+
+    /// Fuses a frame's rows (see [`fuse_frame`](Self::fuse_frame)), the row geometry, the
+    /// painting and the filter compiled for AVX2 where the CPU has it.
+    fn fuse_rows(
+        &mut self,
+        rows: &mut FrameRows,
+        measurements: &[Measurement],
+        b: usize,
+    ) -> FarFieldUpdate {
+        #[cfg(target_arch = "x86_64")]
+        if simd::has_avx2() {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.fuse_rows_avx2(rows, measurements, b) };
+        }
+        self.fuse_rows_with(rows, measurements, b)
+    }
+
+    /// [`fuse_rows_with`](Self::fuse_rows_with) in AVX2 code.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn fuse_rows_avx2(
+        &mut self,
+        rows: &mut FrameRows,
+        measurements: &[Measurement],
+        b: usize,
+    ) -> FarFieldUpdate {
+        self.fuse_rows_with(rows, measurements, b)
+    }
+
+    #[inline(always)]
+    fn fuse_rows_with(
+        &mut self,
+        rows: &mut FrameRows,
+        measurements: &[Measurement],
+        b: usize,
+    ) -> FarFieldUpdate {
         let mut total = FarFieldUpdate::default();
         let mut seg = Segment::new();
         // Per-cell z and R of a painted row, padded by a group.
@@ -391,11 +432,12 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
                 }
             }
         }
-        Ok(total)
+        total
     }
 
     /// Fuses a disjoint, west-to-east frame row (`ms[slice · B + bin]` for its runs): contiguous
     /// runs are gathered into segments with per-cell z and R, each updated in one loop.
+    #[inline(always)]
     fn apply_frame_row(
         &mut self,
         y: i32,
@@ -446,6 +488,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     /// Fuses a painted frame row: each segment's cells with their z and R from the buffers.
+    #[inline(always)]
     fn apply_painted_row(&mut self, row: &PaintedRow, z: &[f32], r: &[f32]) -> FarFieldUpdate {
         let mut report = FarFieldUpdate::default();
         let dy = row.y.wrapping_sub(self.origin.y);
@@ -472,6 +515,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     /// Updates the gathered segment (clipped to the window, circularly indexed) and empties it.
+    #[inline(always)]
     fn flush_segment(&mut self, sy: usize, seg: &mut Segment, report: &mut FarFieldUpdate) {
         let n_all = seg.len;
         seg.len = 0;
@@ -485,6 +529,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
 
     /// Updates cells `x_start .. x_start + n_all` of slot row `sy` (clipped to the window,
     /// circularly indexed) with per-cell `z[i]`, `r[i]` for cell `x_start + i`.
+    #[inline(always)]
     fn update_stretch(
         &mut self,
         sy: usize,
@@ -1126,10 +1171,25 @@ mod tests {
         cfg.range_edges = heapless::Vec::from_slice(&[0.0, 3.0, 9.5, 17.0, 40.0]).unwrap();
         // The last two panoramas' last slice overlaps the first (K·Δθ > 2π): those rows go
         // run by run in slice order.
-        for (slices, widen) in [(5usize, 1.0), (8, 1.0), (13, 1.0), (7, 0.93), (6, 1.07)] {
-            cfg.slice_width = core::f32::consts::TAU / slices as f32 * widen;
+        // Forward cameras leave a gap without slices, on one side of the rows or (the widest,
+        // whose slices span more than π) between slices on both ends of the same row.
+        let pano = crate::config::CameraModel::Panorama;
+        let forward = |fov| crate::config::CameraModel::Forward { fov };
+        for (camera, slices, widen) in [
+            (pano, 5usize, 1.0),
+            (pano, 8, 1.0),
+            (pano, 13, 1.0),
+            (pano, 7, 0.93),
+            (pano, 6, 1.07),
+            (forward(2.0), 3, 1.0),
+            // K = 3 slices of 1.45 rad: 4.35 rad in all.
+            (forward(3.0), 2, 0.9667),
+        ] {
+            cfg.camera = camera;
+            cfg.slice_width = camera.fov() / slices as f32 * widen;
             let geo = PolarGeometry::new(&cfg, 1.0).unwrap();
             let k = geo.slice_count() * geo.bin_count();
+            let mut seen = FarFieldUpdate::default();
             let mut seed = 0x1234_5678_u32;
             let mut rnd = || {
                 seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -1163,10 +1223,7 @@ mod tests {
                         }
                     }
                     assert_eq!(got, want);
-                    assert!(
-                        got.updated > 0 && got.frozen > 0 && got.outside > 0,
-                        "{got:?}"
-                    );
+                    seen += got;
                     for y in 0..48 {
                         for x in 0..64 {
                             assert_eq!(a.mean[y][x].to_bits(), b.mean[y][x].to_bits());
@@ -1178,6 +1235,11 @@ mod tests {
                     b.process_noise_step();
                 }
             }
+            // Each camera's frames updated cells, met frozen ones and left the window.
+            assert!(
+                seen.updated > 0 && seen.frozen > 0 && seen.outside > 0,
+                "{camera:?}: {seen:?}"
+            );
         }
     }
 

@@ -501,6 +501,32 @@ fn ccw_span(u: [f32; 2], cot: f32, dy: i32, x0: i32, x1: i32) -> Span {
     }
 }
 
+/// Where ray `u` ends a gap of row `dy` (not the robot's) in a [`HalfSweep`]: the first dx
+/// outside its half-plane north of the robot (`north`, u_y > 0: the half-plane lies west), the
+/// first dx inside it south of the robot (u_y < 0: it lies east). `t` estimates the crossing
+/// (cot·dy, within a few cells of the hull); the predicate, monotone along the row (see
+/// [`ccw_span`]), makes the end exact. The caller clamps it to the hull, which gives
+/// [`ccw_span`]'s end over the hull.
+#[inline(always)]
+fn sweep_end(u: [f32; 2], t: f32, dy: i32, north: bool) -> i32 {
+    let p = |dx: i32| ccw_from(u, dx as f32, dy as f32);
+    // A floor for |t| < 8192; e is the first dx east of the estimate.
+    let mut e = (t + 8192.0) as i32 - 8191;
+    // North the predicate holds west of the end, south east of it: walk to where it flips.
+    let inside_west = north;
+    if p(e) == inside_west {
+        e += 1;
+        while p(e) == inside_west {
+            e += 1;
+        }
+    } else {
+        while p(e - 1) != inside_west {
+            e -= 1;
+        }
+    }
+    e
+}
+
 /// Largest a ≥ 0 with a² + dy² < r2, or None.
 fn outer_extent(dy2: i32, r2: f32) -> Option<i32> {
     if dy2 as f32 >= r2 {
@@ -758,6 +784,103 @@ pub struct FrameRows<'a> {
     runs: [FrameRun; ROW_RUNS],
     /// Contiguous segments of a painted row (dx, inclusive).
     segments: [Span; ROW_RUNS],
+    /// The boundary rays crossing the rows north and south of the robot, in row order, when
+    /// the frame's slices allow the sweep (see [`HalfSweep`]).
+    sweeps: Option<[HalfSweep; 2]>,
+}
+
+/// No slice: a gap of a forward camera's frame.
+const NO_SLICE: u8 = u8::MAX;
+
+/// The boundary rays whose lines cross the rows on one side of the robot (north: u_y > 0,
+/// south: u_y < 0), sorted west to east, and the slice in each gap between them.
+///
+/// Along a row north of the robot the bearing falls from π to 0 west to east, so the slices
+/// follow each other clockwise and each boundary ray ends one slice's span and starts the
+/// next one's (south of the robot the bearing rises from π to 2π, so they come counter-
+/// clockwise). A slice's span in such a row is bounded by its rays on that side only: with
+/// Δθ < π/2 its other ray (pointing to the other side, or along the rows) leaves every cell of
+/// the row on the slice's side by a wide margin, so its predicate is constant there. The sweep
+/// therefore finds each crossing once, in order, with [`ccw_span`] — the very spans the per-slice
+/// intersection gives — and needs no sort.
+#[derive(Debug, Clone, Copy)]
+struct HalfSweep {
+    /// Ray indices, west to east.
+    rays: [u8; ROW_SLICES + 1],
+    n: usize,
+    /// `gaps[k]` is the slice west of `rays[k]`; `gaps[n]` the one east of the last ray.
+    gaps: [u8; ROW_SLICES + 2],
+    /// Every gap has a slice (the slices close the circle).
+    full: bool,
+}
+
+impl HalfSweep {
+    /// The sweep of the rows north (`north`) or south of the robot, for `k` slices whose rays
+    /// are `rays[0..=k]` (`rays[k]` is `rays[0]` when they close the circle).
+    fn new(rays: &[[f32; 2]], cots: &[f32], k: usize, closes: bool, north: bool) -> Self {
+        let mut sweep = Self {
+            rays: [0; ROW_SLICES + 1],
+            n: 0,
+            gaps: [NO_SLICE; ROW_SLICES + 2],
+            full: false,
+        };
+        let count = if closes { k } else { k + 1 };
+        for (j, u) in rays.iter().enumerate().take(count.min(ROW_SLICES + 1)) {
+            if (north && u[1] > 0.0) || (!north && u[1] < 0.0) {
+                sweep.rays[sweep.n] = j as u8;
+                sweep.n += 1;
+            }
+        }
+        let n = sweep.n;
+        // A crossing lies at dx = cot·dy: west to east is cot rising north, falling south.
+        sweep.rays[..n].sort_unstable_by(|&a, &b| {
+            let o = cots[a as usize].total_cmp(&cots[b as usize]);
+            if north { o } else { o.reverse() }
+        });
+        if n == 0 {
+            // With Δθ < π no slice covers a whole side.
+            return sweep;
+        }
+        // The ray clockwise after ray j.
+        let after = |j: usize| {
+            if closes {
+                Some((j + 1) % k)
+            } else {
+                (j < k).then_some(j + 1)
+            }
+        };
+        let before = |j: usize| {
+            if closes {
+                Some((j + k - 1) % k)
+            } else {
+                j.checked_sub(1)
+            }
+        };
+        let slice = |s: Option<usize>| match s {
+            Some(s) if s < k => s as u8,
+            _ => NO_SLICE,
+        };
+        let (first, last) = (sweep.rays[0] as usize, sweep.rays[n - 1] as usize);
+        if north {
+            // Bearings fall eastwards: between rays w and e lies slice w when e follows w.
+            sweep.gaps[0] = slice(before(first));
+            for g in 1..n {
+                let (w, e) = (sweep.rays[g - 1] as usize, sweep.rays[g] as usize);
+                sweep.gaps[g] = slice((after(w) == Some(e)).then_some(w));
+            }
+            sweep.gaps[n] = slice(Some(last));
+        } else {
+            // Bearings rise eastwards: between rays w and e lies slice e when w follows e.
+            sweep.gaps[0] = slice(Some(first));
+            for g in 1..n {
+                let (w, e) = (sweep.rays[g - 1] as usize, sweep.rays[g] as usize);
+                sweep.gaps[g] = slice((after(e) == Some(w)).then_some(e));
+            }
+            sweep.gaps[n] = slice(before(last));
+        }
+        sweep.full = sweep.gaps[..=n].iter().all(|&g| g != NO_SLICE);
+        sweep
+    }
 }
 
 /// A set of slices, one bit each.
@@ -837,6 +960,14 @@ impl PolarGeometry {
         let mut by_exit = by_entry;
         by_entry[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].0);
         by_exit[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].1);
+        // The sweep needs disjoint slices (closing the circle exactly, or leaving a clear gap),
+        // narrow enough for its one-sided bound, and few enough for a row's buffer.
+        let w = self.slice_width;
+        let disjoint = self.closes_circle || slices as f32 * w <= TAU - 0.01;
+        let sweeps = (disjoint && (1e-3..=1.5).contains(&w) && slices <= ROW_SLICES).then(|| {
+            let closes = self.closes_circle;
+            [true, false].map(|north| HalfSweep::new(&rays, &cots, slices, closes, north))
+        });
         Ok(Some(FrameRows {
             geometry: self,
             origin,
@@ -858,6 +989,7 @@ impl PolarGeometry {
             slice_parts: [NO_PART; ROW_SLICES],
             runs: [NO_RUN; ROW_RUNS],
             segments: [EMPTY; ROW_RUNS],
+            sweeps,
         }))
     }
 }
@@ -877,6 +1009,7 @@ impl FrameRows<'_> {
 
     /// Sets up row `dy` (the one after the current): its active slices, hull and bin spans.
     /// False when no bin reaches it.
+    #[inline(always)]
     fn start_row(&mut self, dy: i32) -> bool {
         self.dy = dy;
         // A slice is active from its first row to its last, so every slice with cells in the
@@ -983,6 +1116,7 @@ impl FrameRows<'_> {
 
     /// Collects the current row's runs from slice `from` on, in slice order, until the buffer
     /// could overflow: (runs collected, slice to continue from).
+    #[inline(always)]
     fn collect_in_slice_order(&mut self, from: usize) -> (usize, Option<usize>) {
         let mut cache = (usize::MAX, EMPTY);
         let mut len = 0;
@@ -1020,6 +1154,13 @@ impl FrameRows<'_> {
     /// overlap or are too many.
     #[inline(always)]
     fn sorted_slice_parts(&mut self) -> Option<usize> {
+        if self.dy != 0
+            && let Some(sweeps) = &self.sweeps
+        {
+            let north = self.dy > 0;
+            let sweep = sweeps[!north as usize];
+            return self.sweep_slice_parts(&sweep, north);
+        }
         let mut cache = (usize::MAX, EMPTY);
         let mut ns = 0;
         // Slices follow each other clockwise: west to east along an upper row, east to west
@@ -1057,8 +1198,57 @@ impl FrameRows<'_> {
         Some(ns)
     }
 
+    /// [`sorted_slice_parts`](Self::sorted_slice_parts) by a [`HalfSweep`] (rows off the
+    /// robot's own): each crossing once, west to east.
+    #[inline(always)]
+    fn sweep_slice_parts(&mut self, sweep: &HalfSweep, north: bool) -> Option<usize> {
+        let (dy, (x0, x1)) = (self.dy, self.hull);
+        // A crossing estimated this far outside the hull is outside it (the estimate is off by
+        // far less than a cell there).
+        let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
+        let dyf = dy as f32;
+        let (mut cur, mut ns) = (x0, 0);
+        for k in 0..=sweep.n {
+            // Gap k is [cur, end − 1].
+            let end = if k == sweep.n {
+                x1 + 1
+            } else {
+                let j = sweep.rays[k] as usize;
+                let t = self.cots[j] * dyf;
+                if t < west {
+                    x0
+                } else if t > east {
+                    x1 + 1
+                } else {
+                    sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1)
+                }
+            };
+            if end < cur {
+                // Crossings out of order: leave the row to the general rule.
+                return None;
+            }
+            let slice = sweep.gaps[k];
+            if end > cur && slice != NO_SLICE {
+                if ns == ROW_SLICES {
+                    return None;
+                }
+                self.slice_parts[ns] = Part {
+                    span: (cur, end - 1),
+                    index: slice as u16,
+                };
+                ns += 1;
+            }
+            cur = end;
+            if cur > x1 {
+                break;
+            }
+        }
+        Some(ns)
+    }
+
     /// Collects the whole current row west to east; None when its slices overlap or are too
     /// many.
+    #[inline(always)]
     fn collect_disjoint(&mut self) -> Option<usize> {
         let ns = self.sorted_slice_parts()?;
         // Merge two sorted partitions: each step ends a slice span or a bin span.
@@ -1085,6 +1275,7 @@ impl FrameRows<'_> {
     /// overwrites) and gathers the runs into contiguous segments: the number of segments in
     /// `segments`, or None when the slices overlap or are too many. The caller has checked that
     /// the hull, plus a group, fits the buffers.
+    #[inline(always)]
     fn collect_painted(
         &mut self,
         ms: &[Measurement],
@@ -1092,36 +1283,44 @@ impl FrameRows<'_> {
         z: &mut [f32],
         r: &mut [f32],
     ) -> Option<usize> {
+        if self.dy != 0 && self.sweeps.is_some() {
+            return self.sweep_painted(ms, bins, z, r);
+        }
         let ns = self.sorted_slice_parts()?;
+        let nb = self.n_bin_parts;
         let base = self.hull.0;
+        // Every run lies in the hull, and the caller checked that the hull plus a group fits.
+        let width = (self.hull.1 - base + 1) as usize;
+        let (z, r) = (&mut z[..width + PAINT_LANES], &mut r[..width + PAINT_LANES]);
+        let (slices, parts) = (&self.slice_parts[..ns], &self.bin_parts[..nb]);
         let (mut i, mut j, mut n_seg) = (0, 0, 0);
         let mut seg: Span = EMPTY;
-        while i < ns && j < self.n_bin_parts {
-            let (a, b) = (self.slice_parts[i], self.bin_parts[j]);
-            let (lo, hi) = intersect(a.span, b.span);
+        while i < ns && j < nb {
+            let (a, b) = (slices[i].span, parts[j].span);
+            let (lo, hi) = (a.0.max(b.0), a.1.min(b.1));
             if lo <= hi {
-                let m = ms[a.index as usize * bins + b.index as usize];
-                let off = (lo - base) as usize;
-                let cells = off..off + ((hi - lo + 1) as usize).next_multiple_of(PAINT_LANES);
+                let m = ms[slices[i].index as usize * bins + parts[j].index as usize];
                 let (zv, rv) = ([m.cost; PAINT_LANES], [m.variance; PAINT_LANES]);
-                for (zc, rc) in z[cells.clone()]
-                    .chunks_exact_mut(PAINT_LANES)
-                    .zip(r[cells].chunks_exact_mut(PAINT_LANES))
-                {
-                    zc.copy_from_slice(&zv);
-                    rc.copy_from_slice(&rv);
+                let (off, end) = ((lo - base) as usize, (hi - base) as usize);
+                // Whole groups: the last may spill into the next run's cells, which that run
+                // overwrites (or past the hull, into the padding).
+                let mut c = off;
+                while c <= end {
+                    z[c..c + PAINT_LANES].copy_from_slice(&zv);
+                    r[c..c + PAINT_LANES].copy_from_slice(&rv);
+                    c += PAINT_LANES;
                 }
-                if seg.0 > seg.1 {
-                    seg = (lo, hi);
-                } else if lo == seg.1 + 1 {
+                if lo == seg.1 + 1 && seg.0 <= seg.1 {
                     seg.1 = hi;
                 } else {
-                    self.segments[n_seg] = seg;
-                    n_seg += 1;
+                    if seg.0 <= seg.1 {
+                        self.segments[n_seg] = seg;
+                        n_seg += 1;
+                    }
                     seg = (lo, hi);
                 }
             }
-            if a.span.1 < b.span.1 {
+            if a.1 < b.1 {
                 i += 1;
             } else {
                 j += 1;
@@ -1134,9 +1333,127 @@ impl FrameRows<'_> {
         Some(n_seg)
     }
 
+    /// [`collect_painted`](Self::collect_painted) for a row off the robot's own, by its
+    /// [`HalfSweep`]: the crossings west to east, each slice's span split at the bin parts as
+    /// it comes, without gathering the slice spans first.
+    #[inline(always)]
+    fn sweep_painted(
+        &mut self,
+        ms: &[Measurement],
+        bins: usize,
+        z: &mut [f32],
+        r: &mut [f32],
+    ) -> Option<usize> {
+        let (dy, (x0, x1)) = (self.dy, self.hull);
+        let north = dy > 0;
+        let sweep = self.sweeps.as_ref()?.get(!north as usize)?;
+        let n = sweep.n.min(ROW_SLICES + 1);
+        // The crossings first (each independent of the others), then the painting.
+        // starts[k]..ends[k] is gap k: starts[k] = ends[k − 1].
+        let mut ends = [0i32; ROW_SLICES + 2];
+        {
+            // A crossing estimated this far outside the hull is outside it.
+            let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
+            let dyf = dy as f32;
+            for (end, &ray) in ends.iter_mut().zip(&sweep.rays[..n]) {
+                let j = ray as usize % (MAX_SLICES + 1);
+                let t = self.cots[j] * dyf;
+                *end = if t < west {
+                    x0
+                } else if t > east {
+                    x1 + 1
+                } else {
+                    sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1)
+                };
+            }
+            ends[n] = x1 + 1;
+        }
+        if ends[..=n].windows(2).any(|w| w[1] < w[0]) {
+            // Crossings out of order: leave the row to the general rule.
+            return None;
+        }
+        let width = (x1 - x0 + 1) as usize;
+        let (z, r) = (&mut z[..width + PAINT_LANES], &mut r[..width + PAINT_LANES]);
+        let parts = &self.bin_parts[..self.n_bin_parts];
+        // Gaps west to east within each bin part west to east.
+        let mut k = 0;
+        for part in parts {
+            let (blo, bhi) = part.span;
+            // Skip the gaps that end before the part.
+            while k < n && ends[k] <= blo {
+                k += 1;
+            }
+            let mut g = k;
+            loop {
+                let start = if g == 0 { x0 } else { ends[g - 1] };
+                let (lo, hi) = (start.max(blo), (ends[g] - 1).min(bhi));
+                let slice = sweep.gaps[g];
+                if lo <= hi && slice != NO_SLICE {
+                    let m = ms.get(slice as usize * bins + part.index as usize)?;
+                    let (zv, rv) = ([m.cost; PAINT_LANES], [m.variance; PAINT_LANES]);
+                    // Whole groups: the last may spill into the next run's cells, which that
+                    // run overwrites (or into the padding past the hull).
+                    let (mut c, last) = ((lo - x0) as usize, (hi - x0) as usize);
+                    while c <= last {
+                        z[c..c + PAINT_LANES].copy_from_slice(&zv);
+                        r[c..c + PAINT_LANES].copy_from_slice(&rv);
+                        c += PAINT_LANES;
+                    }
+                }
+                if ends[g] > bhi || g >= n {
+                    break;
+                }
+                g += 1;
+            }
+            k = g;
+        }
+        // The member cells: the bin parts, joined where they touch, less the gaps without a
+        // slice (a forward camera's).
+        let segments = &mut self.segments;
+        let mut n_seg = 0;
+        let mut push = |span: Span| {
+            if span.0 > span.1 {
+                return;
+            }
+            if n_seg > 0 && segments[n_seg - 1].1 + 1 == span.0 {
+                segments[n_seg - 1].1 = span.1;
+            } else if n_seg < segments.len() {
+                segments[n_seg] = span;
+                n_seg += 1;
+            }
+        };
+        if sweep.full {
+            for part in parts {
+                push(part.span);
+            }
+        } else {
+            let mut g = 0;
+            for part in parts {
+                let (blo, bhi) = part.span;
+                while g < n && ends[g] <= blo {
+                    g += 1;
+                }
+                let mut h = g;
+                loop {
+                    let start = if h == 0 { x0 } else { ends[h - 1] };
+                    if sweep.gaps[h] != NO_SLICE {
+                        push((start.max(blo), (ends[h] - 1).min(bhi)));
+                    }
+                    if ends[h] > bhi || h >= n {
+                        break;
+                    }
+                    h += 1;
+                }
+                g = h;
+            }
+        }
+        Some(n_seg)
+    }
+
     /// Like [`next_row`](Self::next_row), but a disjoint row whose hull fits `z` and `r` (less
     /// a group of [`PAINT_LANES`]) comes painted: per-cell z and R written into the buffers
     /// (see [`PaintedRow`]) rather than as runs.
+    #[inline(always)]
     pub(crate) fn next_row_painted<'s>(
         &'s mut self,
         ms: &[Measurement],
@@ -1441,7 +1758,7 @@ mod tests {
             (CameraModel::Forward { fov: 1.5 }, 1.0),
         ];
         let mut seed = 0x9e37_79b9_u32;
-        let (mut checked, mut overlapping, mut ordered) = (0, 0, 0);
+        let (mut checked, mut overlapping, mut ordered, mut swept) = (0, 0, 0, 0);
         for (e, edges) in edge_sets.iter().enumerate() {
             for slices in [1usize, 3, 4, 5, 7, 8, 13, 32, 41] {
                 for (camera, factor) in cameras {
@@ -1465,6 +1782,15 @@ mod tests {
                             assert!(cfg.slice_width > core::f32::consts::PI);
                             continue;
                         };
+                        // The sweep takes every disjoint frame of slices up to 1.5 rad.
+                        let disjoint = g.closes_circle || k as f32 * cfg.slice_width <= TAU - 0.01;
+                        assert_eq!(
+                            rows.sweeps.is_some(),
+                            disjoint && cfg.slice_width <= 1.5,
+                            "K {slices} Δθ {}",
+                            cfg.slice_width
+                        );
+                        swept += rows.sweeps.is_some() as usize;
                         let mut expected: StdVec<_> = (0..k * b)
                             .map(|i| g.swath(o, yaw, i / b, i % b).unwrap().runs())
                             .collect();
@@ -1508,8 +1834,8 @@ mod tests {
             }
         }
         assert!(
-            checked > 50_000 && ordered > 1000 && overlapping > 100,
-            "{checked} {ordered} {overlapping}"
+            checked > 50_000 && ordered > 1000 && overlapping > 100 && swept > 100,
+            "{checked} {ordered} {overlapping} {swept}"
         );
     }
 
