@@ -527,6 +527,22 @@ fn sweep_end(u: [f32; 2], t: f32, dy: i32, north: bool) -> i32 {
     e
 }
 
+/// The doubt around ray `u`'s crossing of a row (not the robot's) within `reach` cells of the
+/// robot: if `t = cot·dy` (both rounded in `f32`) lies further than this from every integer,
+/// the predicate `ccw_from(u, dx, dy)` flips between `floor(t)` and `floor(t) + 1`.
+///
+/// The predicate's `c = u0·dy − u1·dx` is `u1·(t* − dx)` for the exact crossing t* of the
+/// rounded vector; `f32` rounding moves c by at most 2ε(|u0| + |u1|)·reach (ε = 2⁻²⁴), so c
+/// keeps its sign (and is never 0) where |t* − dx| exceeds that over |u1|. The estimate t is
+/// within 3ε·reach of t*. The sum, four times over, is the slack.
+fn crossing_slack(u: [f32; 2], reach: f32) -> f32 {
+    const EPS: f32 = f32::EPSILON / 2.0;
+    let sign_doubt = 2.0 * EPS * (u[0].abs() + u[1].abs()) * reach / u[1].abs();
+    let estimate_doubt = 3.0 * EPS * reach;
+    // Rays along the rows (u1 = 0) cross none: infinite slack, never the fast path.
+    4.0 * (sign_doubt + estimate_doubt)
+}
+
 /// Largest a ≥ 0 with a² + dy² < r2, or None.
 fn outer_extent(dy2: i32, r2: f32) -> Option<i32> {
     if dy2 as f32 >= r2 {
@@ -763,6 +779,9 @@ pub struct FrameRows<'a> {
     /// cotangents u0 / u1.
     rays: [[f32; 2]; MAX_SLICES + 1],
     cots: [f32; MAX_SLICES + 1],
+    /// How far (in cells) a row's crossing estimate cot·dy may lie from an integer and still
+    /// leave the ray's predicate in doubt at the two dx beside it (see [`crossing_slack`]).
+    slack: [f32; MAX_SLICES + 1],
     /// Offset rows each slice can reach, inclusive (its sector's bounding box).
     slice_dy: [(i32, i32); MAX_SLICES],
     /// Slices in the order they enter (first row) and leave (last row) as rows go north.
@@ -937,12 +956,15 @@ impl PolarGeometry {
         let (slices, bins) = (self.slice_count, self.bin_count());
         let mut rays = [[0.0; 2]; MAX_SLICES + 1];
         let mut cots = [0.0; MAX_SLICES + 1];
+        let (r2_in, r2_out) = (self.edges_sq[0], self.edges_sq[bins]);
+        let mut slack = [0.0; MAX_SLICES + 1];
+        let reach = libm::sqrtf(r2_out) + 3.0;
         for i in 0..=slices.min(MAX_SLICES) {
             // The same vectors as slice_wedge's, so membership is the swaths' bit for bit.
             rays[i] = self.boundary(left_yaw, i);
             cots[i] = rays[i][0] / rays[i][1];
+            slack[i] = crossing_slack(rays[i], reach);
         }
-        let (r2_in, r2_out) = (self.edges_sq[0], self.edges_sq[bins]);
         let mut slice_dy = [(1, 0); MAX_SLICES];
         let (mut dy0, mut dy1) = (i32::MAX, i32::MIN);
         for (s, rows) in slice_dy.iter_mut().enumerate().take(slices) {
@@ -974,6 +996,7 @@ impl PolarGeometry {
             slices,
             rays,
             cots,
+            slack,
             slice_dy,
             by_entry,
             by_exit,
@@ -1363,7 +1386,18 @@ impl FrameRows<'_> {
                 } else if t > east {
                     x1 + 1
                 } else {
-                    sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1)
+                    // Away from an integer the end is the first dx east of the estimate;
+                    // near one, the predicate decides.
+                    let i = t as i32;
+                    let floor = i - (t < i as f32) as i32;
+                    let frac = t - floor as f32;
+                    let slack = self.slack[j];
+                    let end = if frac > slack && frac < 1.0 - slack {
+                        floor + 1
+                    } else {
+                        sweep_end(self.rays[j], t, dy, north)
+                    };
+                    end.clamp(x0, x1 + 1)
                 };
             }
             ends[n] = x1 + 1;
@@ -1836,6 +1870,67 @@ mod tests {
         assert!(
             checked > 50_000 && ordered > 1000 && overlapping > 100 && swept > 100,
             "{checked} {ordered} {overlapping} {swept}"
+        );
+    }
+
+    /// Where the crossing estimate is clear of an integer by the slack, the exact walk ends at
+    /// the first dx east of it, for rays at every bearing (nearly along the rows included) and
+    /// rows on both sides; and nearly every crossing is that clear.
+    #[test]
+    fn crossings_clear_of_the_slack_need_no_walk() {
+        let reach = 103.0;
+        let mut seed = 0x51ed_2701_u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let (mut clear, mut tested) = (0, 0);
+        for i in 0..200_000 {
+            // Every fourth ray within a hundredth of a radian of the rows.
+            let a = if i % 4 == 0 {
+                (rnd() - 0.5) * 0.02
+                    + if rnd() < 0.5 {
+                        0.0
+                    } else {
+                        core::f32::consts::PI
+                    }
+            } else {
+                rnd() * TAU
+            };
+            let (sn, cs) = libm::sincosf(a);
+            let u = [cs, sn];
+            if u[1] == 0.0 {
+                continue;
+            }
+            let dy = 1 + (rnd() * 100.0) as i32;
+            let dy = if u[1] > 0.0 { dy } else { -dy };
+            let t = u[0] / u[1] * dy as f32;
+            if t.abs() > reach - 1.0 {
+                continue;
+            }
+            tested += 1;
+            let floor = libm::floorf(t) as i32;
+            let frac = t - floor as f32;
+            let slack = crossing_slack(u, reach);
+            if frac > slack && frac < 1.0 - slack {
+                clear += 1;
+                // North the half-plane lies west of the end, south east of it.
+                let inside = |dx: i32| ccw_from(u, dx as f32, dy as f32);
+                let west_side = |dx: i32| inside(dx) == (dy > 0);
+                assert!(
+                    west_side(floor) && !west_side(floor + 1),
+                    "u {u:?} dy {dy} t {t}"
+                );
+                assert_eq!(
+                    sweep_end(u, t, dy, dy > 0),
+                    floor + 1,
+                    "u {u:?} dy {dy} t {t}"
+                );
+            }
+        }
+        assert!(
+            tested > 50_000 && clear as f32 > 0.99 * tested as f32,
+            "{clear} of {tested}"
         );
     }
 
