@@ -387,7 +387,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             // SAFETY: the CPU has AVX2.
             return unsafe { self.fuse_rows_avx2(rows, measurements, b) };
         }
-        self.fuse_rows_with(rows, measurements, b)
+        self.fuse_rows_with::<false>(rows, measurements, b)
     }
 
     /// [`fuse_rows_with`](Self::fuse_rows_with) in AVX2 code.
@@ -402,11 +402,11 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         measurements: &[Measurement],
         b: usize,
     ) -> FarFieldUpdate {
-        self.fuse_rows_with(rows, measurements, b)
+        self.fuse_rows_with::<true>(rows, measurements, b)
     }
 
     #[inline(always)]
-    fn fuse_rows_with(
+    fn fuse_rows_with<const AVX2: bool>(
         &mut self,
         rows: &mut FrameRows,
         measurements: &[Measurement],
@@ -417,7 +417,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         // Per-cell z and R of a painted row, padded by a group.
         let mut zb = [0.0f32; PAINT + LANES];
         let mut rb = [0.0f32; PAINT + LANES];
-        while let Some(work) = rows.next_row_painted(measurements, b, &mut zb, &mut rb) {
+        while let Some(work) = rows.next_row_painted::<AVX2>(measurements, b, &mut zb, &mut rb) {
             match work {
                 RowWork::Painted(row) => total += self.apply_painted_row(&row, &zb, &rb),
                 RowWork::Runs(row) if row.disjoint => {
@@ -1295,7 +1295,20 @@ mod tests {
                     core::array::from_fn(|i| m(rnd() * 5.0, if i % 7 == 0 { 0.0 } else { rnd() }));
                 let ms = &ms[..k];
                 for _ in 0..2 {
+                    // The portable row loop (what a CPU without AVX2 runs) agrees too.
+                    let mut c = a.clone();
+                    let mut rows = geo.frame_rows(robot, yaw).unwrap().unwrap();
+                    let portable = c.fuse_rows_with::<false>(&mut rows, ms, geo.bin_count());
                     let got = a.fuse_frame(&geo, robot, yaw, ms).unwrap();
+                    assert_eq!(portable, got);
+                    for y in 0..48 {
+                        assert_eq!(c.mean[y].map(f32::to_bits), a.mean[y].map(f32::to_bits));
+                        assert_eq!(
+                            c.variance[y].map(f32::to_bits),
+                            a.variance[y].map(f32::to_bits)
+                        );
+                        assert_eq!(c.stamp[y], a.stamp[y]);
+                    }
                     let mut want = FarFieldUpdate::default();
                     for s in 0..geo.slice_count() {
                         for bin in 0..geo.bin_count() {

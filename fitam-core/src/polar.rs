@@ -527,6 +527,53 @@ fn sweep_end(u: [f32; 2], t: f32, dy: i32, north: bool) -> i32 {
     e
 }
 
+/// [`FrameRows::sweep_ends`] eight rays at a time.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sweep_ends_avx2(sweep: &HalfSweep, dy: i32, (x0, x1): Span, ends: &mut [i32; SWEEP_LANES]) {
+    use core::arch::x86_64::*;
+    let n = sweep.n.min(ROW_SLICES + 1);
+    // SAFETY (every load and store): k + 8 ≤ SWEEP_LANES, the arrays' length.
+    unsafe {
+        let west = _mm256_set1_ps((x0 - 2) as f32);
+        let east = _mm256_set1_ps((x1 + 2) as f32);
+        let dyf = _mm256_set1_ps(dy as f32);
+        let (lo, hi) = (_mm256_set1_epi32(x0), _mm256_set1_epi32(x1 + 1));
+        let (one_f, one_i) = (_mm256_set1_ps(1.0), _mm256_set1_epi32(1));
+        let doubt = _mm256_set1_epi32(i32::MIN);
+        let mut k = 0;
+        while k < n {
+            let t = _mm256_mul_ps(_mm256_loadu_ps(sweep.cot.as_ptr().add(k)), dyf);
+            let slack = _mm256_loadu_ps(sweep.slack.as_ptr().add(k));
+            let floor = _mm256_floor_ps(t);
+            let frac = _mm256_sub_ps(t, floor);
+            let clear = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(frac, slack),
+                _mm256_cmp_ps::<_CMP_LT_OQ>(frac, _mm256_sub_ps(one_f, slack)),
+            );
+            // Lanes far outside the hull convert to garbage, which the blends below replace.
+            let e = _mm256_add_epi32(_mm256_cvttps_epi32(floor), one_i);
+            let e = _mm256_min_epi32(_mm256_max_epi32(e, lo), hi);
+            let e = _mm256_blendv_epi8(doubt, e, _mm256_castps_si256(clear));
+            let e = _mm256_blendv_epi8(
+                e,
+                lo,
+                _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(t, west)),
+            );
+            let e = _mm256_blendv_epi8(
+                e,
+                hi,
+                _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(t, east)),
+            );
+            _mm256_storeu_si256(ends.as_mut_ptr().add(k) as *mut __m256i, e);
+            k += 8;
+        }
+    }
+}
+
 /// The doubt around ray `u`'s crossing of a row (not the robot's) within `reach` cells of the
 /// robot: if `t = cot·dy` (both rounded in `f32`) lies further than this from every integer,
 /// the predicate `ccw_from(u, dx, dy)` flips between `floor(t)` and `floor(t) + 1`.
@@ -779,9 +826,6 @@ pub struct FrameRows<'a> {
     /// cotangents u0 / u1.
     rays: [[f32; 2]; MAX_SLICES + 1],
     cots: [f32; MAX_SLICES + 1],
-    /// How far (in cells) a row's crossing estimate cot·dy may lie from an integer and still
-    /// leave the ray's predicate in doubt at the two dx beside it (see [`crossing_slack`]).
-    slack: [f32; MAX_SLICES + 1],
     /// Offset rows each slice can reach, inclusive (its sector's bounding box).
     slice_dy: [(i32, i32); MAX_SLICES],
     /// Slices in the order they enter (first row) and leave (last row) as rows go north.
@@ -808,6 +852,9 @@ pub struct FrameRows<'a> {
     sweeps: Option<[HalfSweep; 2]>,
 }
 
+/// Room for a half-sweep's rays (≤ [`ROW_SLICES`] + 1) in whole groups of 8.
+const SWEEP_LANES: usize = (ROW_SLICES + 2).next_multiple_of(8);
+
 /// No slice: a gap of a forward camera's frame.
 const NO_SLICE: u8 = u8::MAX;
 
@@ -826,6 +873,10 @@ const NO_SLICE: u8 = u8::MAX;
 struct HalfSweep {
     /// Ray indices, west to east.
     rays: [u8; ROW_SLICES + 1],
+    /// Their cotangents and crossing slacks (see [`crossing_slack`]) in the same order, padded
+    /// to whole groups of 8 for the AVX2 crossings.
+    cot: [f32; SWEEP_LANES],
+    slack: [f32; SWEEP_LANES],
     n: usize,
     /// `gaps[k]` is the slice west of `rays[k]`; `gaps[n]` the one east of the last ray.
     gaps: [u8; ROW_SLICES + 2],
@@ -836,9 +887,18 @@ struct HalfSweep {
 impl HalfSweep {
     /// The sweep of the rows north (`north`) or south of the robot, for `k` slices whose rays
     /// are `rays[0..=k]` (`rays[k]` is `rays[0]` when they close the circle).
-    fn new(rays: &[[f32; 2]], cots: &[f32], k: usize, closes: bool, north: bool) -> Self {
+    fn new(
+        rays: &[[f32; 2]],
+        cots: &[f32],
+        slack: &[f32],
+        k: usize,
+        closes: bool,
+        north: bool,
+    ) -> Self {
         let mut sweep = Self {
             rays: [0; ROW_SLICES + 1],
+            cot: [0.0; SWEEP_LANES],
+            slack: [0.0; SWEEP_LANES],
             n: 0,
             gaps: [NO_SLICE; ROW_SLICES + 2],
             full: false,
@@ -856,6 +916,9 @@ impl HalfSweep {
             let o = cots[a as usize].total_cmp(&cots[b as usize]);
             if north { o } else { o.reverse() }
         });
+        for (i, &j) in sweep.rays[..n].iter().enumerate() {
+            (sweep.cot[i], sweep.slack[i]) = (cots[j as usize], slack[j as usize]);
+        }
         if n == 0 {
             // With Δθ < π no slice covers a whole side.
             return sweep;
@@ -988,7 +1051,7 @@ impl PolarGeometry {
         let disjoint = self.closes_circle || slices as f32 * w <= TAU - 0.01;
         let sweeps = (disjoint && (1e-3..=1.5).contains(&w) && slices <= ROW_SLICES).then(|| {
             let closes = self.closes_circle;
-            [true, false].map(|north| HalfSweep::new(&rays, &cots, slices, closes, north))
+            [true, false].map(|north| HalfSweep::new(&rays, &cots, &slack, slices, closes, north))
         });
         Ok(Some(FrameRows {
             geometry: self,
@@ -996,7 +1059,6 @@ impl PolarGeometry {
             slices,
             rays,
             cots,
-            slack,
             slice_dy,
             by_entry,
             by_exit,
@@ -1299,7 +1361,7 @@ impl FrameRows<'_> {
     /// `segments`, or None when the slices overlap or are too many. The caller has checked that
     /// the hull, plus a group, fits the buffers.
     #[inline(always)]
-    fn collect_painted(
+    fn collect_painted<const AVX2: bool>(
         &mut self,
         ms: &[Measurement],
         bins: usize,
@@ -1307,7 +1369,7 @@ impl FrameRows<'_> {
         r: &mut [f32],
     ) -> Option<usize> {
         if self.dy != 0 && self.sweeps.is_some() {
-            return self.sweep_painted(ms, bins, z, r);
+            return self.sweep_painted::<AVX2>(ms, bins, z, r);
         }
         let ns = self.sorted_slice_parts()?;
         let nb = self.n_bin_parts;
@@ -1356,11 +1418,40 @@ impl FrameRows<'_> {
         Some(n_seg)
     }
 
+    /// The end of each gap of the current row (not the robot's) but the last: `ends[k]` for
+    /// ray `sweep.rays[k]`, clamped to the hull, or i32::MIN where the crossing estimate lies
+    /// within its slack of an integer and the predicate must decide.
+    #[inline(always)]
+    fn sweep_ends(&self, sweep: &HalfSweep, (x0, x1): Span, ends: &mut [i32; SWEEP_LANES]) {
+        // A crossing estimated this far outside the hull is outside it.
+        let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
+        let dyf = self.dy as f32;
+        let n = sweep.n.min(ROW_SLICES + 1);
+        for ((end, &cot), &slack) in ends.iter_mut().zip(&sweep.cot[..n]).zip(&sweep.slack) {
+            let t = cot * dyf;
+            *end = if t < west {
+                x0
+            } else if t > east {
+                x1 + 1
+            } else {
+                // Away from an integer the end is the first dx east of the estimate.
+                let i = t as i32;
+                let floor = i - (t < i as f32) as i32;
+                let frac = t - floor as f32;
+                if frac > slack && frac < 1.0 - slack {
+                    (floor + 1).clamp(x0, x1 + 1)
+                } else {
+                    i32::MIN
+                }
+            };
+        }
+    }
+
     /// [`collect_painted`](Self::collect_painted) for a row off the robot's own, by its
     /// [`HalfSweep`]: the crossings west to east, each slice's span split at the bin parts as
     /// it comes, without gathering the slice spans first.
     #[inline(always)]
-    fn sweep_painted(
+    fn sweep_painted<const AVX2: bool>(
         &mut self,
         ms: &[Measurement],
         bins: usize,
@@ -1373,35 +1464,25 @@ impl FrameRows<'_> {
         let n = sweep.n.min(ROW_SLICES + 1);
         // The crossings first (each independent of the others), then the painting.
         // starts[k]..ends[k] is gap k: starts[k] = ends[k − 1].
-        let mut ends = [0i32; ROW_SLICES + 2];
-        {
-            // A crossing estimated this far outside the hull is outside it.
-            let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
-            let dyf = dy as f32;
-            for (end, &ray) in ends.iter_mut().zip(&sweep.rays[..n]) {
-                let j = ray as usize % (MAX_SLICES + 1);
-                let t = self.cots[j] * dyf;
-                *end = if t < west {
-                    x0
-                } else if t > east {
-                    x1 + 1
-                } else {
-                    // Away from an integer the end is the first dx east of the estimate;
-                    // near one, the predicate decides.
-                    let i = t as i32;
-                    let floor = i - (t < i as f32) as i32;
-                    let frac = t - floor as f32;
-                    let slack = self.slack[j];
-                    let end = if frac > slack && frac < 1.0 - slack {
-                        floor + 1
-                    } else {
-                        sweep_end(self.rays[j], t, dy, north)
-                    };
-                    end.clamp(x0, x1 + 1)
-                };
-            }
-            ends[n] = x1 + 1;
+        let mut ends = [0i32; SWEEP_LANES];
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: AVX2 is only asked for by callers that checked the CPU.
+            unsafe { sweep_ends_avx2(sweep, dy, (x0, x1), &mut ends) };
+        } else {
+            self.sweep_ends(sweep, (x0, x1), &mut ends);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.sweep_ends(sweep, (x0, x1), &mut ends);
+        // The estimates near an integer (marked i32::MIN): the predicate decides.
+        for (k, end) in ends[..n].iter_mut().enumerate() {
+            if *end == i32::MIN {
+                let j = sweep.rays[k] as usize % (MAX_SLICES + 1);
+                let t = self.cots[j] * dy as f32;
+                *end = sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1);
+            }
+        }
+        ends[n] = x1 + 1;
         if ends[..=n].windows(2).any(|w| w[1] < w[0]) {
             // Crossings out of order: leave the row to the general rule.
             return None;
@@ -1488,7 +1569,7 @@ impl FrameRows<'_> {
     /// a group of [`PAINT_LANES`]) comes painted: per-cell z and R written into the buffers
     /// (see [`PaintedRow`]) rather than as runs.
     #[inline(always)]
-    pub(crate) fn next_row_painted<'s>(
+    pub(crate) fn next_row_painted<'s, const AVX2: bool>(
         &'s mut self,
         ms: &[Measurement],
         bins: usize,
@@ -1516,7 +1597,7 @@ impl FrameRows<'_> {
             }
             let width = (self.hull.1 - self.hull.0 + 1) as usize;
             if width + PAINT_LANES <= z.len().min(r.len()) {
-                match self.collect_painted(ms, bins, z, r) {
+                match self.collect_painted::<AVX2>(ms, bins, z, r) {
                     Some(0) => continue,
                     Some(n) => {
                         return Some(RowWork::Painted(PaintedRow {
@@ -1547,7 +1628,7 @@ impl FrameRows<'_> {
     /// The next row with member cells, or the next part of a row given in slice order.
     pub fn next_row(&mut self) -> Option<FrameRow<'_>> {
         // With no buffers to paint into, every row comes as runs.
-        match self.next_row_painted(&[], 0, &mut [], &mut []) {
+        match self.next_row_painted::<false>(&[], 0, &mut [], &mut []) {
             Some(RowWork::Runs(row)) => Some(row),
             Some(RowWork::Painted(_)) | None => None,
         }
