@@ -406,6 +406,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     #[inline(always)]
+    /// The frame loop; `AVX2`: compiled where AVX2 may be used.
     fn fuse_rows_with<const AVX2: bool>(
         &mut self,
         rows: &mut FrameRows,
@@ -837,7 +838,6 @@ enum Kernel {
     Scalar,
     Sse2,
     Avx2,
-    Avx512,
 }
 
 #[inline(always)]
@@ -884,11 +884,8 @@ fn kalman_update_zr_with(
             match kernel {
                 Kernel::Scalar => (0, 0),
                 Kernel::Sse2 => simd::update_sse2(&cells),
-                Kernel::Auto | Kernel::Avx512 if simd::has_avx512() => simd::update_avx512(&cells),
-                Kernel::Auto | Kernel::Avx2 | Kernel::Avx512 if simd::has_avx2() => {
-                    simd::update_avx2(&cells)
-                }
-                Kernel::Auto | Kernel::Avx2 | Kernel::Avx512 => simd::update_sse2(&cells),
+                Kernel::Auto | Kernel::Avx2 if simd::has_avx2() => simd::update_avx2(&cells),
+                Kernel::Auto | Kernel::Avx2 => simd::update_sse2(&cells),
             }
         }
     };
@@ -948,35 +945,6 @@ mod simd {
                 yes
             }
         }
-    }
-
-    /// Whether the CPU and OS support AVX-512 F (detected once, as [`has_avx2`]).
-    pub(super) fn has_avx512() -> bool {
-        if cfg!(target_feature = "avx512f") {
-            return true;
-        }
-        static DETECTED: AtomicU8 = AtomicU8::new(0);
-        match DETECTED.load(Ordering::Relaxed) {
-            1 => false,
-            2 => true,
-            _ => {
-                let yes = detect_avx2() && detect_avx512();
-                DETECTED.store(1 + yes as u8, Ordering::Relaxed);
-                yes
-            }
-        }
-    }
-
-    /// AVX-512 F, with the OS saving the opmask and all 32 ZMM registers (XCR0 bits 5–7).
-    /// Called only after [`detect_avx2`], which checked OSXSAVE.
-    fn detect_avx512() -> bool {
-        // SAFETY: OSXSAVE is set (detect_avx2), so XGETBV is enabled.
-        if unsafe { xcr0() } & 0b1110_0110 != 0b1110_0110 {
-            return false;
-        }
-        #[allow(unused_unsafe)]
-        let leaf7 = unsafe { __cpuid_count(7, 0) };
-        leaf7.ebx & (1 << 16) != 0
     }
 
     fn detect_avx2() -> bool {
@@ -1117,54 +1085,6 @@ mod simd {
             let mut lanes = [0u32; 8];
             _mm256_storeu_si256(lanes.as_mut_ptr() as *mut __m256i, count);
             (done, lanes.iter().sum::<u32>() as usize)
-        }
-    }
-
-    /// Sixteen cells at a time, the last group masked: every cell of `0..n`, none past it
-    /// (masked loads and stores touch no cell outside the mask, so `room` is not needed);
-    /// returns (cells done, frozen among them).
-    ///
-    /// # Safety
-    /// `c` keeps the [`Cells`] contract and the CPU has AVX-512 F.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn update_avx512(c: &Cells) -> (usize, usize) {
-        // SAFETY: the masks cover only cells i .. min(i + 16, n), inside the slices (Cells'
-        // contract); masked-off lanes are neither loaded nor stored.
-        unsafe {
-            let frozen_stamp = _mm512_set1_epi32(FROZEN as i32);
-            let stepv = _mm512_set1_epi32(c.step as i32);
-            let qv = _mm512_set1_ps(c.q);
-            let zero = _mm512_setzero_ps();
-            let one = _mm512_set1_ps(1.0);
-            let mut frozen = 0;
-            let mut i = 0;
-            while i < c.n {
-                let left = c.n - i;
-                let lanes: __mmask16 = if left >= 16 { !0 } else { (1 << left) - 1 };
-                let x = _mm512_maskz_loadu_ps(lanes, c.mean.add(i));
-                let v = _mm512_maskz_loadu_ps(lanes, c.variance.add(i));
-                let t = _mm512_maskz_loadu_epi32(lanes, c.stamp.add(i) as *const i32);
-                let z = _mm512_maskz_loadu_ps(lanes, c.z.add(i));
-                let r = _mm512_maskz_loadu_ps(lanes, c.r.add(i));
-                let fm = _mm512_mask_cmpeq_epi32_mask(lanes, t, frozen_stamp);
-                // Frozen lanes are not stored at all, so a frozen +inf mean survives.
-                let live = lanes & !fm;
-                let p = _mm512_add_ps(
-                    v,
-                    _mm512_mul_ps(qv, _mm512_cvtepi32_ps(_mm512_sub_epi32(stepv, t))),
-                );
-                let s = _mm512_add_ps(p, r);
-                // k = p / s where s > 0, else +0 (as the scalar loop).
-                let k = _mm512_maskz_div_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(s, zero), p, s);
-                let xn = _mm512_add_ps(x, _mm512_mul_ps(k, _mm512_sub_ps(z, x)));
-                let vn = _mm512_mul_ps(_mm512_sub_ps(one, k), p);
-                _mm512_mask_storeu_ps(c.mean.add(i), live, xn);
-                _mm512_mask_storeu_ps(c.variance.add(i), live, vn);
-                _mm512_mask_storeu_epi32(c.stamp.add(i) as *mut i32, live, stepv);
-                frozen += fm.count_ones() as usize;
-                i += 16;
-            }
-            (c.n, frozen)
         }
     }
 }
@@ -1371,7 +1291,7 @@ mod tests {
             r[i] = if i % 7 == 0 { 0.0 } else { rnd() };
         }
         let kernels = if cfg!(target_arch = "x86_64") {
-            &[Kernel::Sse2, Kernel::Avx2, Kernel::Avx512, Kernel::Auto][..]
+            &[Kernel::Sse2, Kernel::Avx2, Kernel::Auto][..]
         } else {
             &[Kernel::Auto][..]
         };
@@ -1405,11 +1325,6 @@ mod tests {
             }
         }
         assert!(compared > 1000);
-        #[cfg(target_arch = "x86_64")]
-        if !simd::has_avx512() {
-            extern crate std;
-            std::eprintln!("note: no AVX-512 here; Kernel::Avx512 ran the AVX2 (or SSE2) loop");
-        }
         #[cfg(target_arch = "x86_64")]
         if !simd::has_avx2() {
             extern crate std;

@@ -1028,23 +1028,6 @@ impl PolarGeometry {
             cots[i] = rays[i][0] / rays[i][1];
             slack[i] = crossing_slack(rays[i], reach);
         }
-        let mut slice_dy = [(1, 0); MAX_SLICES];
-        let (mut dy0, mut dy1) = (i32::MAX, i32::MIN);
-        for (s, rows) in slice_dy.iter_mut().enumerate().take(slices) {
-            let wedge = SliceWedge {
-                right: rays[s + 1],
-                left: rays[s],
-                kind: WedgeKind::Convex,
-            };
-            let bb = Swath::new(origin, wedge, r2_in, r2_out).bbox;
-            *rows = (bb[2], bb[3]);
-            dy0 = dy0.min(bb[2]);
-            dy1 = dy1.max(bb[3]);
-        }
-        let mut by_entry: [u16; MAX_SLICES] = core::array::from_fn(|s| s as u16);
-        let mut by_exit = by_entry;
-        by_entry[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].0);
-        by_exit[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].1);
         // The sweep needs disjoint slices (closing the circle exactly, or leaving a clear gap),
         // narrow enough for its one-sided bound, and few enough for a row's buffer.
         let w = self.slice_width;
@@ -1053,6 +1036,33 @@ impl PolarGeometry {
             let closes = self.closes_circle;
             [true, false].map(|north| HalfSweep::new(&rays, &cots, &slack, slices, closes, north))
         });
+        let mut slice_dy = [(1, 0); MAX_SLICES];
+        let (mut dy0, mut dy1) = (i32::MAX, i32::MIN);
+        if sweeps.is_some() {
+            // Sweeping, only the robot's row takes the slices one by one: every slice is
+            // active on every row (as if its bounding box were the whole annulus's).
+            let lim = libm::ceilf(libm::sqrtf(r2_out)) as i32;
+            slice_dy[..slices].fill((-lim, lim));
+            (dy0, dy1) = (-lim, lim);
+        } else {
+            for (s, rows) in slice_dy.iter_mut().enumerate().take(slices) {
+                let wedge = SliceWedge {
+                    right: rays[s + 1],
+                    left: rays[s],
+                    kind: WedgeKind::Convex,
+                };
+                let bb = Swath::new(origin, wedge, r2_in, r2_out).bbox;
+                *rows = (bb[2], bb[3]);
+                dy0 = dy0.min(bb[2]);
+                dy1 = dy1.max(bb[3]);
+            }
+        }
+        let mut by_entry: [u16; MAX_SLICES] = core::array::from_fn(|s| s as u16);
+        let mut by_exit = by_entry;
+        if sweeps.is_none() {
+            by_entry[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].0);
+            by_exit[..slices].sort_unstable_by_key(|&s| slice_dy[s as usize].1);
+        }
         Ok(Some(FrameRows {
             geometry: self,
             origin,
