@@ -812,8 +812,9 @@ impl Segment {
 /// loop (no fused multiply-add), hence bit-identical results whichever runs. Frozen lanes are
 /// kept by bitwise selects, never by arithmetic, so a frozen +inf mean survives. A last partial
 /// group runs as a full one when the row and the measurement slices extend far enough, its extra
-/// lanes masked like frozen ones (their bits are stored back unchanged). Returns the number of
-/// frozen cells in `range`.
+/// lanes masked like frozen ones (their bits are stored back unchanged); where they do not (the
+/// end of a grid row, where the window wraps), AVX2 loads and stores it masked and SSE2 leaves it
+/// to the scalar loop. Returns the number of frozen cells in `range`.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn kalman_update_zr(
@@ -1028,14 +1029,16 @@ mod simd {
         }
     }
 
-    /// Eight cells at a time; returns (cells done, frozen among them).
+    /// Eight cells at a time, all of them (a last partial group without room is masked);
+    /// returns (cells done, frozen among them).
     ///
     /// # Safety
     /// `c` keeps the [`Cells`] contract and the CPU has AVX2.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn update_avx2(c: &Cells) -> (usize, usize) {
         // SAFETY: group i covers cells i .. i + 8 and runs only when i + 8 ≤ n + room (Cells'
-        // contract). Loads and stores are unaligned.
+        // contract), but for the masked last group, which touches only cells below n. Loads and
+        // stores are unaligned.
         unsafe {
             let frozen_stamp = _mm256_set1_epi32(FROZEN as i32);
             let stepv = _mm256_set1_epi32(c.step as i32);
@@ -1080,6 +1083,32 @@ mod simd {
                     done,
                     _mm256_cmpgt_epi32(lane, _mm256_set1_epi32((c.n - done) as i32 - 1)),
                 );
+                done = c.n;
+            } else if done < c.n {
+                // No room past the range (the end of a grid row, where the window wraps):
+                // masked loads and stores, which touch only the lanes inside.
+                let inside = _mm256_cmpgt_epi32(_mm256_set1_epi32((c.n - done) as i32), lane);
+                let i = done;
+                let x = _mm256_maskload_ps(c.mean.add(i), inside);
+                let v = _mm256_maskload_ps(c.variance.add(i), inside);
+                let t = _mm256_maskload_epi32(c.stamp.add(i) as *const i32, inside);
+                let z = _mm256_maskload_ps(c.z.add(i), inside);
+                let r = _mm256_maskload_ps(c.r.add(i), inside);
+                let fm = _mm256_and_si256(_mm256_cmpeq_epi32(t, frozen_stamp), inside);
+                let p = _mm256_add_ps(
+                    v,
+                    _mm256_mul_ps(qv, _mm256_cvtepi32_ps(_mm256_sub_epi32(stepv, t))),
+                );
+                let s = _mm256_add_ps(p, r);
+                let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
+                let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
+                let vn = _mm256_mul_ps(_mm256_sub_ps(one, k), p);
+                // Stored: the lanes inside that are not frozen.
+                let live = _mm256_andnot_si256(fm, inside);
+                _mm256_maskstore_ps(c.mean.add(i), live, xn);
+                _mm256_maskstore_ps(c.variance.add(i), live, vn);
+                _mm256_maskstore_epi32(c.stamp.add(i) as *mut i32, live, stepv);
+                count = _mm256_sub_epi32(count, fm);
                 done = c.n;
             }
             let mut lanes = [0u32; 8];

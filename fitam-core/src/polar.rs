@@ -1501,36 +1501,40 @@ impl FrameRows<'_> {
         let (z, r) = (&mut z[..width + PAINT_LANES], &mut r[..width + PAINT_LANES]);
         let parts = &self.bin_parts[..self.n_bin_parts];
         // Gaps west to east within each bin part west to east.
+        let (gap_ends, gaps) = (&ends[..=n], &sweep.gaps[..=n]);
+        let row_ms = ms.get(..self.slices * bins)?;
+        let (zp, rp) = (z.as_mut_ptr(), r.as_mut_ptr());
         let mut k = 0;
         for part in parts {
             let (blo, bhi) = part.span;
             // Skip the gaps that end before the part.
-            while k < n && ends[k] <= blo {
+            while k < n && gap_ends[k] <= blo {
                 k += 1;
             }
-            let mut g = k;
-            loop {
-                let start = if g == 0 { x0 } else { ends[g - 1] };
-                let (lo, hi) = (start.max(blo), (ends[g] - 1).min(bhi));
-                let slice = sweep.gaps[g];
+            let mut start = if k == 0 { x0 } else { gap_ends[k - 1] };
+            for (&end, &slice) in gap_ends[k..].iter().zip(&gaps[k..]) {
+                let (lo, hi) = (start.max(blo), (end - 1).min(bhi));
                 if lo <= hi && slice != NO_SLICE {
-                    let m = ms.get(slice as usize * bins + part.index as usize)?;
+                    let m = row_ms.get(slice as usize * bins + part.index as usize)?;
                     let (zv, rv) = ([m.cost; PAINT_LANES], [m.variance; PAINT_LANES]);
                     // Whole groups: the last may spill into the next run's cells, which that
                     // run overwrites (or into the padding past the hull).
                     let (mut c, last) = ((lo - x0) as usize, (hi - x0) as usize);
                     while c <= last {
-                        z[c..c + PAINT_LANES].copy_from_slice(&zv);
-                        r[c..c + PAINT_LANES].copy_from_slice(&rv);
+                        // SAFETY: c ≤ last < width and both buffers hold width + PAINT_LANES.
+                        unsafe {
+                            zp.add(c).cast::<[f32; PAINT_LANES]>().write_unaligned(zv);
+                            rp.add(c).cast::<[f32; PAINT_LANES]>().write_unaligned(rv);
+                        }
                         c += PAINT_LANES;
                     }
                 }
-                if ends[g] > bhi || g >= n {
+                if end > bhi {
                     break;
                 }
-                g += 1;
+                start = end;
+                k += 1;
             }
-            k = g;
         }
         // The member cells: the bin parts, joined where they touch, less the gaps without a
         // slice (a forward camera's).
