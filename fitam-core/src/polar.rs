@@ -533,9 +533,15 @@ fn sweep_end(u: [f32; 2], t: f32, dy: i32, north: bool) -> i32 {
 /// The CPU has AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn sweep_ends_avx2(sweep: &HalfSweep, dy: i32, (x0, x1): Span, ends: &mut [i32; SWEEP_LANES]) {
+fn sweep_ends_avx2(
+    sweep: &HalfSweep,
+    dy: i32,
+    (x0, x1): Span,
+    ends: &mut [i32; SWEEP_LANES],
+) -> bool {
     use core::arch::x86_64::*;
     let n = sweep.n.min(ROW_SLICES + 1);
+    let mut doubts = 0;
     // SAFETY (every load and store): k + 8 ≤ SWEEP_LANES, the arrays' length.
     unsafe {
         let west = _mm256_set1_ps((x0 - 2) as f32);
@@ -569,9 +575,13 @@ fn sweep_ends_avx2(sweep: &HalfSweep, dy: i32, (x0, x1): Span, ends: &mut [i32; 
                 _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(t, east)),
             );
             _mm256_storeu_si256(ends.as_mut_ptr().add(k) as *mut __m256i, e);
+            // Lanes still in doubt, among the rays (lanes past n are padding).
+            let marked = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(e, doubt)));
+            doubts |= marked & ((1 << (n - k).min(8)) - 1);
             k += 8;
         }
     }
+    doubts != 0
 }
 
 /// The doubt around ray `u`'s crossing of a row (not the robot's) within `reach` cells of the
@@ -1432,11 +1442,12 @@ impl FrameRows<'_> {
     /// ray `sweep.rays[k]`, clamped to the hull, or i32::MIN where the crossing estimate lies
     /// within its slack of an integer and the predicate must decide.
     #[inline(always)]
-    fn sweep_ends(&self, sweep: &HalfSweep, (x0, x1): Span, ends: &mut [i32; SWEEP_LANES]) {
+    fn sweep_ends(&self, sweep: &HalfSweep, (x0, x1): Span, ends: &mut [i32; SWEEP_LANES]) -> bool {
         // A crossing estimated this far outside the hull is outside it.
         let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
         let dyf = self.dy as f32;
         let n = sweep.n.min(ROW_SLICES + 1);
+        let mut doubt = false;
         for ((end, &cot), &slack) in ends.iter_mut().zip(&sweep.cot[..n]).zip(&sweep.slack) {
             let t = cot * dyf;
             *end = if t < west {
@@ -1451,10 +1462,12 @@ impl FrameRows<'_> {
                 if frac > slack && frac < 1.0 - slack {
                     (floor + 1).clamp(x0, x1 + 1)
                 } else {
+                    doubt = true;
                     i32::MIN
                 }
             };
         }
+        doubt
     }
 
     /// [`collect_painted`](Self::collect_painted) for a row off the robot's own, by its
@@ -1476,20 +1489,22 @@ impl FrameRows<'_> {
         // starts[k]..ends[k] is gap k: starts[k] = ends[k − 1].
         let mut ends = [0i32; SWEEP_LANES];
         #[cfg(target_arch = "x86_64")]
-        if AVX2 {
+        let doubt = if AVX2 {
             // SAFETY: AVX2 is only asked for by callers that checked the CPU.
-            unsafe { sweep_ends_avx2(sweep, dy, (x0, x1), &mut ends) };
+            unsafe { sweep_ends_avx2(sweep, dy, (x0, x1), &mut ends) }
         } else {
-            self.sweep_ends(sweep, (x0, x1), &mut ends);
-        }
+            self.sweep_ends(sweep, (x0, x1), &mut ends)
+        };
         #[cfg(not(target_arch = "x86_64"))]
-        self.sweep_ends(sweep, (x0, x1), &mut ends);
-        // The estimates near an integer (marked i32::MIN): the predicate decides.
-        for (k, end) in ends[..n].iter_mut().enumerate() {
-            if *end == i32::MIN {
-                let j = sweep.rays[k] as usize % (MAX_SLICES + 1);
-                let t = self.cots[j] * dy as f32;
-                *end = sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1);
+        let doubt = self.sweep_ends(sweep, (x0, x1), &mut ends);
+        if doubt {
+            // The estimates near an integer (marked i32::MIN): the predicate decides.
+            for (k, end) in ends[..n].iter_mut().enumerate() {
+                if *end == i32::MIN {
+                    let j = sweep.rays[k] as usize % (MAX_SLICES + 1);
+                    let t = self.cots[j] * dy as f32;
+                    *end = sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1);
+                }
             }
         }
         ends[n] = x1 + 1;
