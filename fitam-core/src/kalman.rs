@@ -420,7 +420,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         let mut rb = [0.0f32; PAINT + LANES];
         while let Some(work) = rows.next_row_painted::<AVX2>(measurements, b, &mut zb, &mut rb) {
             match work {
-                RowWork::Painted(row) => total += self.apply_painted_row(&row, &zb, &rb),
+                RowWork::Painted(row) => total += self.apply_painted_row::<AVX2>(&row, &zb, &rb),
                 RowWork::Runs(row) if row.disjoint => {
                     total += self.apply_frame_row(row.y, row.runs, measurements, b, &mut seg)
                 }
@@ -490,7 +490,12 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
 
     /// Fuses a painted frame row: each segment's cells with their z and R from the buffers.
     #[inline(always)]
-    fn apply_painted_row(&mut self, row: &PaintedRow, z: &[f32], r: &[f32]) -> FarFieldUpdate {
+    fn apply_painted_row<const AVX2: bool>(
+        &mut self,
+        row: &PaintedRow,
+        z: &[f32],
+        r: &[f32],
+    ) -> FarFieldUpdate {
         let mut report = FarFieldUpdate::default();
         let dy = row.y.wrapping_sub(self.origin.y);
         if !(0..H as i32).contains(&dy) {
@@ -503,7 +508,7 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         for &(lo, hi) in row.segments {
             let x0 = row.dx_to_x + lo;
             let o = (x0 - row.x_base) as usize;
-            self.update_stretch(
+            self.update_stretch::<AVX2>(
                 sy,
                 x0,
                 (hi - lo + 1) as usize,
@@ -525,13 +530,13 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         }
         let (z, r) = (&seg.z[..], &seg.r[..]);
         // Split borrow: the segment's buffers are read while the grid is written.
-        self.update_stretch(sy, seg.x0, n_all, z, r, report);
+        self.update_stretch::<false>(sy, seg.x0, n_all, z, r, report);
     }
 
     /// Updates cells `x_start .. x_start + n_all` of slot row `sy` (clipped to the window,
     /// circularly indexed) with per-cell `z[i]`, `r[i]` for cell `x_start + i`.
     #[inline(always)]
-    fn update_stretch(
+    fn update_stretch<const AVX2: bool>(
         &mut self,
         sy: usize,
         x_start: i32,
@@ -560,13 +565,37 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             if len == 0 {
                 continue;
             }
+            let (z, r) = (&z[o.min(z.len())..], &r[o.min(r.len())..]);
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && len <= z.len().min(r.len()) {
+                // Straight to the AVX2 loop, which finishes every cell (masked at the end).
+                let row = &mut self.mean[sy];
+                let cells = simd::Cells {
+                    // SAFETY: start + len ≤ W (the split at the row's end above).
+                    mean: unsafe { row.as_mut_ptr().add(start) },
+                    variance: unsafe { self.variance[sy].as_mut_ptr().add(start) },
+                    stamp: unsafe { self.stamp[sy].as_mut_ptr().add(start) },
+                    z: z.as_ptr(),
+                    r: r.as_ptr(),
+                    n: len,
+                    room: (W - start - len).min(z.len() - len).min(r.len() - len),
+                    q,
+                    step,
+                };
+                // SAFETY: the row slices hold start + len + room cells and z, r hold len + room
+                // (Cells' contract); AVX2 callers checked the CPU.
+                let (_, frozen) = unsafe { simd::update_avx2(&cells) };
+                report.updated += len - frozen;
+                report.frozen += frozen;
+                continue;
+            }
             let frozen = kalman_update_zr(
                 &mut self.mean[sy],
                 &mut self.variance[sy],
                 &mut self.stamp[sy],
                 start..start + len,
-                &z[o.min(z.len())..],
-                &r[o.min(r.len())..],
+                z,
+                r,
                 q,
                 step,
             );
