@@ -415,9 +415,9 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     ) -> FarFieldUpdate {
         let mut total = FarFieldUpdate::default();
         let mut seg = Segment::new();
-        // Per-cell z and R of a painted row, padded by a group.
-        let mut zb = [0.0f32; PAINT + LANES];
-        let mut rb = [0.0f32; PAINT + LANES];
+        // Per-cell z and R of a painted row, padded by two groups.
+        let mut zb = [0.0f32; PAINT + 2 * LANES];
+        let mut rb = [0.0f32; PAINT + 2 * LANES];
         while let Some(work) = rows.next_row_painted::<AVX2>(measurements, b, &mut zb, &mut rb) {
             match work {
                 RowWork::Painted(row) => total += self.apply_painted_row::<AVX2>(&row, &zb, &rb),

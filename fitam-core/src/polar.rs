@@ -794,7 +794,8 @@ pub struct FrameRow<'a> {
     pub disjoint: bool,
 }
 
-/// Cells per group in which [`FrameRows::next_row_painted`] writes z and R.
+/// Cells per group in which [`FrameRows::next_row_painted`] writes z and R (a row may spill
+/// two groups past its hull).
 pub(crate) const PAINT_LANES: usize = 8;
 
 /// A disjoint row whose measurements [`FrameRows::next_row_painted`] wrote into per-cell
@@ -1513,7 +1514,10 @@ impl FrameRows<'_> {
             return None;
         }
         let width = (x1 - x0 + 1) as usize;
-        let (z, r) = (&mut z[..width + PAINT_LANES], &mut r[..width + PAINT_LANES]);
+        let (z, r) = (
+            z.get_mut(..width + 2 * PAINT_LANES)?,
+            r.get_mut(..width + 2 * PAINT_LANES)?,
+        );
         let parts = &self.bin_parts[..self.n_bin_parts];
         // Gaps west to east within each bin part west to east.
         let (gap_ends, gaps) = (&ends[..=n], &sweep.gaps[..=n]);
@@ -1535,13 +1539,21 @@ impl FrameRows<'_> {
                     // Whole groups: the last may spill into the next run's cells, which that
                     // run overwrites (or into the padding past the hull).
                     let (mut c, last) = ((lo - x0) as usize, (hi - x0) as usize);
-                    while c <= last {
-                        // SAFETY: c ≤ last < width and both buffers hold width + PAINT_LANES.
+                    // Two groups whatever the length (most runs are shorter), so the branch
+                    // below is rarely taken and predicted.
+                    loop {
+                        // SAFETY: c ≤ last < width and both buffers hold width + 2 groups.
                         unsafe {
                             zp.add(c).cast::<[f32; PAINT_LANES]>().write_unaligned(zv);
                             rp.add(c).cast::<[f32; PAINT_LANES]>().write_unaligned(rv);
+                            let c2 = c + PAINT_LANES;
+                            zp.add(c2).cast::<[f32; PAINT_LANES]>().write_unaligned(zv);
+                            rp.add(c2).cast::<[f32; PAINT_LANES]>().write_unaligned(rv);
                         }
-                        c += PAINT_LANES;
+                        c += 2 * PAINT_LANES;
+                        if c > last {
+                            break;
+                        }
                     }
                 }
                 if end > bhi {
@@ -1595,7 +1607,7 @@ impl FrameRows<'_> {
     }
 
     /// Like [`next_row`](Self::next_row), but a disjoint row whose hull fits `z` and `r` (less
-    /// a group of [`PAINT_LANES`]) comes painted: per-cell z and R written into the buffers
+    /// two groups of [`PAINT_LANES`]) comes painted: per-cell z and R written into the buffers
     /// (see [`PaintedRow`]) rather than as runs.
     #[inline(always)]
     pub(crate) fn next_row_painted<'s, const AVX2: bool>(
@@ -1625,7 +1637,7 @@ impl FrameRows<'_> {
                 continue;
             }
             let width = (self.hull.1 - self.hull.0 + 1) as usize;
-            if width + PAINT_LANES <= z.len().min(r.len()) {
+            if width + 2 * PAINT_LANES <= z.len().min(r.len()) {
                 match self.collect_painted::<AVX2>(ms, bins, z, r) {
                     Some(0) => continue,
                     Some(n) => {
