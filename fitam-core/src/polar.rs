@@ -915,18 +915,38 @@ impl HalfSweep {
             full: false,
         };
         let count = if closes { k } else { k + 1 };
-        for (j, u) in rays.iter().enumerate().take(count.min(ROW_SLICES + 1)) {
+        // Clockwise (j rising) is eastwards north of the robot, westwards south of it.
+        for i in 0..count.min(ROW_SLICES + 1) {
+            let j = if north { i } else { count - 1 - i };
+            let u = rays[j];
             if (north && u[1] > 0.0) || (!north && u[1] < 0.0) {
                 sweep.rays[sweep.n] = j as u8;
                 sweep.n += 1;
             }
         }
         let n = sweep.n;
-        // A crossing lies at dx = cot·dy: west to east is cot rising north, falling south.
-        sweep.rays[..n].sort_unstable_by(|&a, &b| {
-            let o = cots[a as usize].total_cmp(&cots[b as usize]);
-            if north { o } else { o.reverse() }
-        });
+        // A crossing lies at dx = cot·dy: west to east is cot rising north, falling south. The
+        // rays so taken are in that order but for one wrap (at the circle's seam, or between
+        // a forward camera's two pieces): rotate it away, or sort where it is not one.
+        let before = |a: u8, b: u8| {
+            let (ca, cb) = (cots[a as usize], cots[b as usize]);
+            if north { ca < cb } else { ca > cb }
+        };
+        let rays_n = &mut sweep.rays[..n];
+        let descents = rays_n.windows(2).filter(|w| !before(w[0], w[1])).count();
+        let wrapped = n > 1 && !before(rays_n[n - 1], rays_n[0]);
+        if descents == 1 && !wrapped {
+            let at = rays_n
+                .windows(2)
+                .position(|w| !before(w[0], w[1]))
+                .unwrap_or(0);
+            rays_n.rotate_left(at + 1);
+        } else if descents > 0 {
+            rays_n.sort_unstable_by(|&a, &b| {
+                let o = cots[a as usize].total_cmp(&cots[b as usize]);
+                if north { o } else { o.reverse() }
+            });
+        }
         for (i, &j) in sweep.rays[..n].iter().enumerate() {
             (sweep.cot[i], sweep.slack[i]) = (cots[j as usize], slack[j as usize]);
         }
