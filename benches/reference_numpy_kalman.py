@@ -60,9 +60,16 @@ def frame():
     p[~gt] += Q
 
 
-times = []
-for _ in range(40):
-    t = time.perf_counter()
-    frame()
-    times.append(time.perf_counter() - t)
-print(f"numpy reference frame: median {np.median(times) * 1e3:.2f} ms (min {min(times) * 1e3:.2f}) over {len(times)} frames")
+def median_ms(frames=40):
+    """Median wall time of one frame, in milliseconds, over `frames` frames."""
+    times = []
+    for _ in range(frames):
+        t = time.perf_counter()
+        frame()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)) * 1e3, min(times) * 1e3
+
+
+if __name__ == "__main__":
+    med, low = median_ms()
+    print(f"numpy reference frame: median {med:.2f} ms (min {low:.2f}) over 40 frames")
