@@ -827,7 +827,9 @@ pub(crate) enum RowWork<'a> {
 /// A row's runs are those of the bins' [`Swath::runs`] in that row (same cells). Row by row
 /// rather than swath by swath, runs of neighbouring slices join into long contiguous segments;
 /// each boundary ray's crossing of the row is computed once for the two slices that share it,
-/// and the row's bin spans once for all slices, then merged with the slices' spans.
+/// and the row's bin spans once for all slices, then merged with the slices' spans. Frames of
+/// disjoint slices up to 1.5 rad wide take the rows off the robot's own by a sweep:
+/// the crossings in row order, without intersecting each slice's half-planes.
 #[derive(Debug, Clone)]
 pub struct FrameRows<'a> {
     geometry: &'a PolarGeometry,
@@ -878,8 +880,10 @@ const NO_SLICE: u8 = u8::MAX;
 /// clockwise). A slice's span in such a row is bounded by its rays on that side only: with
 /// Δθ < π/2 its other ray (pointing to the other side, or along the rows) leaves every cell of
 /// the row on the slice's side by a wide margin, so its predicate is constant there. The sweep
-/// therefore finds each crossing once, in order, with [`ccw_span`] — the very spans the per-slice
-/// intersection gives — and needs no sort.
+/// therefore finds each crossing once, in row order, and the gaps between crossings are the very
+/// spans the per-slice intersection gives. A crossing's estimate cot·dy settles it when it lies
+/// clear of an integer by its rounding slack ([`crossing_slack`]); the rest walk the predicate
+/// ([`sweep_end`]), as [`ccw_span`] does.
 #[derive(Debug, Clone, Copy)]
 struct HalfSweep {
     /// Ray indices, west to east.
