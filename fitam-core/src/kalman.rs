@@ -1093,14 +1093,21 @@ mod simd {
                 let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
                 let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
                 let vn = _mm256_mul_ps(_mm256_sub_ps(one, k), p);
-                // Mask lanes are all ones or all zeros, so the blends are bitwise selects.
-                _mm256_storeu_ps(c.mean.add(i), _mm256_blendv_ps(xn, x, keep));
-                _mm256_storeu_ps(c.variance.add(i), _mm256_blendv_ps(vn, v, keep));
-                _mm256_storeu_si256(
-                    c.stamp.add(i) as *mut __m256i,
-                    _mm256_blendv_epi8(stepv, t, keepi),
-                );
-                count = _mm256_sub_epi32(count, _mm256_andnot_si256(outside, fm));
+                if _mm256_testz_si256(keepi, keepi) != 0 {
+                    // No lane to keep (nearly every group of the far field): plain stores.
+                    _mm256_storeu_ps(c.mean.add(i), xn);
+                    _mm256_storeu_ps(c.variance.add(i), vn);
+                    _mm256_storeu_si256(c.stamp.add(i) as *mut __m256i, stepv);
+                } else {
+                    // Mask lanes are all ones or all zeros, so the blends are bitwise selects.
+                    _mm256_storeu_ps(c.mean.add(i), _mm256_blendv_ps(xn, x, keep));
+                    _mm256_storeu_ps(c.variance.add(i), _mm256_blendv_ps(vn, v, keep));
+                    _mm256_storeu_si256(
+                        c.stamp.add(i) as *mut __m256i,
+                        _mm256_blendv_epi8(stepv, t, keepi),
+                    );
+                    count = _mm256_sub_epi32(count, _mm256_andnot_si256(outside, fm));
+                }
             };
             let mut done = 0;
             while done + 8 <= c.n {
