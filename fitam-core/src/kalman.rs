@@ -1076,6 +1076,17 @@ mod simd {
             let one = _mm256_set1_ps(1.0);
             let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
             let mut count = _mm256_setzero_si256();
+            // The filter on eight cells: the new mean and variance.
+            let filter = |x: __m256, v: __m256, t: __m256i, z: __m256, r: __m256| {
+                let p = _mm256_add_ps(
+                    v,
+                    _mm256_mul_ps(qv, _mm256_cvtepi32_ps(_mm256_sub_epi32(stepv, t))),
+                );
+                let s = _mm256_add_ps(p, r);
+                let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
+                let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
+                (xn, _mm256_mul_ps(_mm256_sub_ps(one, k), p))
+            };
             let mut group = |i: usize, outside: __m256i| {
                 let x = _mm256_loadu_ps(c.mean.add(i));
                 let v = _mm256_loadu_ps(c.variance.add(i));
@@ -1085,14 +1096,7 @@ mod simd {
                 let fm = _mm256_cmpeq_epi32(t, frozen_stamp);
                 let keepi = _mm256_or_si256(fm, outside);
                 let keep = _mm256_castsi256_ps(keepi);
-                let p = _mm256_add_ps(
-                    v,
-                    _mm256_mul_ps(qv, _mm256_cvtepi32_ps(_mm256_sub_epi32(stepv, t))),
-                );
-                let s = _mm256_add_ps(p, r);
-                let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
-                let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
-                let vn = _mm256_mul_ps(_mm256_sub_ps(one, k), p);
+                let (xn, vn) = filter(x, v, t, z, r);
                 if _mm256_testz_si256(keepi, keepi) != 0 {
                     // No lane to keep (nearly every group of the far field): plain stores.
                     _mm256_storeu_ps(c.mean.add(i), xn);
@@ -1131,14 +1135,7 @@ mod simd {
                 let z = _mm256_maskload_ps(c.z.add(i), inside);
                 let r = _mm256_maskload_ps(c.r.add(i), inside);
                 let fm = _mm256_and_si256(_mm256_cmpeq_epi32(t, frozen_stamp), inside);
-                let p = _mm256_add_ps(
-                    v,
-                    _mm256_mul_ps(qv, _mm256_cvtepi32_ps(_mm256_sub_epi32(stepv, t))),
-                );
-                let s = _mm256_add_ps(p, r);
-                let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
-                let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
-                let vn = _mm256_mul_ps(_mm256_sub_ps(one, k), p);
+                let (xn, vn) = filter(x, v, t, z, r);
                 // Stored: the lanes inside that are not frozen.
                 let live = _mm256_andnot_si256(fm, inside);
                 _mm256_maskstore_ps(c.mean.add(i), live, xn);
