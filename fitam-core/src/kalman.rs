@@ -405,8 +405,8 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
         self.fuse_rows_with::<true>(rows, measurements, b)
     }
 
-    #[inline(always)]
     /// The frame loop; `AVX2`: compiled where AVX2 may be used.
+    #[inline(always)]
     fn fuse_rows_with<const AVX2: bool>(
         &mut self,
         rows: &mut FrameRows,
