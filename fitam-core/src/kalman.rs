@@ -569,21 +569,16 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             #[cfg(target_arch = "x86_64")]
             if AVX2 && len <= z.len().min(r.len()) {
                 // Straight to the AVX2 loop, which finishes every cell (masked at the end).
-                let row = &mut self.mean[sy];
-                let cells = simd::Cells {
-                    // SAFETY: start + len ≤ W (the split at the row's end above).
-                    mean: unsafe { row.as_mut_ptr().add(start) },
-                    variance: unsafe { self.variance[sy].as_mut_ptr().add(start) },
-                    stamp: unsafe { self.stamp[sy].as_mut_ptr().add(start) },
-                    z: z.as_ptr(),
-                    r: r.as_ptr(),
-                    n: len,
-                    room: (W - start - len).min(z.len() - len).min(r.len() - len),
-                    q,
-                    step,
-                };
-                // SAFETY: the row slices hold start + len + room cells and z, r hold len + room
-                // (Cells' contract); AVX2 callers checked the CPU.
+                let cells = simd::Cells::new(
+                    &mut self.mean[sy],
+                    &mut self.variance[sy],
+                    &mut self.stamp[sy],
+                    start,
+                    len,
+                    (z, r),
+                    (q, step),
+                );
+                // SAFETY: Cells::new keeps its contract; AVX2 callers checked the CPU.
                 let (_, frozen) = unsafe { simd::update_avx2(&cells) };
                 report.updated += len - frozen;
                 report.frozen += frozen;
@@ -895,21 +890,8 @@ fn kalman_update_zr_with(
     };
     #[cfg(target_arch = "x86_64")]
     let (done, mut frozen) = {
-        let cells = simd::Cells {
-            // SAFETY: start ≤ row, so the offsets stay inside (or one past) the slices.
-            mean: unsafe { mean.as_mut_ptr().add(start) },
-            variance: unsafe { variance.as_mut_ptr().add(start) },
-            stamp: unsafe { stamp.as_mut_ptr().add(start) },
-            z: z.as_ptr(),
-            r: r.as_ptr(),
-            n,
-            // Cells past n that may be loaded (and stored back unchanged).
-            room: (row - end).min(z.len() - n).min(r.len() - n),
-            q,
-            step,
-        };
-        // SAFETY: the row slices hold start + n + room cells, z and r hold n + room (Cells'
-        // contract); AVX2 runs only where detected.
+        let cells = simd::Cells::new(mean, variance, stamp, start, n, (z, r), (q, step));
+        // SAFETY: Cells::new keeps its contract; AVX2 runs only where detected.
         unsafe {
             match kernel {
                 Kernel::Scalar => (0, 0),
@@ -957,6 +939,38 @@ mod simd {
         pub room: usize,
         pub q: f32,
         pub step: u32,
+    }
+
+    impl Cells {
+        /// Cells `start .. start + n` of one grid row (clamped to the row and to the
+        /// measurements `z`, `r`), with `room` as far as the row and the measurements reach.
+        #[inline(always)]
+        pub(super) fn new(
+            mean: &mut [f32],
+            variance: &mut [f32],
+            stamp: &mut [u32],
+            start: usize,
+            n: usize,
+            (z, r): (&[f32], &[f32]),
+            (q, step): (f32, u32),
+        ) -> Self {
+            let row = mean.len().min(variance.len()).min(stamp.len());
+            let start = start.min(row);
+            let n = n.min(row - start).min(z.len()).min(r.len());
+            Self {
+                // SAFETY: start ≤ row, so the offsets stay inside (or one past) the slices.
+                mean: unsafe { mean.as_mut_ptr().add(start) },
+                variance: unsafe { variance.as_mut_ptr().add(start) },
+                stamp: unsafe { stamp.as_mut_ptr().add(start) },
+                z: z.as_ptr(),
+                r: r.as_ptr(),
+                n,
+                // Cells past n that may be loaded (and stored back unchanged).
+                room: (row - start - n).min(z.len() - n).min(r.len() - n),
+                q,
+                step,
+            }
+        }
     }
 
     /// Whether the CPU and OS support AVX2 (detected once; no std, so by CPUID directly).

@@ -1055,19 +1055,21 @@ impl PolarGeometry {
         let mut rays = [[0.0; 2]; MAX_SLICES + 1];
         let mut cots = [0.0; MAX_SLICES + 1];
         let (r2_in, r2_out) = (self.edges_sq[0], self.edges_sq[bins]);
-        let mut slack = [0.0; MAX_SLICES + 1];
-        let reach = libm::sqrtf(r2_out) + 3.0;
         for i in 0..=slices.min(MAX_SLICES) {
             // The same vectors as slice_wedge's, so membership is the swaths' bit for bit.
             rays[i] = self.boundary(left_yaw, i);
             cots[i] = rays[i][0] / rays[i][1];
-            slack[i] = crossing_slack(rays[i], reach);
         }
         // The sweep needs disjoint slices (closing the circle exactly, or leaving a clear gap),
         // narrow enough for its one-sided bound, and few enough for a row's buffer.
         let w = self.slice_width;
         let disjoint = self.closes_circle || slices as f32 * w <= TAU - 0.01;
         let sweeps = (disjoint && (1e-3..=1.5).contains(&w) && slices <= ROW_SLICES).then(|| {
+            let reach = libm::sqrtf(r2_out) + 3.0;
+            let mut slack = [0.0; ROW_SLICES + 1];
+            for (s, &u) in slack.iter_mut().zip(&rays).take(slices + 1) {
+                *s = crossing_slack(u, reach);
+            }
             let closes = self.closes_circle;
             [true, false].map(|north| HalfSweep::new(&rays, &cots, &slack, slices, closes, north))
         });
@@ -1284,12 +1286,8 @@ impl FrameRows<'_> {
     /// overlap or are too many.
     #[inline(always)]
     fn sorted_slice_parts(&mut self) -> Option<usize> {
-        if self.dy != 0
-            && let Some(sweeps) = &self.sweeps
-        {
-            let north = self.dy > 0;
-            let sweep = sweeps[!north as usize];
-            return self.sweep_slice_parts(&sweep, north);
+        if self.dy != 0 && self.sweeps.is_some() {
+            return self.sweep_slice_parts();
         }
         let mut cache = (usize::MAX, EMPTY);
         let mut ns = 0;
@@ -1328,50 +1326,28 @@ impl FrameRows<'_> {
         Some(ns)
     }
 
-    /// [`sorted_slice_parts`](Self::sorted_slice_parts) by a [`HalfSweep`] (rows off the
-    /// robot's own): each crossing once, west to east.
+    /// [`sorted_slice_parts`](Self::sorted_slice_parts) by the row's [`HalfSweep`] (rows off
+    /// the robot's own): the gaps with a slice, west to east.
     #[inline(always)]
-    fn sweep_slice_parts(&mut self, sweep: &HalfSweep, north: bool) -> Option<usize> {
-        let (dy, (x0, x1)) = (self.dy, self.hull);
-        // A crossing estimated this far outside the hull is outside it (the estimate is off by
-        // far less than a cell there).
-        let (west, east) = ((x0 - 2) as f32, (x1 + 2) as f32);
-        let dyf = dy as f32;
-        let (mut cur, mut ns) = (x0, 0);
-        for k in 0..=sweep.n {
-            // Gap k is [cur, end − 1].
-            let end = if k == sweep.n {
-                x1 + 1
-            } else {
-                let j = sweep.rays[k] as usize;
-                let t = self.cots[j] * dyf;
-                if t < west {
-                    x0
-                } else if t > east {
-                    x1 + 1
-                } else {
-                    sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1)
-                }
-            };
-            if end < cur {
-                // Crossings out of order: leave the row to the general rule.
-                return None;
-            }
-            let slice = sweep.gaps[k];
-            if end > cur && slice != NO_SLICE {
+    fn sweep_slice_parts(&mut self) -> Option<usize> {
+        let x0 = self.hull.0;
+        let mut ends = [0i32; SWEEP_LANES];
+        let (half, n) = self.sweep_row_ends::<false>(&mut ends)?;
+        let gaps = self.sweeps.as_ref()?.get(half)?.gaps;
+        let mut ns = 0;
+        let mut start = x0;
+        for (&end, &slice) in ends[..=n].iter().zip(&gaps[..=n]) {
+            if end > start && slice != NO_SLICE {
                 if ns == ROW_SLICES {
                     return None;
                 }
                 self.slice_parts[ns] = Part {
-                    span: (cur, end - 1),
+                    span: (start, end - 1),
                     index: slice as u16,
                 };
                 ns += 1;
             }
-            cur = end;
-            if cur > x1 {
-                break;
-            }
+            start = end;
         }
         Some(ns)
     }
@@ -1463,6 +1439,47 @@ impl FrameRows<'_> {
         Some(n_seg)
     }
 
+    /// The current row's (not the robot's) half-sweep (its index in `sweeps`) and its ray
+    /// count n, with its gap ends written to `ends`:
+    /// `ends[k]` ends gap k (which starts at `ends[k − 1]`, at the hull's west end for k = 0),
+    /// clamped to the hull, and `ends[n]` is one past the hull. None when the crossings are out
+    /// of order (then the general rule takes the row).
+    #[inline(always)]
+    fn sweep_row_ends<const AVX2: bool>(
+        &self,
+        ends: &mut [i32; SWEEP_LANES],
+    ) -> Option<(usize, usize)> {
+        let (dy, (x0, x1)) = (self.dy, self.hull);
+        let north = dy > 0;
+        let half = !north as usize;
+        let sweep = self.sweeps.as_ref()?.get(half)?;
+        let n = sweep.n.min(ROW_SLICES + 1);
+        #[cfg(target_arch = "x86_64")]
+        let doubt = if AVX2 {
+            // SAFETY: AVX2 is only asked for by callers that checked the CPU.
+            unsafe { sweep_ends_avx2(sweep, dy, (x0, x1), ends) }
+        } else {
+            self.sweep_ends(sweep, (x0, x1), ends)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let doubt = self.sweep_ends(sweep, (x0, x1), ends);
+        if doubt {
+            // The estimates near an integer (marked i32::MIN): the predicate decides.
+            for (k, end) in ends[..n].iter_mut().enumerate() {
+                if *end == i32::MIN {
+                    let j = sweep.rays[k] as usize % (MAX_SLICES + 1);
+                    let t = self.cots[j] * dy as f32;
+                    *end = sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1);
+                }
+            }
+        }
+        ends[n] = x1 + 1;
+        if ends[..=n].windows(2).any(|w| w[1] < w[0]) {
+            return None;
+        }
+        Some((half, n))
+    }
+
     /// The end of each gap of the current row (not the robot's) but the last: `ends[k]` for
     /// ray `sweep.rays[k]`, clamped to the hull, or i32::MIN where the crossing estimate lies
     /// within its slack of an integer and the predicate must decide.
@@ -1506,37 +1523,10 @@ impl FrameRows<'_> {
         z: &mut [f32],
         r: &mut [f32],
     ) -> Option<usize> {
-        let (dy, (x0, x1)) = (self.dy, self.hull);
-        let north = dy > 0;
-        let sweep = self.sweeps.as_ref()?.get(!north as usize)?;
-        let n = sweep.n.min(ROW_SLICES + 1);
-        // The crossings first (each independent of the others), then the painting.
-        // starts[k]..ends[k] is gap k: starts[k] = ends[k − 1].
+        let (x0, x1) = self.hull;
         let mut ends = [0i32; SWEEP_LANES];
-        #[cfg(target_arch = "x86_64")]
-        let doubt = if AVX2 {
-            // SAFETY: AVX2 is only asked for by callers that checked the CPU.
-            unsafe { sweep_ends_avx2(sweep, dy, (x0, x1), &mut ends) }
-        } else {
-            self.sweep_ends(sweep, (x0, x1), &mut ends)
-        };
-        #[cfg(not(target_arch = "x86_64"))]
-        let doubt = self.sweep_ends(sweep, (x0, x1), &mut ends);
-        if doubt {
-            // The estimates near an integer (marked i32::MIN): the predicate decides.
-            for (k, end) in ends[..n].iter_mut().enumerate() {
-                if *end == i32::MIN {
-                    let j = sweep.rays[k] as usize % (MAX_SLICES + 1);
-                    let t = self.cots[j] * dy as f32;
-                    *end = sweep_end(self.rays[j], t, dy, north).clamp(x0, x1 + 1);
-                }
-            }
-        }
-        ends[n] = x1 + 1;
-        if ends[..=n].windows(2).any(|w| w[1] < w[0]) {
-            // Crossings out of order: leave the row to the general rule.
-            return None;
-        }
+        let (half, n) = self.sweep_row_ends::<AVX2>(&mut ends)?;
+        let sweep = self.sweeps.as_ref()?.get(half)?;
         let width = (x1 - x0 + 1) as usize;
         let (z, r) = (
             z.get_mut(..width + 2 * PAINT_LANES)?,
