@@ -14,7 +14,7 @@ use std::time::Duration;
 use candle_core::{Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use fitam_core::config::FitamConfig;
-use fitam_runtime::drivelog::RgbImage;
+use fitam_runtime::RgbImage;
 use fitam_runtime::model::{BackboneKind, ConvLayer, ModelSpec};
 use fitam_runtime::{FarFieldModel, ModelCard};
 
@@ -90,7 +90,7 @@ fn frame(c: &mut Criterion) {
 /// decoding, fusion into the 512 × 512 window, process noise, and writing the whole map (cost,
 /// variance, Nav2 bytes) into a map buffer as it would into a loaned shared-memory sample.
 fn frame_to_map(c: &mut Criterion) {
-    use fitam_runtime::ipc::{FrameHeader, PoseMsg};
+    use fitam_ipc::{FrameHeader, PoseMsg};
     use fitam_runtime::perception::{Perception, PerceptionConfig};
     let fitam = FitamConfig::default();
     let mut node = Perception::new(
@@ -136,7 +136,7 @@ fn frame_to_map(c: &mut Criterion) {
 }
 
 fn hadsell(c: &mut Criterion) {
-    use fitam_runtime::SpatialLabelNet;
+    use fitam_learn::baselines::hadsell::SpatialLabelNet;
     let (rows, cols) = (10, 20);
     let net = SpatialLabelNet::init(rows, cols, 1).unwrap();
     let patches = |n: usize| -> Vec<f32> {

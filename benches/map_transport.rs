@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use fitam_runtime::iceoryx2::prelude::*;
+use iceoryx2::prelude::*;
 
 const SAMPLES: usize = 300;
 
@@ -145,6 +145,6 @@ fn main() {
     row::<{ 64 * 1024 }>(epoch);
     row::<{ 256 * 1024 }>(epoch);
     row::<{ 1024 * 1024 }>(epoch);
-    row::<{ std::mem::size_of::<fitam_runtime::ipc::FusedMapMsg>() }>(epoch);
+    row::<{ std::mem::size_of::<fitam_ipc::FusedMapMsg>() }>(epoch);
     row::<{ 4 * 1024 * 1024 }>(epoch);
 }

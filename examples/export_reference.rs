@@ -7,7 +7,7 @@
 
 use candle_core::Device;
 use fitam_core::config::FitamConfig;
-use fitam_runtime::drivelog::RgbImage;
+use fitam_runtime::RgbImage;
 use fitam_runtime::model::{BackboneKind, ModelSpec};
 use fitam_runtime::{FarFieldModel, ModelCard, TrainConfig};
 

@@ -14,9 +14,9 @@ use std::time::Duration;
 
 use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{CellIndex, FitamConfig, Measurement, PolarGeometry};
-use fitam_runtime::iceoryx2::node::NodeWaitFailure;
-use fitam_runtime::ipc::{self, FusedMapMsg, MAP_SIDE, Topic};
+use fitam_ipc::{self as ipc, FusedMapMsg, MAP_SIDE, Topic};
 use fitam_runtime::perception::NodeGrid;
+use iceoryx2::node::NodeWaitFailure;
 
 /// Publishes a fused map of known content (see the module documentation).
 #[derive(clap::Parser)]

@@ -15,8 +15,8 @@
 use std::time::Duration;
 
 use fitam_core::message::FusedMap;
-use fitam_runtime::iceoryx2::node::NodeWaitFailure;
-use fitam_runtime::ipc::{self, FusedMapMsg, MAP_SIDE, PoseMsg, Topic};
+use fitam_ipc::{self as ipc, FusedMapMsg, MAP_SIDE, PoseMsg, Topic};
+use iceoryx2::node::NodeWaitFailure;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

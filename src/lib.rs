@@ -1,11 +1,7 @@
-//! The `fitam` command line's library: the wiring between the simulator and the runtime
-//! (drive logs from explorations, the FITAM far-field predictor, held-out scoring) and the
-//! end-to-end demo, and the simulator driven through the perception node over iceoryx2.
+//! The `fitam` command line's library: the [`experiment`] that wires the simulator, the
+//! runtime and the learning crate together, and the command line's progress bars.
 
-pub mod demo;
-pub mod hadsell;
-pub mod learning;
-pub mod simdrive;
+pub mod experiment;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

@@ -1,7 +1,7 @@
 //! `fitam demo` end to end on a tiny configuration: every stage runs, writes its artefacts,
 //! and the trained model is evaluated in the closed loop beside the other policies.
 
-use fitam::demo::{DemoConfig, run};
+use fitam::experiment::demo::{DemoConfig, run};
 use fitam_runtime::{ConvLayer, FarFieldModel};
 
 #[test]
@@ -14,7 +14,7 @@ fn tiny_demo_runs_every_stage() {
     cfg.train.members = 3;
     cfg.train.layers = vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)];
     cfg.train.max_epochs = 2;
-    cfg.dataset.balancing = fitam_runtime::Balancing::CostClass {
+    cfg.dataset.balancing = fitam_learn::Balancing::CostClass {
         max_imbalance_ratio: 2.0,
     };
     cfg.eval.worlds = 1;

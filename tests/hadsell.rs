@@ -4,13 +4,13 @@
 
 use std::sync::Arc;
 
-use fitam::hadsell::camera_of;
+use fitam::experiment::predictors::hadsell::camera_of;
 use fitam_core::CellIndex;
-use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
-use fitam_runtime::hadsell::{
+use fitam_learn::baselines::hadsell::{
     HadsellConfig, HadsellError, PanoramaCamera, PatchDataset, PatchLayout, SpatialLabelUpdate,
     build_dataset, dilated_obstacles, label_patches, train_net,
 };
+use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
 use fitam_runtime::model::{IMAGENET_MEAN, IMAGENET_STD};
 use fitam_sim::eval::{self, EvalConfig, FrameContext, MostRecentFarField, Policy, PredictError};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
@@ -337,7 +337,7 @@ fn colour_patches(n: usize, seed: u64) -> PatchDataset {
 fn the_patch_net_equals_candles_convolutions_in_pytorch_layout() {
     use candle_core::{D, Device, Tensor};
     let (rows, cols, n) = (10, 20, 7);
-    let net = fitam_runtime::SpatialLabelNet::init(rows, cols, 3).unwrap();
+    let net = fitam_learn::baselines::hadsell::SpatialLabelNet::init(rows, cols, 3).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let data: Vec<f32> = (0..n * rows * cols * 3)
         .map(|_| rng.random_range(-2.0..2.0f32))
@@ -420,7 +420,7 @@ fn training_is_seeded_and_learns_a_colour_rule() {
         false,
     )
     .unwrap();
-    let first = |n: &fitam_runtime::SpatialLabelNet| {
+    let first = |n: &fitam_learn::baselines::hadsell::SpatialLabelNet| {
         n.tensors()[0]
             .flatten_all()
             .unwrap()
@@ -501,12 +501,12 @@ fn bad_input_gives_typed_errors() {
         train_net(&one, &HadsellConfig::default(), false),
         Err(HadsellError::Data(_))
     ));
-    let net = fitam_runtime::SpatialLabelNet::init(10, 20, 0).unwrap();
+    let net = fitam_learn::baselines::hadsell::SpatialLabelNet::init(10, 20, 0).unwrap();
     assert!(matches!(
         net.obstacle_probability(&[]),
         Err(HadsellError::Input(_))
     ));
-    assert!(fitam_runtime::SpatialLabelNet::init(9, 20, 0).is_err());
+    assert!(fitam_learn::baselines::hadsell::SpatialLabelNet::init(9, 20, 0).is_err());
     // A drive without obstacles has no obstacle class.
     let mut map = random_map(4);
     for c in &mut map.cost {

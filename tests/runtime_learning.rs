@@ -7,15 +7,13 @@ use candle_core::{Device, Tensor};
 use fitam_core::config::FitamConfig;
 use fitam_core::label::label_bin;
 use fitam_core::{CellIndex, PolarGeometry};
-use fitam_runtime::dataset::sample_columns;
-use fitam_runtime::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_learn::dataset::sample_columns;
+use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_learn::{Balancing, Dataset, DatasetConfig, FrozenBackbone, train, train_frozen};
 use fitam_runtime::model::{
     ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor,
 };
-use fitam_runtime::{
-    BackboneKind, Balancing, ClassWeighting, Dataset, DatasetConfig, FarFieldModel, FrozenBackbone,
-    ModelCard, TrainConfig, train, train_frozen,
-};
+use fitam_runtime::{BackboneKind, ClassWeighting, FarFieldModel, ModelCard, TrainConfig};
 
 /// A 300 × 300 m log: the west half fast (field, 0.333 s/m), the east half slow (forest,
 /// 2 s/m), every cell observed; frames at the centre whose columns are coloured by the half

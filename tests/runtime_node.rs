@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 
 use candle_core::{Device, Tensor};
 use fitam_core::FitamConfig;
-use fitam_runtime::ipc::{
-    self, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE, LocalCostmapMsg,
-    LocalHeader, MAP_SIDE, PoseMsg, Topic,
+use fitam_ipc::{
+    self as ipc, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE,
+    LocalCostmapMsg, LocalHeader, MAP_SIDE, PoseMsg, Topic,
 };
 use fitam_runtime::node::NodeConfig;
 use fitam_runtime::perception::{InputError, Perception, PerceptionConfig};
@@ -161,13 +161,16 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
     };
     let (h, c) = local(1, -1.0);
     let err = p.on_local(&h, &c).unwrap_err();
-    assert_eq!(
-        err,
-        InputError::LocalCost {
-            seq: 1,
-            index: 21,
-            cost: -1.0
-        }
+    assert!(
+        matches!(
+            err,
+            InputError::LocalCost {
+                seq: 1,
+                index: 21,
+                cost
+            } if cost == -1.0
+        ),
+        "{err}"
     );
     let (h, c) = local(7, 0.5);
     assert!(matches!(
@@ -210,27 +213,13 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
 
 /// A test-side robot: publishes poses, frames and local costmaps, receives maps.
 struct Robot {
-    node: fitam_runtime::iceoryx2::node::Node<fitam_runtime::iceoryx2::prelude::ipc::Service>,
-    poses: fitam_runtime::iceoryx2::port::publisher::Publisher<
-        fitam_runtime::iceoryx2::prelude::ipc::Service,
-        PoseMsg,
-        (),
-    >,
-    frames: fitam_runtime::iceoryx2::port::publisher::Publisher<
-        fitam_runtime::iceoryx2::prelude::ipc::Service,
-        CameraFrameMsg,
-        (),
-    >,
-    locals: fitam_runtime::iceoryx2::port::publisher::Publisher<
-        fitam_runtime::iceoryx2::prelude::ipc::Service,
-        LocalCostmapMsg,
-        (),
-    >,
-    maps: fitam_runtime::iceoryx2::port::subscriber::Subscriber<
-        fitam_runtime::iceoryx2::prelude::ipc::Service,
-        FusedMapMsg,
-        (),
-    >,
+    node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    poses: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, PoseMsg, ()>,
+    frames:
+        iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, CameraFrameMsg, ()>,
+    locals:
+        iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, LocalCostmapMsg, ()>,
+    maps: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, FusedMapMsg, ()>,
     seq: u64,
 }
 

@@ -23,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::drivelog::RgbImage;
+use crate::image::RgbView;
 
 /// ImageNet channel means (reference `preprocessing_transforms.py`).
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
@@ -228,7 +228,7 @@ impl ModelSpec {
 
 /// Seeded initial tensors in `shapes` order, drawn from one ChaCha8 stream: biases zero, every
 /// other tensor uniform in ±`bound(name, shape)`.
-pub(crate) fn seeded_uniform<N: Into<String>>(
+pub fn seeded_uniform<N: Into<String>>(
     shapes: Vec<(N, Vec<usize>)>,
     seed: u64,
     device: &Device,
@@ -409,12 +409,13 @@ pub fn head_logits(
 
 /// Normalised NHWC input \[N, H, W, 3\] for the slices of `image` starting at `columns`,
 /// each `width` px wide.
-pub fn slices_tensor(
-    image: &RgbImage,
+pub fn slices_tensor<'a>(
+    image: impl Into<RgbView<'a>>,
     columns: &[u32],
     width: u32,
     device: &Device,
 ) -> Result<Tensor, ModelError> {
+    let image = image.into();
     let mut data = Vec::new();
     append_slices(image, columns, width, &mut data)?;
     Ok(Tensor::from_vec(
@@ -425,12 +426,13 @@ pub fn slices_tensor(
 }
 
 /// Appends the normalised HWC data of each slice to `out`.
-pub fn append_slices(
-    image: &RgbImage,
+pub fn append_slices<'a>(
+    image: impl Into<RgbView<'a>>,
     columns: &[u32],
     width: u32,
     out: &mut Vec<f32>,
 ) -> Result<(), ModelError> {
+    let image = image.into();
     let (w, h) = (image.width as usize, image.height as usize);
     if image.data.len() != w * h * 3 {
         return Err(ModelError::Input(format!(

@@ -16,12 +16,13 @@ use fitam_core::config::FitamConfig;
 use fitam_core::message::FusedMap;
 use serde::{Deserialize, Serialize};
 
-use crate::ensemble::FarFieldModel;
-use crate::ipc::{
+use fitam_ipc::{
     self, CameraFrameMsg, FrameHeader, FusedMapMsg, IpcError, LocalCostmapMsg, LocalHeader,
     MAP_SIDE, PoseMsg, Topic,
 };
-use crate::perception::{InputError, NodeStats, Perception, PerceptionConfig};
+
+use crate::ensemble::{FarFieldModel, ModelDirError};
+use crate::perception::{InputError, NodeStats, Perception, PerceptionConfig, PerceptionError};
 
 /// The node's configuration file (JSON; every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -63,13 +64,13 @@ impl Default for NodeConfig {
 impl NodeConfig {
     /// Reads a configuration file.
     pub fn load(path: &Path) -> Result<Self, NodeError> {
-        let text = std::fs::read_to_string(path).map_err(|e| NodeError::Config {
+        let text = std::fs::read_to_string(path).map_err(|source| NodeError::ConfigRead {
             path: path.into(),
-            reason: e.to_string(),
+            source,
         })?;
-        serde_json::from_str(&text).map_err(|e| NodeError::Config {
+        serde_json::from_str(&text).map_err(|source| NodeError::ConfigParse {
             path: path.into(),
-            reason: e.to_string(),
+            source,
         })
     }
 }
@@ -77,21 +78,48 @@ impl NodeConfig {
 /// Why the node could not start or had to stop.
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
-    /// The configuration file is unreadable or invalid.
-    #[error("node configuration {path}: {reason}")]
-    Config {
+    /// The configuration file cannot be read.
+    #[error("node configuration {path}: {source}")]
+    ConfigRead {
         /// File.
         path: PathBuf,
-        /// What is wrong.
-        reason: String,
+        /// Cause.
+        source: std::io::Error,
     },
-    /// The model is missing, corrupt, or does not fit the configuration.
-    #[error("model {path}: {reason}")]
+    /// The configuration file is not a valid node configuration.
+    #[error("node configuration {path}: {source}")]
+    ConfigParse {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: serde_json::Error,
+    },
+    /// `max_pose_age_s` is NaN, infinite or negative.
+    #[error("node configuration max_pose_age_s: must be finite and ≥ 0, got {0}")]
+    MaxPoseAge(f64),
+    /// The model directory is missing or corrupt.
+    #[error("model {path}: {source}")]
     Model {
         /// Model directory.
         path: PathBuf,
         /// What is wrong.
-        reason: String,
+        source: ModelDirError,
+    },
+    /// The weights file cannot be read to identify the model.
+    #[error("model {path}: {source}")]
+    ModelId {
+        /// Model directory.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The model does not fit the configuration.
+    #[error("model {path}: {source}")]
+    Perception {
+        /// Model directory.
+        path: PathBuf,
+        /// What does not fit.
+        source: PerceptionError,
     },
     /// iceoryx2 failed.
     #[error(transparent)]
@@ -109,7 +137,7 @@ pub struct RunSummary {
 
 /// FNV-1a of the weights file: identifies the model in every map header.
 fn model_id(dir: &Path) -> Result<u64, std::io::Error> {
-    let bytes = std::fs::read(dir.join(crate::ensemble::WEIGHTS_FILE))?;
+    let bytes = std::fs::read(dir.join(crate::card::WEIGHTS_FILE))?;
     Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
         (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
     }))
@@ -117,17 +145,17 @@ fn model_id(dir: &Path) -> Result<u64, std::io::Error> {
 
 /// Loads the model and builds the node's state; the errors a user sees at start.
 pub fn perception(cfg: &NodeConfig) -> Result<Perception, NodeError> {
-    let model_err = |reason: String| NodeError::Model {
-        path: cfg.model.clone(),
-        reason,
-    };
-    let model = FarFieldModel::load(&cfg.model).map_err(|e| model_err(e.to_string()))?;
-    let id = model_id(&cfg.model).map_err(|e| model_err(e.to_string()))?;
+    let path = || cfg.model.clone();
+    let model = FarFieldModel::load(&cfg.model).map_err(|source| NodeError::Model {
+        path: path(),
+        source,
+    })?;
+    let id = model_id(&cfg.model).map_err(|source| NodeError::ModelId {
+        path: path(),
+        source,
+    })?;
     if !(cfg.max_pose_age_s.is_finite() && cfg.max_pose_age_s >= 0.0) {
-        return Err(NodeError::Config {
-            path: "max_pose_age_s".into(),
-            reason: format!("must be finite and ≥ 0, got {}", cfg.max_pose_age_s),
-        });
+        return Err(NodeError::MaxPoseAge(cfg.max_pose_age_s));
     }
     Perception::new(
         model,
@@ -139,16 +167,24 @@ pub fn perception(cfg: &NodeConfig) -> Result<Perception, NodeError> {
             byte_max_cost: cfg.byte_max_cost,
         },
     )
-    .map_err(model_err)
+    .map_err(|source| NodeError::Perception {
+        path: path(),
+        source,
+    })
 }
 
-enum Pending {
+/// One cycle's input. A frame stays in its shared-memory sample (`F`) until the model reads it.
+enum Pending<F> {
     Pose(PoseMsg),
-    Frame(FrameHeader, Vec<u8>),
+    Frame(FrameHeader, F),
     Local(LocalHeader, Vec<f32>),
 }
 
-impl Pending {
+/// Camera samples the node holds at once: iceoryx2's default of borrowed samples per
+/// subscriber. Frames beyond it stay queued for the next cycle.
+const FRAMES_PER_CYCLE: usize = 2;
+
+impl<F> Pending<F> {
     fn key(&self) -> (u64, u8) {
         match self {
             Pending::Pose(p) => (p.stamp_ns, 0),
@@ -162,32 +198,32 @@ impl Pending {
 /// flood the log.
 fn log_rejection(count: u64, e: &InputError) {
     if count <= 10 || count.is_multiple_of(100) {
-        eprintln!("fitam run: rejected ({count} so far of this kind): {e}");
+        log::warn!("rejected ({count} so far of this kind): {e}");
     }
 }
 
 /// Runs the node until SIGINT/SIGTERM or until `stop` is set.
 pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, NodeError> {
     let mut state = perception(cfg)?;
-    ipc::quiet_logging();
-    let (node, cleaned) = ipc::create_node(&cfg.node_name)?;
+    fitam_ipc::quiet_logging();
+    let (node, cleaned) = fitam_ipc::create_node(&cfg.node_name)?;
     if cleaned > 0 {
-        eprintln!("fitam run: removed the shared-memory leftovers of {cleaned} dead node(s)");
+        log::info!("removed the shared-memory leftovers of {cleaned} dead node(s)");
     }
     let prefix = cfg.service_prefix.as_str();
-    let poses = ipc::subscriber::<PoseMsg>(&node, prefix, Topic::Pose)?;
-    let frames = ipc::subscriber::<CameraFrameMsg>(&node, prefix, Topic::Camera)?;
-    let locals = ipc::subscriber::<LocalCostmapMsg>(&node, prefix, Topic::LocalCostmap)?;
-    let maps = ipc::publisher::<FusedMapMsg>(&node, prefix, Topic::FusedMap)?;
+    let poses = fitam_ipc::subscriber::<PoseMsg>(&node, prefix, Topic::Pose)?;
+    let frames = fitam_ipc::subscriber::<CameraFrameMsg>(&node, prefix, Topic::Camera)?;
+    let locals = fitam_ipc::subscriber::<LocalCostmapMsg>(&node, prefix, Topic::LocalCostmap)?;
+    let maps = fitam_ipc::publisher::<FusedMapMsg>(&node, prefix, Topic::FusedMap)?;
     let map_service = Topic::FusedMap.service_name(prefix);
     let (fw, fh) = state.frame_size();
-    eprintln!(
-        "fitam run: serving `{map_service}` ({} bytes per map) from `{prefix}/…`, frames {fw} × {fh}",
+    log::info!(
+        "serving `{map_service}` ({} bytes per map) from `{prefix}/…`, frames {fw} × {fh}",
         std::mem::size_of::<FusedMapMsg>()
     );
 
     let poll = Duration::from_micros(cfg.poll_interval_us);
-    let mut pending: Vec<Pending> = Vec::new();
+    let mut pending = Vec::new();
     let mut seq = 0u64;
     let ipc_err =
         |what, e: &dyn std::fmt::Debug| IpcError::new(&map_service, what, format!("{e:?}"));
@@ -202,12 +238,12 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
             let n = (m.header.width as usize * m.header.height as usize).min(m.cost.len());
             pending.push(Pending::Local(m.header, m.cost[..n].to_vec()));
         }
-        while let Some(s) = frames.receive().map_err(|e| ipc_err("receive", &e))? {
-            let m = s.payload();
-            let n = (m.header.width as usize * m.header.height as usize)
-                .saturating_mul(m.header.channels as usize)
-                .min(m.data.len());
-            pending.push(Pending::Frame(m.header, m.data[..n].to_vec()));
+        let mut held = 0;
+        while held < FRAMES_PER_CYCLE
+            && let Some(s) = frames.receive().map_err(|e| ipc_err("receive", &e))?
+        {
+            pending.push(Pending::Frame(s.payload().header, s));
+            held += 1;
         }
         while let Some(s) = poses.receive().map_err(|e| ipc_err("receive", &e))? {
             pending.push(Pending::Pose(*s.payload()));
@@ -225,8 +261,14 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
                         log_rejection(state.stats().local_rejected, &e);
                     }
                 }
-                Pending::Frame(h, px) => {
-                    if let Err(e) = state.on_frame(&h, &px) {
+                Pending::Frame(h, sample) => {
+                    let m = sample.payload();
+                    let n = (h.width as usize * h.height as usize)
+                        .saturating_mul(h.channels as usize)
+                        .min(m.data.len());
+                    let fused = state.on_frame(&h, &m.data[..n]);
+                    drop(sample);
+                    if let Err(e) = fused {
                         log_rejection(state.stats().frames_rejected, &e);
                         continue;
                     }
@@ -253,8 +295,8 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
         }
     }
     let s = state.stats();
-    eprintln!(
-        "fitam run: stopped — {} frames fused, {} maps published, {} local costmaps; rejected {} frames, {} poses, {} local costmaps",
+    log::info!(
+        "stopped — {} frames fused, {} maps published, {} local costmaps; rejected {} frames, {} poses, {} local costmaps",
         s.frames_fused,
         s.maps_published,
         s.local_maps,

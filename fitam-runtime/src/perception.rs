@@ -15,11 +15,15 @@ use std::mem::MaybeUninit;
 
 use fitam_core::config::FitamConfig;
 use fitam_core::message::{FusedMap, MapStamp};
-use fitam_core::{CellIndex, KalmanGrid, Measurement, PolarGeometry};
+use fitam_core::{
+    CellIndex, ConfigError, DecodeError, FarFieldError, KalmanGrid, Measurement, PolarGeometry,
+};
+use fitam_ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_SIDE, PoseMsg};
 
-use crate::drivelog::RgbImage;
+use crate::card::CardMismatch;
 use crate::ensemble::FarFieldModel;
-use crate::ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_SIDE, PoseMsg};
+use crate::image::RgbView;
+use crate::model::ModelError;
 
 /// The node's rolling grid.
 pub type NodeGrid = KalmanGrid<MAP_SIDE, MAP_SIDE>;
@@ -28,31 +32,89 @@ pub type NodeGrid = KalmanGrid<MAP_SIDE, MAP_SIDE>;
 /// (slice, bin), slice-major, each variance floored at `min_variance` (which caps the
 /// confidence of a single frame). The one path from image to (z, R), in the node and in the
 /// simulator's FITAM predictor alike.
-pub fn frame_measurements(
+pub fn frame_measurements<'a>(
     model: &FarFieldModel,
-    image: &RgbImage,
+    image: impl Into<RgbView<'a>>,
     columns: &[u32],
     fitam: &FitamConfig,
     min_variance: f32,
     out: &mut Vec<Measurement>,
-) -> Result<(), String> {
+) -> Result<(), MeasureError> {
     out.clear();
-    let p = model
-        .predict(image, columns, None)
-        .map_err(|e| e.to_string())?;
+    let p = model.predict(image, columns, None)?;
     let classes = &fitam.classes;
     for dist in p.chunks_exact(classes.class_count()) {
-        let mut m = classes
-            .decode(dist, classes.variance_model)
-            .map_err(|e| e.to_string())?;
+        let mut m = classes.decode(dist, classes.variance_model)?;
         m.variance = m.variance.max(min_variance);
         out.push(m);
     }
     Ok(())
 }
 
+/// Why a frame's predictions could not become measurements ([`frame_measurements`]).
+#[derive(Debug, thiserror::Error)]
+pub enum MeasureError {
+    /// The ensemble rejected the frame or failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A predicted class distribution is not a distribution (NaN, wrong length).
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+}
+
+/// Why a valid frame could not be fused ([`InputError::Fusion`]).
+#[derive(Debug, thiserror::Error)]
+pub enum FusionError {
+    /// The model's output could not be decoded.
+    #[error(transparent)]
+    Measure(#[from] MeasureError),
+    /// No pose has started a map yet.
+    #[error("no map yet")]
+    NoMap,
+    /// The grid rejected the frame's measurements.
+    #[error(transparent)]
+    Update(#[from] FarFieldError),
+    /// A new map could not be started (invalid fusion parameters).
+    #[error("starting a new map: {0}")]
+    Grid(ConfigError),
+}
+
+/// Why a model and a configuration cannot make a perception node ([`Perception::new`]).
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    /// The far-field configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The model predicts other bins, slices or classes than the configuration.
+    #[error(transparent)]
+    Card(#[from] CardMismatch),
+    /// `min_variance` is NaN, infinite or negative.
+    #[error("min_variance must be finite and ≥ 0, got {0}")]
+    MinVariance(f32),
+    /// The model cuts another number of slices than the configuration's K.
+    #[error("the model cuts {model} slices from a panorama but the configuration has K = {config}")]
+    SliceCount {
+        /// Slices the model cuts.
+        model: usize,
+        /// K of the configuration.
+        config: usize,
+    },
+    /// The model's panoramas do not fit a camera frame message.
+    #[error(
+        "the model reads {width} × {height} panoramas, larger than a camera frame message ({capacity} bytes)"
+    )]
+    FrameTooLarge {
+        /// Panorama width, pixels.
+        width: u32,
+        /// Panorama height, pixels.
+        height: u32,
+        /// Bytes a frame message holds.
+        capacity: usize,
+    },
+}
+
 /// A rejected input.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum InputError {
     /// A pose with a NaN or infinite coordinate or heading.
     #[error("pose {seq}: not finite (x {x}, y {y}, yaw {yaw})")]
@@ -151,12 +213,12 @@ pub enum InputError {
         cost: f32,
     },
     /// The model or the fusion failed on a valid frame.
-    #[error("frame {seq}: {reason}")]
+    #[error("frame {seq}: {source}")]
     Fusion {
         /// Sequence number.
         seq: u64,
         /// What failed.
-        reason: String,
+        source: FusionError,
     },
 }
 
@@ -208,7 +270,8 @@ pub struct Perception {
     grid: Option<Box<NodeGrid>>,
     epoch: Option<u32>,
     poses: VecDeque<PoseMsg>,
-    image: RgbImage,
+    /// Width and height of the frames the model reads.
+    frame_size: (u32, u32),
     measurements: Vec<Measurement>,
     newest_stamp_ns: u64,
     stats: NodeStats,
@@ -216,34 +279,30 @@ pub struct Perception {
 
 impl Perception {
     /// Checks that `model` fits the configuration (bins, classes, slice count).
-    pub fn new(model: FarFieldModel, cfg: PerceptionConfig) -> Result<Self, String> {
-        cfg.fitam.validate().map_err(|e| e.to_string())?;
+    pub fn new(model: FarFieldModel, cfg: PerceptionConfig) -> Result<Self, PerceptionError> {
+        cfg.fitam.validate()?;
         model.card().check_against(&cfg.fitam)?;
         if !(cfg.min_variance.is_finite() && cfg.min_variance >= 0.0) {
-            return Err(format!(
-                "min_variance must be finite and ≥ 0, got {}",
-                cfg.min_variance
-            ));
+            return Err(PerceptionError::MinVariance(cfg.min_variance));
         }
-        let geometry = PolarGeometry::new(&cfg.fitam.polar, cfg.fitam.map.resolution)
-            .map_err(|e| e.to_string())?;
+        let geometry = PolarGeometry::new(&cfg.fitam.polar, cfg.fitam.map.resolution)?;
         let columns = model.frame_columns();
         if columns.len() != geometry.slice_count() {
-            return Err(format!(
-                "the model cuts {} slices from a panorama but the configuration has K = {}",
-                columns.len(),
-                geometry.slice_count()
-            ));
+            return Err(PerceptionError::SliceCount {
+                model: columns.len(),
+                config: geometry.slice_count(),
+            });
         }
         let (w, h) = (
             model.card().panorama_width,
             model.card().spec.input_height as u32,
         );
-        if (w as usize) * (h as usize) * 3 > crate::ipc::FRAME_CAPACITY {
-            return Err(format!(
-                "the model reads {w} × {h} panoramas, larger than a camera frame message ({} bytes)",
-                crate::ipc::FRAME_CAPACITY
-            ));
+        if (w as usize) * (h as usize) * 3 > fitam_ipc::FRAME_CAPACITY {
+            return Err(PerceptionError::FrameTooLarge {
+                width: w,
+                height: h,
+                capacity: fitam_ipc::FRAME_CAPACITY,
+            });
         }
         Ok(Self {
             model,
@@ -253,11 +312,7 @@ impl Perception {
             grid: None,
             epoch: None,
             poses: VecDeque::with_capacity(POSE_HISTORY),
-            image: RgbImage {
-                width: w,
-                height: h,
-                data: vec![0; (w * h * 3) as usize],
-            },
+            frame_size: (w, h),
             measurements: Vec::new(),
             newest_stamp_ns: 0,
             stats: NodeStats::default(),
@@ -281,7 +336,7 @@ impl Perception {
 
     /// Frame size the model reads: (width, height).
     pub fn frame_size(&self) -> (u32, u32) {
-        (self.image.width, self.image.height)
+        self.frame_size
     }
 
     /// A pose. A new epoch (or the first pose) starts an empty map centred on it.
@@ -319,7 +374,7 @@ impl Perception {
                     )
                     .map_err(|e| InputError::Fusion {
                         seq: pose.seq,
-                        reason: e.to_string(),
+                        source: FusionError::Grid(e),
                     })?;
                 }
                 None => {
@@ -327,7 +382,7 @@ impl Perception {
                     NodeGrid::init_in_place(&mut slot, self.cfg.fitam.fusion, origin).map_err(
                         |e| InputError::Fusion {
                             seq: pose.seq,
-                            reason: e.to_string(),
+                            source: FusionError::Grid(e),
                         },
                     )?;
                     // SAFETY: initialised by init_in_place just above.
@@ -403,24 +458,30 @@ impl Perception {
                 max_age_ns: max_age,
             })?;
         let robot = self.robot_cell(&pose)?;
-        let fail = |reason: String| InputError::Fusion {
+        let fail = |source: FusionError| InputError::Fusion {
             seq: header.seq,
-            reason,
+            source,
         };
-        self.image.data.copy_from_slice(&pixels[..n]);
+        // The model reads the pixels where they are (a shared-memory sample in the node): its
+        // input tensor is the frame's one copy.
+        let image = RgbView {
+            width: w,
+            height: h,
+            data: &pixels[..n],
+        };
         frame_measurements(
             &self.model,
-            &self.image,
+            image,
             &self.columns,
             &self.cfg.fitam,
             self.cfg.min_variance,
             &mut self.measurements,
         )
-        .map_err(fail)?;
+        .map_err(|e| fail(e.into()))?;
         let grid = self
             .grid
             .as_deref_mut()
-            .ok_or_else(|| fail("no map yet".into()))?;
+            .ok_or_else(|| fail(FusionError::NoMap))?;
         grid.follow(robot);
         grid.fuse_frame(
             &self.geometry,
@@ -428,7 +489,7 @@ impl Perception {
             header.left_yaw_rad,
             &self.measurements,
         )
-        .map_err(|e| fail(e.to_string()))?;
+        .map_err(|e| fail(e.into()))?;
         grid.process_noise_step();
         self.newest_stamp_ns = self.newest_stamp_ns.max(header.stamp_ns);
         Ok(())

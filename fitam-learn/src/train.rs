@@ -18,124 +18,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+
+pub use fitam_runtime::card::{
+    ClassWeighting, EpochStats, OptimizerConfig, TrainConfig, TrainReport,
+};
+use fitam_runtime::model::{
+    BackboneKind, ConvLayer, ModelError, ModelSpec, Network, append_slices,
+};
 
 use crate::dataset::{Dataset, Sample};
 use crate::drivelog::DriveLog;
-use crate::model::{BackboneKind, ConvLayer, ModelError, ModelSpec, Network, append_slices};
-
-/// Optimiser and step size.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum OptimizerConfig {
-    /// Plain SGD (the reference: lr 1e-3, no momentum).
-    Sgd {
-        /// Learning rate.
-        lr: f64,
-    },
-    /// AdamW.
-    AdamW {
-        /// Learning rate.
-        lr: f64,
-        /// Decoupled weight decay.
-        weight_decay: f64,
-    },
-}
-
-/// How the ensemble is trained.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrainConfig {
-    /// Members M per bin.
-    pub members: usize,
-    /// Backbone convolutions.
-    pub layers: Vec<ConvLayer>,
-    /// Fraction ρ_boot of a bin's samples in each member's subset.
-    pub bootstrap_fraction: f32,
-    /// Samples per batch.
-    pub batch_size: usize,
-    /// Optimiser.
-    pub optimizer: OptimizerConfig,
-    /// Epoch limit.
-    pub max_epochs: usize,
-    /// Epochs without validation improvement before stopping.
-    pub patience: usize,
-    /// Seed of the initial weights, subsets and batch order.
-    pub seed: u64,
-    /// Per-class loss weights γ.
-    pub class_weighting: ClassWeighting,
-}
-
-/// How the loss weights classes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClassWeighting {
-    /// γ_c = N / (G · n_c) from the member's subset (the reference, scikit-learn's
-    /// "balanced").
-    Balanced,
-    /// γ = 1: the dataset's class frequencies are the model's prior.
-    None,
-}
-
-impl Default for TrainConfig {
-    /// M = 15 and the reference's batch 256, patience 10 and 80 % subsets; AdamW at 2e-3
-    /// (plain SGD at 1e-3, the reference's, barely moves a from-scratch CNN in the epochs a
-    /// CPU allows) and at most 20 epochs.
-    fn default() -> Self {
-        Self {
-            members: 15,
-            layers: vec![
-                ConvLayer::new(4, 32),
-                ConvLayer::new(2, 64),
-                ConvLayer::new(1, 64),
-            ],
-            bootstrap_fraction: 0.8,
-            batch_size: 256,
-            optimizer: OptimizerConfig::AdamW {
-                lr: 2e-3,
-                weight_decay: 1e-4,
-            },
-            max_epochs: 20,
-            patience: 10,
-            seed: 42,
-            class_weighting: ClassWeighting::Balanced,
-        }
-    }
-}
-
-/// One epoch's figures.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochStats {
-    /// Epoch, from 1.
-    pub epoch: usize,
-    /// Mean training loss over the epoch's batches.
-    pub train_loss: f64,
-    /// Pooled validation loss after the epoch.
-    pub val_loss: f64,
-    /// Wall time, seconds.
-    pub seconds: f64,
-}
-
-/// What training did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainReport {
-    /// The configuration.
-    pub config: TrainConfig,
-    /// Samples per bin.
-    pub samples_per_bin: Vec<usize>,
-    /// Per epoch.
-    pub history: Vec<EpochStats>,
-    /// Epoch whose weights were kept.
-    pub best_epoch: usize,
-    /// Its validation loss.
-    pub best_val_loss: f64,
-    /// Class weights γ\[bin\]\[member\]\[class\].
-    pub class_weights: Vec<Vec<Vec<f32>>>,
-    /// (bin, member, class) triples whose subset had no sample of the class.
-    pub missing_classes: Vec<(usize, usize, usize)>,
-    /// Wall time, seconds.
-    pub seconds: f64,
-}
 
 /// Why training failed.
 #[derive(Debug, thiserror::Error)]
@@ -550,10 +442,10 @@ pub enum FrozenBackbone {
         /// Its convolution tensors, in [`ModelSpec::tensor_shapes`] order.
         tensors: Vec<Tensor>,
     },
-    /// A ResNet-18 (see [`crate::model::load_resnet18`]).
+    /// A ResNet-18 (see [`fitam_runtime::model::load_resnet18`]).
     ResNet18 {
         /// The network.
-        net: crate::resnet::ResNet18,
+        net: fitam_runtime::resnet::ResNet18,
         /// Its tensors, named for saving.
         tensors: Vec<(String, Tensor)>,
     },
@@ -561,7 +453,7 @@ pub enum FrozenBackbone {
 
 impl FrozenBackbone {
     /// The backbone of a trained patchify model.
-    pub fn from_model(model: &crate::FarFieldModel) -> Result<Self, TrainError> {
+    pub fn from_model(model: &fitam_runtime::FarFieldModel) -> Result<Self, TrainError> {
         let spec = &model.card().spec;
         if spec.backbone != BackboneKind::Patchify {
             return Err(TrainError::Config(
@@ -578,7 +470,7 @@ impl FrozenBackbone {
 
     /// A torchvision ResNet-18 state dict in a safetensors file (tensor names under `prefix`).
     pub fn resnet18(path: &std::path::Path, prefix: &str) -> Result<Self, TrainError> {
-        let (net, tensors) = crate::model::load_resnet18(path, prefix, &Device::Cpu)?;
+        let (net, tensors) = fitam_runtime::model::load_resnet18(path, prefix, &Device::Cpu)?;
         Ok(FrozenBackbone::ResNet18 { net, tensors })
     }
 
@@ -599,9 +491,9 @@ pub fn train_frozen(
     log: &DriveLog,
     cfg: &TrainConfig,
     backbone: FrozenBackbone,
-    card: impl FnOnce(ModelSpec) -> crate::ModelCard,
+    card: impl FnOnce(ModelSpec) -> fitam_runtime::ModelCard,
     progress: bool,
-) -> Result<(crate::FarFieldModel, TrainReport), TrainError> {
+) -> Result<(fitam_runtime::FarFieldModel, TrainReport), TrainError> {
     let started = Instant::now();
     let samples_per_bin = check_inputs(ds, log, cfg)?;
     let spec = ModelSpec {
@@ -646,7 +538,7 @@ pub fn train_frozen(
         .collect::<Result<_, _>>()?;
     let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
         let f = select_rows(&features, chunk)?;
-        Ok(crate::model::head_logits(
+        Ok(fitam_runtime::model::head_logits(
             &spec,
             &tensors[0],
             &tensors[1],
@@ -660,10 +552,10 @@ pub fn train_frozen(
     let model = match backbone {
         FrozenBackbone::Patchify { mut tensors, .. } => {
             tensors.extend(weights);
-            crate::FarFieldModel::new(card, tensors)?
+            fitam_runtime::FarFieldModel::new(card, tensors)?
         }
         FrozenBackbone::ResNet18 { net, tensors } => {
-            crate::FarFieldModel::with_resnet(card, weights, net, tensors)?
+            fitam_runtime::FarFieldModel::with_resnet(card, weights, net, tensors)?
         }
     };
     Ok((model, report))

@@ -9,18 +9,18 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use fitam_runtime::{
-    Dataset, DatasetConfig, FarFieldModel, HadsellConfig, ModelCard, SpatialLabelReport,
-    TrainConfig,
-};
+use fitam_learn::baselines::hadsell::{HadsellConfig, SpatialLabelReport};
+use fitam_learn::{Dataset, DatasetConfig};
+use fitam_runtime::{FarFieldModel, ModelCard, TrainConfig};
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy, TrialRecord};
 use fitam_sim::explore::{ExploreConfig, explore};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::worldgen::{WorldConfig, generate};
 use serde::{Deserialize, Serialize};
 
-use crate::hadsell::{HadsellFarField, train_baseline};
-use crate::learning::{FitamFarField, drive_log, heldout_metrics};
+use crate::experiment::drive_log::drive_log;
+use crate::experiment::predictors::{FitamFarField, HadsellFarField, train_baseline};
+use crate::experiment::scoring::heldout_metrics;
 
 /// Everything the demo does, with its defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -92,7 +92,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     let mut stage = |name: &str, t: &mut Instant| {
         let s = t.elapsed().as_secs_f64();
         if progress {
-            eprintln!("  {name}: {s:.1} s");
+            log::info!("  {name}: {s:.1} s");
         }
         stages.push((name.to_string(), s));
         *t = Instant::now();
@@ -107,9 +107,11 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     }
 
     if progress {
-        eprintln!(
+        log::info!(
             "1/5 exploring a {}×{} training world for {:.0} s of drive time…",
-            cfg.train_world.width, cfg.train_world.height, cfg.explore.duration_s
+            cfg.train_world.width,
+            cfg.train_world.height,
+            cfg.explore.duration_s
         );
     }
     let world = generate(&cfg.train_world).context("training world")?;
@@ -117,7 +119,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     let renderer = Renderer::new(panorama)?;
     let exploration = explore(&world, &scene, &renderer, fitam, &cfg.explore)?;
     if progress {
-        eprintln!(
+        log::info!(
             "  {} panoramas over {:.0} m, {} of {} waypoints reached",
             exploration.frames.len(),
             exploration.distance_m,
@@ -130,7 +132,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("explore", &mut t);
 
     if progress {
-        eprintln!("2/5 labelling and balancing…");
+        log::info!("2/5 labelling and balancing…");
     }
     let dataset = Dataset::build(&log, fitam, &cfg.dataset)?;
     if progress {
@@ -142,15 +144,15 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("dataset", &mut t);
 
     if progress {
-        eprintln!(
+        log::info!(
             "3/5 training {} samples, M = {} members per bin…",
             dataset.samples.len(),
             cfg.train.members
         );
     }
-    let (spec, weights, report) = fitam_runtime::train(&dataset, &log, &cfg.train, progress)?;
+    let (spec, weights, report) = fitam_learn::train(&dataset, &log, &cfg.train, progress)?;
     if progress {
-        eprintln!(
+        log::info!(
             "  best epoch {} of {}, validation loss {:.4}, {:.0} s",
             report.best_epoch,
             report.history.len(),
@@ -164,13 +166,13 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("train", &mut t);
 
     if progress {
-        eprintln!("3b/5 training the Hadsell et al. baseline on the same drive…");
+        log::info!("3b/5 training the Hadsell et al. baseline on the same drive…");
     }
     let (baseline, hadsell_report) =
         train_baseline(&log, &panorama, &cfg.hadsell, progress).context("Hadsell baseline")?;
     drop(log);
     if progress {
-        eprintln!(
+        log::info!(
             "  {} patches ({} free / {} obstacle labelled), best epoch {} of {}, held-out accuracy {:.3}, {:.0} s",
             hadsell_report.samples,
             hadsell_report.labelled.0,
@@ -193,7 +195,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("hadsell", &mut t);
 
     if progress {
-        eprintln!("4/5 generating held-out worlds and scoring the model…");
+        log::info!("4/5 generating held-out worlds and scoring the model…");
     }
     let worlds = eval::prepare_worlds(&cfg.eval)?;
     let refs: Vec<&fitam_sim::world::World> = worlds.iter().map(|w| &w.world).collect();
@@ -213,7 +215,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("score", &mut t);
 
     if progress {
-        eprintln!("5/5 evaluating No FF, FITAM, Hadsell, GT FF and Perfect Vision…");
+        log::info!("5/5 evaluating No FF, FITAM, Hadsell, GT FF and Perfect Vision…");
     }
     let policies = vec![
         Policy::NoFarField,

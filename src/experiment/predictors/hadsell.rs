@@ -1,22 +1,21 @@
 //! The Hadsell et al. spatial-label baseline wired into the simulator: trained from the same
 //! drive log as FITAM ([`train_baseline`]), and run as a most-recent far-field method on the
 //! rendered panorama ([`HadsellFarField`]). The geometry, labels, classifier and map update
-//! are `fitam_runtime::hadsell`'s.
+//! are `fitam_learn::baselines::hadsell`'s.
 
 use std::sync::Arc;
 
 use anyhow::Result;
 use fitam_core::CellIndex;
-use fitam_runtime::drivelog::DriveLog;
-use fitam_runtime::hadsell::{build_dataset, train_net};
-use fitam_runtime::{
+use fitam_learn::baselines::hadsell::{
     HadsellConfig, PanoramaCamera, PatchLayout, SpatialLabelBaseline, SpatialLabelReport,
-    SpatialLabelUpdate,
+    SpatialLabelUpdate, build_dataset, train_net,
 };
+use fitam_learn::drivelog::DriveLog;
 use fitam_sim::eval::{FrameContext, MostRecentFarField, PredictError};
 use fitam_sim::render::{PanoramaConfig, Renderer};
 
-use crate::learning::render_frame;
+use crate::experiment::drive_log::render_frame;
 
 /// The panorama camera of a renderer configuration (panoramas only).
 pub fn camera_of(panorama: &PanoramaConfig) -> Result<PanoramaCamera> {

@@ -7,16 +7,16 @@
 use std::time::{Duration, Instant};
 
 use fitam_core::CellIndex;
-use fitam_runtime::iceoryx2::node::Node;
-use fitam_runtime::iceoryx2::port::publisher::Publisher;
-use fitam_runtime::iceoryx2::port::subscriber::Subscriber;
-use fitam_runtime::iceoryx2::prelude::ipc;
-use fitam_runtime::ipc::{
+use fitam_ipc::{
     self as fipc, CameraFrameMsg, FrameHeader, FusedMapMsg, LOCAL_SIDE, LocalCostmapMsg,
     LocalHeader, PoseMsg, Topic,
 };
 use fitam_sim::eval::{BeliefView, FarFieldBelief, FrameContext};
 use fitam_sim::render::{PanoramaConfig, Renderer};
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ipc;
 
 type Pub<T> = Publisher<ipc::Service, T, ()>;
 
@@ -39,16 +39,21 @@ pub struct RemoteBelief {
     robot: CellIndex,
     /// Cells whose planning cost came from a confident far-field estimate last time.
     shown: Vec<CellIndex>,
+    /// Radius around the robot, in cells, of every cell a frame can update (the far field's
+    /// outer range edge, plus a cell for the swaths' half-open edges).
+    reach: i32,
     /// Fused maps received and used.
     pub maps_used: u64,
 }
 
 impl RemoteBelief {
-    /// Connects to the services under `prefix`; panoramas are rendered with `panorama`.
+    /// Connects to the services under `prefix`; panoramas are rendered with `panorama`; the
+    /// node's far field ends `max_range` metres from the robot.
     pub fn connect(
         prefix: &str,
         panorama: PanoramaConfig,
         resolution: f32,
+        max_range: f32,
         timeout: Duration,
     ) -> anyhow::Result<Self> {
         fipc::quiet_logging();
@@ -71,6 +76,7 @@ impl RemoteBelief {
             seq: 0,
             robot: CellIndex::new(0, 0),
             shown: Vec::new(),
+            reach: (max_range / resolution).ceil() as i32 + 1,
             maps_used: 0,
         })
     }
@@ -215,28 +221,51 @@ impl FarFieldBelief for RemoteBelief {
         // Read in place: the map stays in shared memory.
         let map = &sample.payload().0;
         let h = &map.header;
+        // Only two kinds of cell can change between maps: those this frame's swaths updated
+        // (within `reach` of the robot) and those confident last time (they may fade under
+        // process noise, or leave the window). Every other cell of the window holds the unknown
+        // cost, as the planner does: no scan of the 512² window.
+        let (w, hgt) = (h.width as i32, h.height as i32);
+        let inside = |c: CellIndex| {
+            let (dx, dy) = (c.x - h.origin_cell_x, c.y - h.origin_cell_y);
+            (0..w).contains(&dx) && (0..hgt).contains(&dy)
+        };
+        let r = self.reach;
+        let near = |c: CellIndex| {
+            let (dx, dy) = (c.x - self.robot.x, c.y - self.robot.y);
+            dx * dx + dy * dy <= r * r
+        };
+        let mut candidates: Vec<CellIndex> = self
+            .shown
+            .iter()
+            .copied()
+            .filter(|&c| inside(c) && !near(c))
+            .collect();
+        for dy in -r..=r {
+            let half = ((r * r - dy * dy) as f64).sqrt() as i32;
+            candidates.extend(
+                (-half..=half)
+                    .map(|dx| self.robot.offset(dx, dy))
+                    .filter(|&c| inside(c)),
+            );
+        }
+        // In the window's row-major order, as a scan of the map would list them.
+        candidates.sort_unstable_by_key(|c| (c.y, c.x));
         let mut shown = Vec::with_capacity(self.shown.len());
-        for (row, costs) in map.cost.iter().enumerate() {
-            let y = h.origin_cell_y + row as i32;
-            for (col, &c) in costs.iter().enumerate() {
-                let cell = CellIndex::new(h.origin_cell_x + col as i32, y);
-                if view.world.index(cell).is_none() || view.is_known(cell) {
-                    continue;
-                }
-                let cost = c.max(view.min_cost);
-                if cost != view.unknown_cost {
-                    shown.push(cell);
-                }
-                if view.planner.cost(cell) != cost {
-                    out.push((cell, cost));
-                }
+        for cell in candidates {
+            if view.world.index(cell).is_none() || view.is_known(cell) {
+                continue;
+            }
+            let (col, row) = (cell.x - h.origin_cell_x, cell.y - h.origin_cell_y);
+            let cost = map.cost[row as usize][col as usize].max(view.min_cost);
+            if cost != view.unknown_cost {
+                shown.push(cell);
+            }
+            if view.planner.cost(cell) != cost {
+                out.push((cell, cost));
             }
         }
         // Cells shown before that have left the window are unknown again.
-        let inside = |c: CellIndex| {
-            let (dx, dy) = (c.x - h.origin_cell_x, c.y - h.origin_cell_y);
-            (0..h.width as i32).contains(&dx) && (0..h.height as i32).contains(&dy)
-        };
         for &c in &self.shown {
             if !inside(c) && !view.is_known(c) && view.planner.cost(c) != view.unknown_cost {
                 out.push((c, view.unknown_cost));
@@ -275,10 +304,16 @@ pub fn drive(
 
     let panorama = PanoramaConfig::default();
     let fitam = &cfg.trial.fitam;
-    let predictor = crate::learning::FitamFarField::new(model, panorama, fitam)?;
+    let predictor = crate::experiment::predictors::FitamFarField::new(model, panorama, fitam)?;
     let policy = Policy::FarField(std::sync::Arc::new(predictor));
     let runner = TrialRunner::new(cfg.trial.clone())?;
-    let mut belief = RemoteBelief::connect(prefix, panorama, fitam.map.resolution, timeout)?;
+    let mut belief = RemoteBelief::connect(
+        prefix,
+        panorama,
+        fitam.map.resolution,
+        fitam.polar.max_range(),
+        timeout,
+    )?;
     let worlds = prepare_worlds(cfg)?;
     let mut results = Vec::new();
     for (w, tw) in worlds.iter().enumerate() {

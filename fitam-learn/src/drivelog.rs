@@ -22,41 +22,13 @@ use std::path::{Path, PathBuf};
 
 use fitam_core::CellIndex;
 use fitam_core::label::{CellObservation, LocalCostmap};
+pub use fitam_runtime::RgbImage;
 use serde::{Deserialize, Serialize};
 
 /// Format tag in `drivelog.json`.
 pub const FORMAT: &str = "fitam-drivelog-1";
 /// Cover value of a cell whose class is unknown.
 pub const COVER_UNKNOWN: u8 = 255;
-
-/// An RGB8 image, row-major, row 0 at the top.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct RgbImage {
-    /// Columns.
-    pub width: u32,
-    /// Rows.
-    pub height: u32,
-    /// `width · height · 3` bytes.
-    pub data: Vec<u8>,
-}
-
-impl RgbImage {
-    /// Wraps `data`, checking its length.
-    pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self, DriveLogError> {
-        if data.len() != width as usize * height as usize * 3 {
-            return Err(DriveLogError::Invalid(format!(
-                "image data has {} bytes, {width} × {height} RGB needs {}",
-                data.len(),
-                width as usize * height as usize * 3
-            )));
-        }
-        Ok(Self {
-            width,
-            height,
-            data,
-        })
-    }
-}
 
 /// One logged camera frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,6 +121,9 @@ pub enum DriveLogError {
     /// The log's contents are inconsistent.
     #[error("invalid drive log: {0}")]
     Invalid(String),
+    /// A frame's pixels do not match its size.
+    #[error("invalid drive log: {0}")]
+    Image(#[from] fitam_runtime::ImageError),
 }
 
 #[derive(Serialize, Deserialize)]

@@ -1,0 +1,3 @@
+//! Baselines FITAM is compared with, trained from the same drive logs.
+
+pub mod hadsell;

@@ -1,0 +1,271 @@
+//! The model card (`model.json`): what a trained far-field model predicts (range edges, slice
+//! width, cost classes), what it reads (slice size, normalisation, panorama width), its
+//! backbone, and how it was trained and scored. The card's training record is part of its
+//! schema, so its types live here, beside the card, and the learning crate fills them in.
+
+use fitam_core::config::FitamConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::model::{BackboneKind, ConvLayer, IMAGENET_MEAN, IMAGENET_STD, ModelSpec};
+
+/// Format tag of a model card.
+pub const CARD_FORMAT: &str = "fitam-model-1";
+/// Weights file name in a model directory.
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+/// Model card file name in a model directory.
+pub const CARD_FILE: &str = "model.json";
+
+/// Scores on held-out data.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ModelMetrics {
+    /// Class-weighted one-vs-rest ROC AUC per range bin (None where a bin's held-out labels
+    /// have a single class).
+    pub auc_per_bin: Vec<Option<f64>>,
+    /// Held-out samples per bin.
+    pub samples_per_bin: Vec<usize>,
+    /// Confusion counts per bin, `[bin][true class][predicted class]` (prediction = argmax p̄).
+    pub confusion_per_bin: Vec<Vec<Vec<usize>>>,
+    /// Mean ensemble confidence (max p̄) on imagery like the training worlds, all members.
+    pub confidence_in_distribution: Option<f64>,
+    /// Mean confidence on out-of-distribution imagery, all M members.
+    pub confidence_ood_all_members: Option<f64>,
+    /// Mean confidence on out-of-distribution imagery, one member.
+    pub confidence_ood_one_member: Option<f64>,
+}
+
+/// The model card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelCard {
+    /// [`CARD_FORMAT`].
+    pub format: String,
+    /// Network shape.
+    pub spec: ModelSpec,
+    /// Backbone description.
+    pub backbone: String,
+    /// Range-bin edges, metres.
+    pub range_edges: Vec<f32>,
+    /// Slice width Δθ, radians.
+    pub slice_width: f32,
+    /// Cost-class speed edges, m/s.
+    pub speed_edges: Vec<f32>,
+    /// Representative class speeds, m/s.
+    pub class_speeds: Vec<f32>,
+    /// Width of the panoramas the slices are cut from, pixels.
+    pub panorama_width: u32,
+    /// Input normalisation: channel means and stds of RGB in \[0, 1\].
+    pub normalization: [[f32; 3]; 2],
+    /// Training record.
+    pub training: Option<TrainReport>,
+    /// Held-out scores.
+    pub metrics: ModelMetrics,
+}
+
+impl ModelCard {
+    /// A card for a model trained under `fitam`.
+    pub fn new(spec: ModelSpec, fitam: &FitamConfig, panorama_width: u32) -> Self {
+        Self {
+            format: CARD_FORMAT.into(),
+            backbone: if spec.backbone == BackboneKind::ResNet18 {
+                "frozen torchvision ResNet-18 without fc (512 features)".into()
+            } else {
+                format!(
+                    "patchify cnn: {}, ReLU after each; mean over columns",
+                    spec.layers
+                        .iter()
+                        .map(|l| format!("conv {0}×{0}/{0} → {1}", l.kernel, l.channels))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            },
+            spec,
+            range_edges: fitam.polar.range_edges.to_vec(),
+            slice_width: fitam.polar.slice_width,
+            speed_edges: fitam.classes.speed_edges.to_vec(),
+            class_speeds: fitam.classes.speeds.to_vec(),
+            panorama_width,
+            normalization: [IMAGENET_MEAN, IMAGENET_STD],
+            training: None,
+            metrics: ModelMetrics::default(),
+        }
+    }
+
+    /// Checks that this model predicts what `fitam` configures.
+    pub fn check_against(&self, fitam: &FitamConfig) -> Result<(), CardMismatch> {
+        let close = |a: &[f32], b: &[f32]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4)
+        };
+        if !close(&self.range_edges, &fitam.polar.range_edges) {
+            return Err(CardMismatch::RangeEdges {
+                model: self.range_edges.clone(),
+                config: fitam.polar.range_edges.to_vec(),
+            });
+        }
+        if (self.slice_width - fitam.polar.slice_width).abs() > 1e-5 {
+            return Err(CardMismatch::SliceWidth {
+                model: self.slice_width,
+                config: fitam.polar.slice_width,
+            });
+        }
+        if !close(&self.speed_edges, &fitam.classes.speed_edges)
+            || !close(&self.class_speeds, &fitam.classes.speeds)
+        {
+            return Err(CardMismatch::Classes {
+                model_edges: self.speed_edges.clone(),
+                model_speeds: self.class_speeds.clone(),
+                config_edges: fitam.classes.speed_edges.to_vec(),
+                config_speeds: fitam.classes.speeds.to_vec(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why a model card does not fit a far-field configuration ([`ModelCard::check_against`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CardMismatch {
+    /// The model's range bins are not `polar.range_edges`.
+    #[error("model predicts range bins {model:?} but polar.range_edges is {config:?}")]
+    RangeEdges {
+        /// The card's edges, metres.
+        model: Vec<f32>,
+        /// The configuration's edges, metres.
+        config: Vec<f32>,
+    },
+    /// The model's slices are not `polar.slice_width` wide.
+    #[error("model slices are {model} rad wide but polar.slice_width is {config}")]
+    SliceWidth {
+        /// The card's Δθ, radians.
+        model: f32,
+        /// The configuration's Δθ, radians.
+        config: f32,
+    },
+    /// The model's cost classes are not the configuration's.
+    #[error(
+        "model classes (edges {model_edges:?}, speeds {model_speeds:?}) differ from classes \
+         ({config_edges:?}, {config_speeds:?})"
+    )]
+    Classes {
+        /// The card's speed edges, m/s.
+        model_edges: Vec<f32>,
+        /// The card's class speeds, m/s.
+        model_speeds: Vec<f32>,
+        /// The configuration's speed edges, m/s.
+        config_edges: Vec<f32>,
+        /// The configuration's class speeds, m/s.
+        config_speeds: Vec<f32>,
+    },
+}
+
+/// Optimiser and step size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum OptimizerConfig {
+    /// Plain SGD (the reference: lr 1e-3, no momentum).
+    Sgd {
+        /// Learning rate.
+        lr: f64,
+    },
+    /// AdamW.
+    AdamW {
+        /// Learning rate.
+        lr: f64,
+        /// Decoupled weight decay.
+        weight_decay: f64,
+    },
+}
+
+/// How the ensemble is trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Members M per bin.
+    pub members: usize,
+    /// Backbone convolutions.
+    pub layers: Vec<ConvLayer>,
+    /// Fraction ρ_boot of a bin's samples in each member's subset.
+    pub bootstrap_fraction: f32,
+    /// Samples per batch.
+    pub batch_size: usize,
+    /// Optimiser.
+    pub optimizer: OptimizerConfig,
+    /// Epoch limit.
+    pub max_epochs: usize,
+    /// Epochs without validation improvement before stopping.
+    pub patience: usize,
+    /// Seed of the initial weights, subsets and batch order.
+    pub seed: u64,
+    /// Per-class loss weights γ.
+    pub class_weighting: ClassWeighting,
+}
+
+/// How the loss weights classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClassWeighting {
+    /// γ_c = N / (G · n_c) from the member's subset (the reference, scikit-learn's
+    /// "balanced").
+    Balanced,
+    /// γ = 1: the dataset's class frequencies are the model's prior.
+    None,
+}
+
+impl Default for TrainConfig {
+    /// M = 15 and the reference's batch 256, patience 10 and 80 % subsets; AdamW at 2e-3
+    /// (plain SGD at 1e-3, the reference's, barely moves a from-scratch CNN in the epochs a
+    /// CPU allows) and at most 20 epochs.
+    fn default() -> Self {
+        Self {
+            members: 15,
+            layers: vec![
+                ConvLayer::new(4, 32),
+                ConvLayer::new(2, 64),
+                ConvLayer::new(1, 64),
+            ],
+            bootstrap_fraction: 0.8,
+            batch_size: 256,
+            optimizer: OptimizerConfig::AdamW {
+                lr: 2e-3,
+                weight_decay: 1e-4,
+            },
+            max_epochs: 20,
+            patience: 10,
+            seed: 42,
+            class_weighting: ClassWeighting::Balanced,
+        }
+    }
+}
+
+/// One epoch's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// Epoch, from 1.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's batches.
+    pub train_loss: f64,
+    /// Pooled validation loss after the epoch.
+    pub val_loss: f64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// The configuration.
+    pub config: TrainConfig,
+    /// Samples per bin.
+    pub samples_per_bin: Vec<usize>,
+    /// Per epoch.
+    pub history: Vec<EpochStats>,
+    /// Epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Its validation loss.
+    pub best_val_loss: f64,
+    /// Class weights γ\[bin\]\[member\]\[class\].
+    pub class_weights: Vec<Vec<Vec<f32>>>,
+    /// (bin, member, class) triples whose subset had no sample of the class.
+    pub missing_classes: Vec<(usize, usize, usize)>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
