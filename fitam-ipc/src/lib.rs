@@ -1,18 +1,5 @@
-//! The iceoryx2 services of fitam's on-robot path and their fixed-size `#[repr(C)]` payloads:
-//! one crate that the perception node, planners and the CAN bridge share, light enough for
-//! each (no model code).
-//!
-//! | service | payload | publisher → subscribers |
-//! |---|---|---|
-//! | `<prefix>/pose` | [`PoseMsg`] | localisation → perception node |
-//! | `<prefix>/camera/panorama` | [`CameraFrameMsg`] | camera driver → perception node |
-//! | `<prefix>/local_costmap` | [`LocalCostmapMsg`] | lidar stack → perception node |
-//! | `<prefix>/fused_map` | [`FusedMapMsg`] | perception node → planners, the CAN bridge, tools |
-//!
-//! Every payload is plain numbers without pointers, so subscribers in any language read it in
-//! place; the `type_name` strings are what other-language clients must declare. Every process
-//! opens a service with [`Qos::for_service`], so whoever comes first creates it with the same
-//! bounded sizes (iceoryx2's defaults would reserve tens of MB per service).
+#![doc = include_str!("../README.md")]
+#![deny(missing_docs)]
 
 use iceoryx2::node::{Node, NodeView};
 use iceoryx2::port::publisher::Publisher;
@@ -320,4 +307,37 @@ pub fn dead_nodes_named(name: &str) -> usize {
 /// notice is printed at info level by every process otherwise).
 pub fn quiet_logging() {
     set_log_level_from_env_or(LogLevel::Error);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn service_names_are_the_contract() {
+        let names = [
+            Topic::Pose,
+            Topic::Camera,
+            Topic::LocalCostmap,
+            Topic::FusedMap,
+        ]
+        .map(|t| t.service_name("fitam"));
+        assert_eq!(
+            names,
+            [
+                "fitam/pose",
+                "fitam/camera/panorama",
+                "fitam/local_costmap",
+                "fitam/fused_map"
+            ]
+        );
+    }
+
+    #[test]
+    fn a_late_planner_gets_the_latest_map_and_nothing_else_replays() {
+        assert_eq!(Qos::for_service(Topic::FusedMap).history, 1);
+        for t in [Topic::Pose, Topic::Camera, Topic::LocalCostmap] {
+            assert_eq!(Qos::for_service(t).history, 0, "{t:?}");
+        }
+    }
 }

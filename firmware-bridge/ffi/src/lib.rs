@@ -7,6 +7,7 @@
 //! `FITAM_ERR_*`); none panics on input.
 
 #![no_std]
+#![deny(missing_docs)]
 
 use core::mem::{align_of, size_of};
 
@@ -343,7 +344,8 @@ fn panic(_: &core::panic::PanicInfo) -> ! {
     }
 }
 
-// The precompiled host libcore references it even with panic = abort.
+/// Never called: the precompiled host libcore references it even with panic = abort, so a
+/// Linux link needs the symbol. Not part of `fitam_bridge.h`.
 #[cfg(target_os = "linux")]
 #[unsafe(no_mangle)]
 pub extern "C" fn rust_eh_personality() {}

@@ -19,6 +19,10 @@
 //!
 //! The protection is against bus and software faults (corruption, repetition, loss,
 //! reordering, a stuck sender), not against an attacker: there is no key.
+//!
+//! Code: `crc` (the checksum), `envelope` (the raw frame, the counter, the decode errors and
+//! bytes 6–7 that every frame shares), `speed` (the 0.01 m/s value), then one file per frame
+//! (`speed_limit`, `heartbeat`, `vehicle_status`); everything public is re-exported here.
 
 /// Identifier of [`SpeedLimitFrame`].
 pub const SPEED_LIMIT_ID: u16 = 0x2A0;
