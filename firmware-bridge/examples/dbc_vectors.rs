@@ -11,12 +11,38 @@ fn hex(f: &WireFrame) -> String {
     f.payload().iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn bits(v: u8, names: &[&str]) -> String {
-    names
+/// One line: the frame, then its signals as the Rust side means them: `fields`, the counter,
+/// the version and the CRC, then one 0/1 signal per bit of `flags` (named by `flag_names`,
+/// bit 0 first).
+fn print_vector(
+    f: &WireFrame,
+    fields: &[(&str, u32)],
+    counter: Counter4,
+    flags: u8,
+    flag_names: &[&str],
+) {
+    let tail = [
+        ("Counter", u32::from(counter.get())),
+        ("ProtocolVersion", 1),
+        ("Crc", u32::from(f.data[7])),
+    ];
+    let bits = flag_names
         .iter()
         .enumerate()
-        .map(|(i, n)| format!(",\"{n}\":{}", (v >> i) & 1))
-        .collect()
+        .map(|(i, &n)| (n, u32::from((flags >> i) & 1)));
+    let signals: Vec<String> = fields
+        .iter()
+        .copied()
+        .chain(tail)
+        .chain(bits)
+        .map(|(n, v)| format!("\"{n}\":{v}"))
+        .collect();
+    println!(
+        "{{\"id\":{},\"data\":\"{}\",\"signals\":{{{}}}}}",
+        f.id,
+        hex(f),
+        signals.join(",")
+    );
 }
 
 fn main() {
@@ -41,27 +67,23 @@ fn main() {
             input_age_ms: if i == 1 { u16::MAX } else { next() as u16 },
             counter: Counter4::wrapping(i as u8),
         };
-        let f = c.encode();
-        println!(
-            "{{\"id\":{},\"data\":\"{}\",\"signals\":{{\"SpeedLimit_raw\":{},\"LimitSource\":{},\"InputAge\":{},\"Counter\":{},\"ProtocolVersion\":1,\"Crc\":{}{}}}}}",
-            f.id,
-            hex(&f),
-            c.limit.raw(),
-            c.source as u8,
-            c.input_age_ms,
-            c.counter.get(),
-            f.data[7],
-            bits(
-                c.reasons.bits(),
-                &[
-                    "ReasonVehicleMax",
-                    "ReasonFootprint",
-                    "ReasonLookahead",
-                    "ReasonUnknownTerrain",
-                    "ReasonImpassable",
-                    "ReasonOutsideMap"
-                ]
-            ),
+        print_vector(
+            &c.encode(),
+            &[
+                ("SpeedLimit_raw", c.limit.raw().into()),
+                ("LimitSource", c.source as u32),
+                ("InputAge", c.input_age_ms.into()),
+            ],
+            c.counter,
+            c.reasons.bits(),
+            &[
+                "ReasonVehicleMax",
+                "ReasonFootprint",
+                "ReasonLookahead",
+                "ReasonUnknownTerrain",
+                "ReasonImpassable",
+                "ReasonOutsideMap",
+            ],
         );
     }
     for i in 0..100u32 {
@@ -72,27 +94,23 @@ fn main() {
             bus_problems: next() as u16,
             counter: Counter4::wrapping(i as u8),
         };
-        let f = h.encode();
-        println!(
-            "{{\"id\":{},\"data\":\"{}\",\"signals\":{{\"SenderState\":{},\"Uptime\":{},\"BusProblems\":{},\"Counter\":{},\"ProtocolVersion\":1,\"Crc\":{}{}}}}}",
-            f.id,
-            hex(&f),
-            h.state as u8,
-            h.uptime_s,
-            h.bus_problems,
-            h.counter.get(),
-            f.data[7],
-            bits(
-                h.faults.bits(),
-                &[
-                    "FaultMapStale",
-                    "FaultPoseStale",
-                    "FaultNoMap",
-                    "FaultNoPose",
-                    "FaultBusErrors",
-                    "FaultTxDropped"
-                ]
-            ),
+        print_vector(
+            &h.encode(),
+            &[
+                ("SenderState", h.state as u32),
+                ("Uptime", h.uptime_s.into()),
+                ("BusProblems", h.bus_problems.into()),
+            ],
+            h.counter,
+            h.faults.bits(),
+            &[
+                "FaultMapStale",
+                "FaultPoseStale",
+                "FaultNoMap",
+                "FaultNoPose",
+                "FaultBusErrors",
+                "FaultTxDropped",
+            ],
         );
     }
     for i in 0..100u32 {
@@ -103,17 +121,17 @@ fn main() {
             last_rejection: (next() % 10) as u8,
             counter: Counter4::wrapping(i as u8),
         };
-        let f = s.encode();
-        println!(
-            "{{\"id\":{},\"data\":\"{}\",\"signals\":{{\"AppliedLimit_raw\":{},\"RxState\":{},\"RejectedFrames\":{},\"LastRejection\":{},\"Counter\":{},\"ProtocolVersion\":1,\"Crc\":{}}}}}",
-            f.id,
-            hex(&f),
-            s.applied.raw(),
-            s.state as u8,
-            s.rejected,
-            s.last_rejection,
-            s.counter.get(),
-            f.data[7],
+        print_vector(
+            &s.encode(),
+            &[
+                ("AppliedLimit_raw", s.applied.raw().into()),
+                ("RxState", s.state as u32),
+                ("RejectedFrames", s.rejected.into()),
+                ("LastRejection", s.last_rejection.into()),
+            ],
+            s.counter,
+            0,
+            &[],
         );
     }
 }
