@@ -1,6 +1,8 @@
 //! The `fitam` command line's library: the [`experiment`] that wires the simulator, the
 //! runtime and the learning crate together, and the command line's progress bars.
 
+#![deny(missing_docs)]
+
 pub mod experiment;
 
 use indicatif::{ProgressBar, ProgressStyle};
