@@ -106,14 +106,17 @@ proptest! {
 
     /// A stream of the sender's frames with some lost, repeated, reordered (sent again up to 7
     /// frames late) or corrupted: a frame repeated or reordered right after an accepted one is
-    /// always rejected, a corrupted one always fails decoding, only frames the sender made are
+    /// always rejected within the receiver's timeout (after it, the first frame sets the counter
+    /// afresh, and a repeat cannot be told from a fresh frame: rx.rs's documented rule), a corrupted one always fails decoding, only frames the sender made are
     /// accepted, and the applied limit is always the last accepted value or the safe speed.
     #[test]
     fn receiver_rejects_repeats_reorders_and_corruption(
         ops in proptest::collection::vec((0u8..6, 1usize..=7), 1..300),
         raws in proptest::collection::vec(1u16..=6000, 300),
     ) {
-        let mut rx = SpeedLimitReceiver::new(RxConfig::default());
+        let config = RxConfig::default();
+        let mut rx = SpeedLimitReceiver::new(config);
+        let mut accepted_at = 0u32;
         let mut made: Vec<WireFrame> = Vec::new();
         let mut accepted: Vec<WireFrame> = Vec::new();
         let mut last_was_accept = false;
@@ -152,11 +155,12 @@ proptest! {
                 _ => continue,
             };
             let r = rx.on_frame(&frame, t);
-            if must_reject {
+            if must_reject && t - accepted_at < config.timeout_ms {
                 prop_assert!(matches!(r, Err(RxError::Sequence(_))), "op {} back {}: {:?}", op, back, r);
             }
             last_was_accept = r.is_ok();
             if let Ok(a) = r {
+                accepted_at = t;
                 prop_assert!(made.contains(&frame));
                 prop_assert_eq!(a.command, SpeedLimitFrame::decode(&frame).unwrap());
                 accepted.push(frame);

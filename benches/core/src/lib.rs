@@ -1,1 +1,2 @@
-//! Benchmarks only: see `benches/kalman_frame_*.rs`.
+#![doc = include_str!("../README.md")]
+#![deny(missing_docs)]
