@@ -88,12 +88,38 @@ pub struct Exploration {
 /// Why exploration could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ExploreError {
-    /// Bad configuration.
+    /// The far-field configuration is invalid.
     #[error("exploration configuration: {0}")]
-    Config(String),
-    /// The world has no room to explore.
-    #[error("world: {0}")]
-    World(String),
+    Fitam(#[source] fitam_core::ConfigError),
+    /// [`ExploreConfig::duration_s`] is not finite and > 0.
+    #[error("exploration configuration: duration_s must be > 0, got {0}")]
+    Duration(f64),
+    /// [`ExploreConfig::frame_spacing_m`] is not finite and > 0.
+    #[error("exploration configuration: frame_spacing_m must be > 0, got {0}")]
+    FrameSpacing(f32),
+    /// The local sensor's parameters (radius, resolution) are invalid.
+    #[error("exploration configuration: {0}")]
+    Sensor(#[source] crate::sensing::SensorError),
+    /// The robot's belief costmap could not be built (invalid speed or unknown cost).
+    #[error("exploration configuration: {0}")]
+    Belief(#[source] crate::planner::CostGridError),
+    /// An observed cell's cost could not be written to the belief (a cell outside the world
+    /// or a cost below the robot's minimum).
+    #[error("exploration configuration: {0}")]
+    ObservedCost(#[source] crate::planner::CellCostError),
+    /// The world is too small for [`ExploreConfig::edge_margin_m`].
+    #[error("world: {width} × {height} cells leave no room inside a {margin}-cell margin")]
+    NoRoom {
+        /// World columns.
+        width: i32,
+        /// World rows.
+        height: i32,
+        /// Edge margin, cells.
+        margin: i32,
+    },
+    /// No traversable cell was found inside the margin (10 000 random draws).
+    #[error("world: no traversable cell")]
+    NoTraversableCell,
     /// Rendering failed.
     #[error("render: {0}")]
     Render(#[from] crate::render::RenderError),
@@ -107,24 +133,16 @@ pub fn explore(
     fitam: &FitamConfig,
     cfg: &ExploreConfig,
 ) -> Result<Exploration, ExploreError> {
-    fitam
-        .validate()
-        .map_err(|e| ExploreError::Config(e.to_string()))?;
+    fitam.validate().map_err(ExploreError::Fitam)?;
     if !(cfg.duration_s.is_finite() && cfg.duration_s > 0.0) {
-        return Err(ExploreError::Config(format!(
-            "duration_s must be > 0, got {}",
-            cfg.duration_s
-        )));
+        return Err(ExploreError::Duration(cfg.duration_s));
     }
     if !(cfg.frame_spacing_m.is_finite() && cfg.frame_spacing_m > 0.0) {
-        return Err(ExploreError::Config(format!(
-            "frame_spacing_m must be > 0, got {}",
-            cfg.frame_spacing_m
-        )));
+        return Err(ExploreError::FrameSpacing(cfg.frame_spacing_m));
     }
     let res = world.resolution;
     let sensor = LocalSensor::new(fitam.map.local_radius, res, cfg.occlusion)
-        .map_err(|e| ExploreError::Config(e.to_string()))?;
+        .map_err(ExploreError::Sensor)?;
     let min_cost = 1.0 / fitam.robot_max_speed;
     let unknown = fitam.fusion.unknown_cost.max(min_cost);
     let n = world.cell_count();
@@ -132,9 +150,11 @@ pub fn explore(
     let margin = (cfg.edge_margin_m / res).ceil() as i32;
     let (w, h) = (world.width as i32, world.height as i32);
     if w <= 2 * margin || h <= 2 * margin {
-        return Err(ExploreError::World(format!(
-            "{w} × {h} cells leave no room inside a {margin}-cell margin"
-        )));
+        return Err(ExploreError::NoRoom {
+            width: w,
+            height: h,
+            margin,
+        });
     }
     let draw_free = |rng: &mut ChaCha8Rng| -> Option<CellIndex> {
         for _ in 0..10_000 {
@@ -149,7 +169,7 @@ pub fn explore(
         None
     };
     let mut robot =
-        draw_free(&mut rng).ok_or_else(|| ExploreError::World("no traversable cell".into()))?;
+        draw_free(&mut rng).ok_or(ExploreError::NoTraversableCell)?;
 
     let mut out = Exploration {
         frames: Vec::new(),
@@ -190,7 +210,7 @@ pub fn explore(
     let mut since_frame = 0.0f32;
     // The belief, carried from waypoint to waypoint.
     let mut belief = CostGrid::filled(world.width, world.height, res, min_cost, unknown)
-        .map_err(|e| ExploreError::Config(e.to_string()))?;
+        .map_err(ExploreError::Belief)?;
 
     'waypoints: while out.duration_s < cfg.duration_s && out.waypoints_tried < 100_000 {
         let Some(goal) = draw_free(&mut rng) else {
@@ -200,7 +220,7 @@ pub fn explore(
         for (c, cost) in fresh.drain(..) {
             belief
                 .set_cost(c, cost)
-                .map_err(|e| ExploreError::Config(e.to_string()))?;
+                .map_err(ExploreError::ObservedCost)?;
         }
         let Ok(mut planner) =
             DStarLite::new(belief.clone(), robot, goal, SearchBudget::new(20_000_000))
@@ -219,11 +239,7 @@ pub fn explore(
                     break;
                 }
                 let (dx, dy) = (next.x - robot.x, next.y - robot.y);
-                let step = if dx != 0 && dy != 0 {
-                    std::f32::consts::SQRT_2
-                } else {
-                    1.0
-                } * res;
+                let step = crate::planner::step_length_m(robot, next, res);
                 out.duration_s += (cost * step) as f64;
                 out.distance_m += step as f64;
                 robot = next;

@@ -29,24 +29,44 @@ pub struct FrameContext<'a> {
     pub scene: Option<&'a Scene>,
 }
 
-/// Why a predictor failed on a frame.
+/// Why a far-field predictor (or most-recent method) failed on a frame: the predictor's name
+/// and the cause, typed where this crate knows it ([`GroundTruthError`]) and boxed for
+/// predictors implemented elsewhere (a message or any error converts with `.into()`).
 #[derive(Debug, thiserror::Error)]
-#[error("far-field predictor `{predictor}`: {reason}")]
+#[error("far-field predictor `{predictor}`: {source}")]
 pub struct PredictError {
     /// Predictor name.
     pub predictor: String,
     /// What went wrong.
-    pub reason: String,
+    pub source: Box<dyn std::error::Error + Send + Sync>,
 }
 
 impl PredictError {
-    /// `predictor` failed for `reason`.
-    pub fn new(predictor: &str, reason: String) -> Self {
+    /// `predictor` failed because of `source` (an error, or a message).
+    pub fn new(
+        predictor: &str,
+        source: impl Into<Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Self {
         Self {
             predictor: predictor.into(),
-            reason,
+            source: source.into(),
         }
     }
+}
+
+/// Why the ground-truth predictor could not label a frame (a geometry or label-rule
+/// configuration that does not fit the frame).
+#[derive(Debug, thiserror::Error)]
+pub enum GroundTruthError {
+    /// A slice's wedge or a bin's swath could not be built (invalid yaw or indices).
+    #[error(transparent)]
+    Swath(#[from] fitam_core::SwathError),
+    /// The label rule rejected a swath (invalid label configuration).
+    #[error(transparent)]
+    Label(#[from] fitam_core::LabelError),
+    /// A label's class distribution could not be decoded into a measurement.
+    #[error(transparent)]
+    Decode(#[from] fitam_core::DecodeError),
 }
 
 /// A far-field predictor: for a frame, one measurement per (slice, bin) or None where it has
@@ -116,25 +136,27 @@ impl FarFieldPredictor for GroundTruthFarField {
         out: &mut Vec<Option<Measurement>>,
     ) -> Result<(), PredictError> {
         out.clear();
-        let err = |reason| PredictError::new(self.name(), reason);
+        self.label(ctx, out)
+            .map_err(|e| PredictError::new(self.name(), e))
+    }
+}
+
+impl GroundTruthFarField {
+    /// Pushes the decoded ground-truth label of every (slice, bin) of the frame.
+    fn label(
+        &self,
+        ctx: &FrameContext<'_>,
+        out: &mut Vec<Option<Measurement>>,
+    ) -> Result<(), GroundTruthError> {
         let classes = &ctx.config.classes;
         for slice in 0..ctx.geometry.slice_count() {
-            let wedge = ctx
-                .geometry
-                .slice_wedge(ctx.left_yaw, slice)
-                .map_err(|e| err(e.to_string()))?;
+            let wedge = ctx.geometry.slice_wedge(ctx.left_yaw, slice)?;
             for bin in 0..ctx.geometry.bin_count() {
-                let swath = ctx
-                    .geometry
-                    .swath_in_wedge(ctx.robot, wedge, bin)
-                    .map_err(|e| err(e.to_string()))?;
-                let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)
-                    .map_err(|e| err(e.to_string()))?;
+                let swath = ctx.geometry.swath_in_wedge(ctx.robot, wedge, bin)?;
+                let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)?;
                 let m = match label {
                     Some(l) => Some(
-                        classes
-                            .decode(&classes.gt_distribution(l.class), classes.variance_model)
-                            .map_err(|e| err(e.to_string()))?,
+                        classes.decode(&classes.gt_distribution(l.class), classes.variance_model)?,
                     ),
                     None => None,
                 };

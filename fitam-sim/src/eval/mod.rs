@@ -1,6 +1,7 @@
 //! The paper's simulated evaluation (Section V): worlds, queries, trials of every policy in
 //! parallel with a fixed thread count, paired metrics against No FF, and reports.
 
+pub mod belief;
 pub mod farfield;
 pub mod metrics;
 pub mod plot;
@@ -16,11 +17,15 @@ use serde::{Deserialize, Serialize};
 pub use farfield::{
     FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, TrueMap,
 };
+pub use plot::PlotError;
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
+pub use belief::{
+    BeliefError, BeliefStep, BeliefView, FAR_FIELD_WINDOW, FarFieldBelief, KalmanBelief,
+    MostRecentBelief,
+};
 pub use trial::{
-    BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief, Policy, Query, TrialConfig,
-    TrialFailure, TrialOutcome, TrialRunner,
+    Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
 };
 
 use crate::world::World;
@@ -127,19 +132,19 @@ pub enum EvalError {
         source: QueryError,
     },
     /// A world could not be prepared for rendering.
-    #[error("world {index}: scene: {reason}")]
+    #[error("world {index}: scene: {source}")]
     Scene {
         /// World index.
         index: usize,
         /// Cause.
-        reason: String,
+        source: crate::render::SceneError,
     },
     /// The trial configuration is invalid.
     #[error(transparent)]
     Setup(#[from] trial::TrialSetupError),
     /// The thread pool could not start.
     #[error("thread pool: {0}")]
-    Threads(String),
+    Threads(#[source] rayon::ThreadPoolBuildError),
     /// Writing results failed.
     #[error("writing {path}: {source}")]
     Io {
@@ -195,7 +200,7 @@ fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .build()
-        .map_err(|e| EvalError::Threads(e.to_string()))
+        .map_err(EvalError::Threads)
 }
 
 /// Runs every policy on every query of every world; `progress` is called after each trial.
@@ -216,10 +221,7 @@ pub fn run_trials(
                 .map(|(i, tw)| {
                     crate::render::Scene::new(&tw.world)
                         .map(Some)
-                        .map_err(|e| EvalError::Scene {
-                            index: i,
-                            reason: e.to_string(),
-                        })
+                        .map_err(|source| EvalError::Scene { index: i, source })
                 })
                 .collect::<Result<Vec<_>, _>>()
         })?
@@ -278,7 +280,7 @@ pub fn write_plots(
     records: &[TrialRecord],
     outcomes: &[TrialOutcome],
     policies: &[Policy],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let names: Vec<String> = policies.iter().map(Policy::name).collect();
     plot::scatter_png(&dir.join("scatter.png"), records, &names, BASELINE)?;
     let paths: Vec<_> = records

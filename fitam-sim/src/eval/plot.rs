@@ -2,13 +2,24 @@
 //! style scatter of each method's trial cost against No FF's, and a map with every policy's
 //! path for one trial.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use fitam_core::CellIndex;
 use image::{Rgb, RgbImage};
 
 use super::TrialRecord;
 use crate::world::{World, preview_image};
+
+/// Why a figure could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", path.display())]
+pub struct PlotError {
+    /// The PNG file.
+    pub path: PathBuf,
+    /// The encoder's or the file system's error.
+    #[source]
+    pub source: image::ImageError,
+}
 
 /// Colours of the methods, in the order they are listed: No FF magenta, then red, blue, green, …
 pub const PALETTE: [[u8; 3]; 6] = [
@@ -99,7 +110,7 @@ pub fn scatter_png(
     records: &[TrialRecord],
     methods: &[String],
     baseline: &str,
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let (w, h, m) = (900i64, 900i64, 70i64);
     let mut img = RgbImage::from_pixel(w as u32, h as u32, Rgb([255, 255, 255]));
     let base: std::collections::HashMap<(usize, usize), f64> = records
@@ -165,8 +176,10 @@ pub fn scatter_png(
             }
         }
     }
-    img.save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))
+    img.save(path).map_err(|source| PlotError {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 fn nice_step(raw: f64) -> f64 {
@@ -186,7 +199,7 @@ pub fn paths_png(
     paths: &[(String, Vec<CellIndex>)],
     start: CellIndex,
     goal: CellIndex,
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let mut img = preview_image(world);
     let h = world.height as f64;
     let px = |c: CellIndex| (c.x as f64, h - 1.0 - c.y as f64);
@@ -206,6 +219,8 @@ pub fn paths_png(
     disc(&mut img, sx as i64, sy as i64, 3 * width, [255, 255, 255]);
     let (gx, gy) = px(goal);
     disc(&mut img, gx as i64, gy as i64, 3 * width, [0, 0, 0]);
-    img.save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))
+    img.save(path).map_err(|source| PlotError {
+        path: path.to_owned(),
+        source,
+    })
 }

@@ -57,7 +57,7 @@ pub enum QueryError {
     },
     /// The world's cost grid is invalid for planning.
     #[error("world cannot be planned on: {0}")]
-    Grid(String),
+    Grid(#[source] crate::planner::CostGridError),
 }
 
 fn clear(world: &World, c: CellIndex, radius: i32) -> bool {
@@ -97,7 +97,7 @@ pub fn sample_queries(
     let radius = (cfg.clearance_m / res).ceil() as i32;
     let (w, h) = (world.width as i32, world.height as i32);
     let truth = CostGrid::new(world.width, world.height, res, min_cost, world.cost_grid())
-        .map_err(|e| QueryError::Grid(e.to_string()))?;
+        .map_err(QueryError::Grid)?;
     let mut out = Vec::with_capacity(cfg.count);
     let mut attempts = 0;
     let too_small = || QueryError::NotEnough {

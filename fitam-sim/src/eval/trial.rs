@@ -11,22 +11,20 @@
 use std::f32::consts::TAU;
 use std::sync::Arc;
 
-use fitam_core::config::{FitamConfig, FusionConfig};
-use fitam_core::{CellIndex, KalmanGrid, Measurement, PolarGeometry, Pose};
+use fitam_core::config::FitamConfig;
+use fitam_core::{CellIndex, PolarGeometry, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+pub use super::belief::{
+    BeliefView, FAR_FIELD_WINDOW, FarFieldBelief, KalmanBelief, MostRecentBelief,
+};
 use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
-use crate::planner::{CostGrid, DStarLite, SearchBudget};
+use crate::planner::{CostGrid, DStarLite, SearchBudget, step_length_m};
 use crate::render::Scene;
 use crate::sensing::{LocalSensor, OcclusionModel, PERFECT_VISION_RADIUS_M};
 use crate::world::World;
-
-/// Side of the rolling far-field window, cells. The window is re-centred when the robot is
-/// more than a quarter of it from the centre, so the 100 m far field always fits inside.
-pub const FAR_FIELD_WINDOW: usize = 512;
-type FarFieldGrid = KalmanGrid<FAR_FIELD_WINDOW, FAR_FIELD_WINDOW>;
 
 /// What a trial's robot knows beyond its local sensor.
 #[derive(Clone)]
@@ -276,7 +274,7 @@ impl TrialRunner {
         if let Some(b) = belief.as_deref_mut()
             && let Err(e) = b.begin(query.start)
         {
-            return fail(outcome, TrialFailure::Predictor(e));
+            return fail(outcome, TrialFailure::Predictor(e.to_string()));
         }
 
         // Cells observed locally, with their true cost (NaN = never observed).
@@ -305,7 +303,7 @@ impl TrialRunner {
                     scene,
                 };
                 if let Err(e) = b.frame(&ctx) {
-                    return fail(outcome, TrialFailure::Predictor(e));
+                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
                 }
             }
 
@@ -337,7 +335,7 @@ impl TrialRunner {
                     .local(&observation)
                     .and_then(|()| b.changes(&view, &mut changes))
                 {
-                    return fail(outcome, TrialFailure::Predictor(e));
+                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
                 }
             }
             if let Err(e) = planner.update_cells(changes.iter().copied()) {
@@ -357,11 +355,7 @@ impl TrialRunner {
             for &next in &path.cells[1..] {
                 let idx = world.index(next).expect("paths stay in the grid");
                 let (dx, dy) = (next.x - robot.x, next.y - robot.y);
-                let step = if dx != 0 && dy != 0 {
-                    std::f32::consts::SQRT_2
-                } else {
-                    1.0
-                } * res;
+                let step = step_length_m(robot, next, res);
                 if travelled + step > self.config.movement_per_replan_m || known[idx].is_nan() {
                     break;
                 }
@@ -381,313 +375,5 @@ impl TrialRunner {
             }
         }
         fail(outcome, TrialFailure::IterationLimit)
-    }
-}
-
-/// What a belief sees when it reports planning costs (step 3).
-pub struct BeliefView<'a> {
-    /// The world (for cell indices).
-    pub world: &'a World,
-    /// True cost of every locally observed cell, NaN elsewhere (world row-major).
-    pub known: &'a [f32],
-    /// The planner, for the costs it holds now.
-    pub planner: &'a DStarLite,
-    /// Floor of every planning cost (1 / robot max speed).
-    pub min_cost: f32,
-    /// Planning cost of a cell without a confident estimate.
-    pub unknown_cost: f32,
-}
-
-impl BeliefView<'_> {
-    /// Whether `cell` was observed locally (its planning cost is then its true cost).
-    pub fn is_known(&self, cell: CellIndex) -> bool {
-        self.world
-            .index(cell)
-            .is_some_and(|i| !self.known[i].is_nan())
-    }
-}
-
-/// The far-field side of a trial, in the loop's three steps. [`KalmanBelief`] fuses in this
-/// process; the sim-in-the-loop drive implements it over IPC with a perception node.
-pub trait FarFieldBelief {
-    /// A trial starts at `start`: forget everything.
-    fn begin(&mut self, start: CellIndex) -> Result<(), String>;
-    /// Step 1: the frame of this iteration.
-    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String>;
-    /// Step 2: all that the local sensor observes this iteration, (cell, true cost).
-    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String>;
-    /// Step 3: pushes (cell, planning cost) for every cell not known locally whose far-field
-    /// planning cost (confident mean or the unknown cost, floored at the minimum) differs
-    /// from the planner's.
-    fn changes(
-        &mut self,
-        view: &BeliefView<'_>,
-        out: &mut Vec<(CellIndex, f32)>,
-    ) -> Result<(), String>;
-}
-
-/// The evaluation's belief: a predictor's measurements fused into the rolling Kalman grid.
-/// Planning costs are re-checked only where they may have changed: swath cells of the frame
-/// and the cells shown as confident last time (they may have faded or left the window),
-/// tracked as they change, never by diffing the map.
-pub struct KalmanBelief<'p> {
-    predictor: &'p dyn FarFieldPredictor,
-    geometry: PolarGeometry,
-    fusion: FusionConfig,
-    grid: Option<Box<FarFieldGrid>>,
-    /// Per world cell, the iteration that listed it as a candidate (deduplication).
-    listed: Vec<u32>,
-    iteration: u32,
-    candidates: Vec<CellIndex>,
-    confident: Vec<CellIndex>,
-    measurements: Vec<Option<Measurement>>,
-}
-
-impl<'p> KalmanBelief<'p> {
-    /// A belief fed by `predictor`.
-    pub fn new(
-        predictor: &'p dyn FarFieldPredictor,
-        geometry: PolarGeometry,
-        fusion: FusionConfig,
-    ) -> Self {
-        Self {
-            predictor,
-            geometry,
-            fusion,
-            grid: None,
-            listed: Vec::new(),
-            iteration: 0,
-            candidates: Vec::new(),
-            confident: Vec::new(),
-            measurements: Vec::new(),
-        }
-    }
-
-    fn list(
-        listed: &mut [u32],
-        iteration: u32,
-        world: &World,
-        c: CellIndex,
-        out: &mut Vec<CellIndex>,
-    ) {
-        if let Some(idx) = world.index(c)
-            && listed[idx] != iteration
-        {
-            listed[idx] = iteration;
-            out.push(c);
-        }
-    }
-}
-
-impl FarFieldBelief for KalmanBelief<'_> {
-    fn begin(&mut self, start: CellIndex) -> Result<(), String> {
-        let mut slot = Box::<FarFieldGrid>::new_uninit();
-        let half = FAR_FIELD_WINDOW as i32 / 2;
-        FarFieldGrid::init_in_place(&mut slot, self.fusion, start.offset(-half, -half))
-            .map_err(|e| e.to_string())?;
-        // SAFETY: initialised by init_in_place just above.
-        self.grid = Some(unsafe { slot.assume_init() });
-        self.listed.clear();
-        self.iteration = 0;
-        self.candidates.clear();
-        self.confident.clear();
-        Ok(())
-    }
-
-    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String> {
-        let grid = self.grid.as_deref_mut().ok_or("frame before begin")?;
-        if self.listed.len() != ctx.world.width * ctx.world.height {
-            self.listed = vec![u32::MAX; ctx.world.width * ctx.world.height];
-        }
-        self.iteration += 1;
-        self.candidates.clear();
-        grid.follow(ctx.robot);
-        self.predictor
-            .predict(ctx, &mut self.measurements)
-            .map_err(|e| e.to_string())?;
-        let b = self.geometry.bin_count();
-        for (i, m) in self.measurements.iter().enumerate() {
-            let Some(m) = m else { continue };
-            let swath = self
-                .geometry
-                .swath(ctx.robot, ctx.left_yaw, i / b, i % b)
-                .map_err(|e| e.to_string())?;
-            grid.observe_swath(&swath, *m).map_err(|e| e.to_string())?;
-            for c in swath.cells() {
-                Self::list(
-                    &mut self.listed,
-                    self.iteration,
-                    ctx.world,
-                    c,
-                    &mut self.candidates,
-                );
-            }
-        }
-        grid.process_noise_step();
-        for &c in &self.confident {
-            Self::list(
-                &mut self.listed,
-                self.iteration,
-                ctx.world,
-                c,
-                &mut self.candidates,
-            );
-        }
-        Ok(())
-    }
-
-    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
-        let grid = self
-            .grid
-            .as_deref_mut()
-            .ok_or("local observation before begin")?;
-        for &(c, cost) in observation {
-            grid.observe_local(c, cost).map_err(|e| e.to_string())?;
-        }
-        Ok(())
-    }
-
-    fn changes(
-        &mut self,
-        view: &BeliefView<'_>,
-        out: &mut Vec<(CellIndex, f32)>,
-    ) -> Result<(), String> {
-        let grid = self.grid.as_deref().ok_or("changes before begin")?;
-        self.confident.clear();
-        for &c in &self.candidates {
-            if view.is_known(c) {
-                continue;
-            }
-            let cost = match grid.estimate(c) {
-                Some(e) if grid.is_confident(&e) => {
-                    self.confident.push(c);
-                    e.mean.max(view.min_cost)
-                }
-                _ => view.unknown_cost,
-            };
-            if view.planner.cost(c) != cost {
-                out.push((c, cost));
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Row-major index of `c` in a `width × height` world, if it lies inside.
-fn cell_index(width: usize, height: usize, c: CellIndex) -> Option<usize> {
-    (c.x >= 0 && c.y >= 0 && (c.x as usize) < width && (c.y as usize) < height)
-        .then(|| c.y as usize * width + c.x as usize)
-}
-
-/// The belief of a most-recent method: a cost overlay in which the newest write of a cell
-/// wins (NaN = never written), cells observed locally never written. Only this frame's writes
-/// can change a planning cost, so only they are re-checked.
-pub struct MostRecentBelief<'p> {
-    method: &'p dyn MostRecentFarField,
-    /// Far-field cost per world cell, NaN where nothing was written.
-    overlay: Vec<f32>,
-    /// Per world cell, whether the local sensor has observed it.
-    local: Vec<bool>,
-    width: usize,
-    height: usize,
-    /// Per world cell, the iteration that listed it as a candidate (deduplication).
-    listed: Vec<u32>,
-    iteration: u32,
-    writes: Vec<(CellIndex, f32)>,
-    candidates: Vec<CellIndex>,
-}
-
-impl<'p> MostRecentBelief<'p> {
-    /// A belief fed by `method`.
-    pub fn new(method: &'p dyn MostRecentFarField) -> Self {
-        Self {
-            method,
-            overlay: Vec::new(),
-            local: Vec::new(),
-            width: 0,
-            height: 0,
-            listed: Vec::new(),
-            iteration: 0,
-            writes: Vec::new(),
-            candidates: Vec::new(),
-        }
-    }
-
-    fn index(&self, c: CellIndex) -> Option<usize> {
-        cell_index(self.width, self.height, c)
-    }
-}
-
-impl FarFieldBelief for MostRecentBelief<'_> {
-    fn begin(&mut self, _start: CellIndex) -> Result<(), String> {
-        self.overlay.clear();
-        self.local.clear();
-        self.listed.clear();
-        self.candidates.clear();
-        self.iteration = 0;
-        Ok(())
-    }
-
-    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String> {
-        let n = ctx.world.width * ctx.world.height;
-        if self.overlay.len() != n {
-            (self.width, self.height) = (ctx.world.width, ctx.world.height);
-            self.overlay = vec![f32::NAN; n];
-            self.local = vec![false; n];
-            self.listed = vec![u32::MAX; n];
-        }
-        self.iteration += 1;
-        self.candidates.clear();
-        let local = &self.local;
-        let (w, h) = (self.width, self.height);
-        let is_local = |c: CellIndex| cell_index(w, h, c).is_some_and(|i| local[i]);
-        self.method
-            .observe(ctx, &is_local, &mut self.writes)
-            .map_err(|e| e.to_string())?;
-        for i in 0..self.writes.len() {
-            let (c, cost) = self.writes[i];
-            let Some(idx) = self.index(c) else { continue };
-            if self.local[idx] || !cost.is_finite() {
-                continue;
-            }
-            self.overlay[idx] = cost;
-            if self.listed[idx] != self.iteration {
-                self.listed[idx] = self.iteration;
-                self.candidates.push(c);
-            }
-        }
-        Ok(())
-    }
-
-    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
-        for &(c, _) in observation {
-            if let Some(idx) = self.index(c) {
-                self.local[idx] = true;
-            }
-        }
-        Ok(())
-    }
-
-    fn changes(
-        &mut self,
-        view: &BeliefView<'_>,
-        out: &mut Vec<(CellIndex, f32)>,
-    ) -> Result<(), String> {
-        for &c in &self.candidates {
-            if view.is_known(c) {
-                continue;
-            }
-            let Some(idx) = self.index(c) else { continue };
-            let v = self.overlay[idx];
-            let cost = if v.is_nan() {
-                view.unknown_cost
-            } else {
-                v.max(view.min_cost)
-            };
-            if view.planner.cost(c) != cost {
-                out.push((c, cost));
-            }
-        }
-        Ok(())
     }
 }

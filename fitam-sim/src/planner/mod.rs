@@ -29,5 +29,14 @@ pub struct Path {
     pub cost: f64,
 }
 
+/// Length in metres of the step from `from` to its 8-neighbour `to` at `resolution` metres per
+/// cell: the edge model's step (× √2 diagonally), in the `f32` arithmetic with which the trial
+/// and the explorer account the distance driven and its cost.
+#[inline]
+pub fn step_length_m(from: CellIndex, to: CellIndex, resolution: f32) -> f32 {
+    let diagonal = to.x != from.x && to.y != from.y;
+    (if diagonal { std::f32::consts::SQRT_2 } else { 1.0 }) * resolution
+}
+
 #[cfg(test)]
 mod tests;

@@ -1,3 +1,4 @@
+use super::march::trunk_hit;
 use super::*;
 use crate::world::{LandCover, World};
 
