@@ -168,8 +168,7 @@ pub fn explore(
         }
         None
     };
-    let mut robot =
-        draw_free(&mut rng).ok_or(ExploreError::NoTraversableCell)?;
+    let mut robot = draw_free(&mut rng).ok_or(ExploreError::NoTraversableCell)?;
 
     let mut out = Exploration {
         frames: Vec::new(),

@@ -5,6 +5,8 @@
 //! `resolution` metres; cell (x, y) has its centre at (x·res, y·res) metres, x east, y north;
 //! row-major storage with index `y · width + x`, row 0 the southernmost.
 
+#![deny(missing_docs)]
+
 pub use fitam_core as core;
 
 pub mod eval;

@@ -198,7 +198,10 @@ impl FarFieldBelief for KalmanBelief<'_> {
     }
 
     fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), BeliefError> {
-        let grid = self.grid.as_deref_mut().ok_or(BeliefError::NotStarted(BeliefStep::Frame))?;
+        let grid = self
+            .grid
+            .as_deref_mut()
+            .ok_or(BeliefError::NotStarted(BeliefStep::Frame))?;
         if self.listed.len() != ctx.world.width * ctx.world.height {
             self.listed = vec![u32::MAX; ctx.world.width * ctx.world.height];
         }
@@ -209,9 +212,7 @@ impl FarFieldBelief for KalmanBelief<'_> {
         let b = self.geometry.bin_count();
         for (i, m) in self.measurements.iter().enumerate() {
             let Some(m) = m else { continue };
-            let swath = self
-                .geometry
-                .swath(ctx.robot, ctx.left_yaw, i / b, i % b)?;
+            let swath = self.geometry.swath(ctx.robot, ctx.left_yaw, i / b, i % b)?;
             grid.observe_swath(&swath, *m)?;
             for c in swath.cells() {
                 Self::list(
@@ -252,7 +253,10 @@ impl FarFieldBelief for KalmanBelief<'_> {
         view: &BeliefView<'_>,
         out: &mut Vec<(CellIndex, f32)>,
     ) -> Result<(), BeliefError> {
-        let grid = self.grid.as_deref().ok_or(BeliefError::NotStarted(BeliefStep::Changes))?;
+        let grid = self
+            .grid
+            .as_deref()
+            .ok_or(BeliefError::NotStarted(BeliefStep::Changes))?;
         self.confident.clear();
         for &c in &self.candidates {
             if view.is_known(c) {

@@ -156,7 +156,8 @@ impl GroundTruthFarField {
                 let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)?;
                 let m = match label {
                     Some(l) => Some(
-                        classes.decode(&classes.gt_distribution(l.class), classes.variance_model)?,
+                        classes
+                            .decode(&classes.gt_distribution(l.class), classes.variance_model)?,
                     ),
                     None => None,
                 };

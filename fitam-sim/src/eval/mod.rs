@@ -14,16 +14,16 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use farfield::{
-    FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, TrueMap,
-};
-pub use plot::PlotError;
-pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
-pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
 pub use belief::{
     BeliefError, BeliefStep, BeliefView, FAR_FIELD_WINDOW, FarFieldBelief, KalmanBelief,
     MostRecentBelief,
 };
+pub use farfield::{
+    FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, TrueMap,
+};
+pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
+pub use plot::PlotError;
+pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
 pub use trial::{
     Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
 };

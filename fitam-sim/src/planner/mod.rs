@@ -35,7 +35,11 @@ pub struct Path {
 #[inline]
 pub fn step_length_m(from: CellIndex, to: CellIndex, resolution: f32) -> f32 {
     let diagonal = to.x != from.x && to.y != from.y;
-    (if diagonal { std::f32::consts::SQRT_2 } else { 1.0 }) * resolution
+    (if diagonal {
+        std::f32::consts::SQRT_2
+    } else {
+        1.0
+    }) * resolution
 }
 
 #[cfg(test)]

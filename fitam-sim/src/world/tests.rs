@@ -4,8 +4,7 @@ use super::io::elevation_quantisation;
 use super::*;
 
 fn tmp(name: &str) -> PathBuf {
-    let d =
-        std::env::temp_dir().join(format!("fitam-world-unit-{name}-{}", std::process::id()));
+    let d = std::env::temp_dir().join(format!("fitam-world-unit-{name}-{}", std::process::id()));
     let _ = fs::remove_dir_all(&d);
     d
 }

@@ -55,11 +55,9 @@ pub use config::{
 
 use shapes::{P, polyline_length};
 
-
 /// Version of the generator's output. Bumped whenever the same config would produce a
 /// different world; recorded in `world.json`.
 pub const GENERATOR_VERSION: u32 = 1;
-
 
 /// What the generator placed, beside the world itself.
 #[derive(Debug, Clone, PartialEq)]
@@ -137,7 +135,6 @@ pub(super) mod stream {
     pub const BUILDINGS: u64 = 11;
     pub const OBSTACLES: u64 = 100; // + rule index
 }
-
 
 pub(super) fn height_u8(h: f32) -> u8 {
     h.round().clamp(1.0, 255.0) as u8

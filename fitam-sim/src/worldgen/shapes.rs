@@ -10,7 +10,14 @@ pub(super) fn polyline_length(p: &[P]) -> f32 {
 }
 
 /// Calls `f(x, y)` for every in-grid cell whose centre lies within `r` of segment `a–b`.
-pub(super) fn for_each_in_capsule(w: usize, h: usize, a: P, b: P, r: f32, mut f: impl FnMut(usize, usize)) {
+pub(super) fn for_each_in_capsule(
+    w: usize,
+    h: usize,
+    a: P,
+    b: P,
+    r: f32,
+    mut f: impl FnMut(usize, usize),
+) {
     let x0 = (a.0.min(b.0) - r).floor().max(0.0) as usize;
     let y0 = (a.1.min(b.1) - r).floor().max(0.0) as usize;
     let x1 = (a.0.max(b.0) + r).ceil().min((w - 1) as f32);
