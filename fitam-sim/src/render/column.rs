@@ -1,7 +1,7 @@
 //! Painting one image column front to back: the rows each ground cell, object side and top,
 //! or tree crown covers, with the coverage that keeps near surfaces in front.
 
-use super::march::{MaxMin, max_fast, min_fast};
+use super::march::{MaxMin, imax, imin};
 use super::scene::{BLOCK, CellStyle};
 use super::shade::{self, DISTANT_LAND};
 use super::{Frame, Renderer, to_byte};
@@ -102,25 +102,6 @@ impl Column<'_, '_> {
         self.put(r, col, d);
     }
 
-    /// Fills the free rows upwards from the lowest one while a surface `num` metres relative to
-    /// the eye still reaches row `r`'s ray at distance `d_far`: `pixel(self, r, slope)` paints
-    /// each such row that floating crowns have not filled; then settles the coverage.
-    #[inline(always)]
-    fn fill_rows(&mut self, num: f32, d_far: f32, mut pixel: impl FnMut(&mut Self, usize, f32)) {
-        while self.cov.bottom > 0 {
-            let r = self.cov.bottom - 1;
-            let s = self.slope(r);
-            if num < s * d_far {
-                break;
-            }
-            if !self.cov.covered(r) {
-                pixel(self, r, s);
-            }
-            self.cov.bottom = r;
-        }
-        self.cov.settle();
-    }
-
     /// Ground length per row at distance d is `d² · foot_k` for ground `num` below the eye.
     #[inline(always)]
     pub(super) fn foot_k(&self, num: f32) -> f32 {
@@ -139,29 +120,50 @@ impl Column<'_, '_> {
             (block[1] + b).min(scene.height as i32) - 1,
         ];
         let foot_k = self.foot_k(num);
-        self.fill_rows(num, d_out, |col, r, _| {
-            let d = col.hit(r, num).max_min(d_in, d_out);
-            let (wx, wy) = (col.f.x + d * col.dir[0], col.f.y + d * col.dir[1]);
-            let cx = min_fast(max_fast(shade::ifloor(wx * inv_res + 0.5), block[0]), hi[0]);
-            let cy = min_fast(max_fast(shade::ifloor(wy * inv_res + 0.5), block[1]), hi[1]);
-            let cell = scene.cells[scene.tile_index(cx as usize, cy as usize)];
-            col.ground(r, cell, d, foot_k);
-        });
+        while self.cov.bottom > 0 {
+            let r = self.cov.bottom - 1;
+            if num < self.slope(r) * d_out {
+                break;
+            }
+            if !self.cov.covered(r) {
+                let d = self.hit(r, num).max_min(d_in, d_out);
+                let (wx, wy) = (self.f.x + d * self.dir[0], self.f.y + d * self.dir[1]);
+                let cx = imin(imax(shade::ifloor(wx * inv_res + 0.5), block[0]), hi[0]);
+                let cy = imin(imax(shade::ifloor(wy * inv_res + 0.5), block[1]), hi[1]);
+                let cell = scene.cells[scene.tile_index(cx as usize, cy as usize)];
+                self.ground(r, cell, d, foot_k);
+            }
+            self.cov.bottom = r;
+        }
+        self.cov.settle();
     }
+
+    // The four row loops (flat block, ground, object side, object top) share a shape but stay
+    // written out: through one helper taking a closure, the closures were not inlined and the
+    // default panorama cost ~10 % more instructions.
 
     /// Rows a ground cell covers (its surface `num` metres relative to the eye at its far edge
     /// `d_out`).
     #[inline(always)]
     pub(super) fn paint_ground(&mut self, cell: CellStyle, num: f32, d_in: f32, d_out: f32) {
         let foot_k = self.foot_k(num);
-        self.fill_rows(num, d_out, |col, r, s| {
-            let d = if s != 0.0 {
-                col.hit(r, num).max_min(d_in, d_out)
-            } else {
-                d_out
-            };
-            col.ground(r, cell, d, foot_k);
-        });
+        while self.cov.bottom > 0 {
+            let r = self.cov.bottom - 1;
+            let s = self.slope(r);
+            if num < s * d_out {
+                break;
+            }
+            if !self.cov.covered(r) {
+                let d = if s != 0.0 {
+                    self.hit(r, num).max_min(d_in, d_out)
+                } else {
+                    d_out
+                };
+                self.ground(r, cell, d, foot_k);
+            }
+            self.cov.bottom = r;
+        }
+        self.cov.settle();
     }
 
     /// Rows the vertical side of an object standing on ground at `z_foot` covers, `d` away,
@@ -182,11 +184,20 @@ impl Column<'_, '_> {
         let base = cell.colour();
         let salt = f.scene.salt;
         let inv_h = 1.0 / h;
-        self.fill_rows(num, d, |col, r, s| {
-            let rel = (f.eye + s * d - z_foot).clamp(0.0, h);
-            let px = shade::side_pixel(cell.class, base, h, inv_h, rel, along, light, salt);
-            col.put(r, px, d);
-        });
+        while self.cov.bottom > 0 {
+            let r = self.cov.bottom - 1;
+            let s = self.slope(r);
+            if num < s * d {
+                break;
+            }
+            if !self.cov.covered(r) {
+                let rel = (f.eye + s * d - z_foot).clamp(0.0, h);
+                let col = shade::side_pixel(cell.class, base, h, inv_h, rel, along, light, salt);
+                self.put(r, col, d);
+            }
+            self.cov.bottom = r;
+        }
+        self.cov.settle();
     }
 
     /// Rows an object standing on the ground covers: its side facing the camera (at the entry
@@ -215,16 +226,25 @@ impl Column<'_, '_> {
             self.paint_side(cell, height, z_foot, along, f.scene.face_light[face], d_in);
         }
         if num < 0.0 {
-            self.fill_rows(num, d_out, |col, r, s| {
-                let d = if s < 0.0 {
-                    col.hit(r, num).max_min(d_in, d_out)
-                } else {
-                    d_out
-                };
-                let (wx, wy) = (f.x + d * col.dir[0], f.y + d * col.dir[1]);
-                let px = shade::top_pixel(cell.class, base, wx, wy, salt);
-                col.put(r, px, d);
-            });
+            while self.cov.bottom > 0 {
+                let r = self.cov.bottom - 1;
+                let s = self.slope(r);
+                if num < s * d_out {
+                    break;
+                }
+                if !self.cov.covered(r) {
+                    let d = if s < 0.0 {
+                        self.hit(r, num).max_min(d_in, d_out)
+                    } else {
+                        d_out
+                    };
+                    let (wx, wy) = (f.x + d * self.dir[0], f.y + d * self.dir[1]);
+                    let col = shade::top_pixel(cell.class, base, wx, wy, salt);
+                    self.put(r, col, d);
+                }
+                self.cov.bottom = r;
+            }
+            self.cov.settle();
         }
     }
 

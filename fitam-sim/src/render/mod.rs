@@ -71,7 +71,7 @@ use fitam_core::config::CameraModel;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use self::march::{max_fast, min_fast};
+use self::march::{fmax, fmin};
 use self::shade::SKY_HORIZON;
 
 /// Why a frame could not be rendered.
@@ -339,7 +339,7 @@ impl Renderer {
     #[inline(always)]
     fn haze(&self, d: f32) -> f32 {
         // d ≥ 0: the same mantissa trick as `to_byte`, the table has HAZE_STEPS + 1 entries.
-        let x = min_fast(max_fast(d * self.haze_scale, 0.0), HAZE_STEPS as f32) + 8_388_608.0;
+        let x = fmin(fmax(d * self.haze_scale, 0.0), HAZE_STEPS as f32) + 8_388_608.0;
         self.haze_lut[(x.to_bits() & 0x7f_ffff) as usize]
     }
 
@@ -368,7 +368,7 @@ const HAZE_STEPS: usize = 4096;
 /// integer part in the low mantissa bits, cheaper than a saturating float-to-int cast.
 #[inline(always)]
 fn to_byte(v: f32) -> u8 {
-    (min_fast(max_fast(v * 255.0, 0.0), 255.0) + 8_388_608.0).to_bits() as u8
+    (fmin(fmax(v * 255.0, 0.0), 255.0) + 8_388_608.0).to_bits() as u8
 }
 
 #[cfg(test)]
