@@ -11,7 +11,7 @@ use fitam_ipc::{
     self as fipc, CameraFrameMsg, FrameHeader, FusedMapMsg, LOCAL_SIDE, LocalCostmapMsg,
     LocalHeader, PoseMsg, Topic,
 };
-use fitam_sim::eval::{BeliefView, FarFieldBelief, FrameContext};
+use fitam_sim::eval::{BeliefError, BeliefView, FarFieldBelief, FrameContext};
 use fitam_sim::render::{PanoramaConfig, Renderer};
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
@@ -22,6 +22,56 @@ type Pub<T> = Publisher<ipc::Service, T, ()>;
 
 /// Simulated time between iterations: stamps are simulation time, 100 ms apart.
 const TICK_NS: u64 = 100_000_000;
+
+/// Why a step of the drive through the node failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RemoteBeliefError {
+    /// iceoryx2 refused a loan, a send or a receive.
+    #[error("{what}: {reason}")]
+    Ipc {
+        /// The step, e.g. "publishing the pose".
+        what: &'static str,
+        /// iceoryx2's error, as it prints it.
+        reason: String,
+    },
+    /// The trial has no scene to render the node's camera frame from.
+    #[error("no scene to render the frame from")]
+    NoScene,
+    /// The renderer failed.
+    #[error(transparent)]
+    Render(#[from] fitam_sim::render::RenderError),
+    /// A locally observed cell does not fit the local costmap message around the robot.
+    #[error(
+        "observed cell ({x}, {y}) lies outside the {LOCAL_SIDE}-cell local costmap around the robot"
+    )]
+    OutsideLocalCostmap {
+        /// Cell x.
+        x: i32,
+        /// Cell y.
+        y: i32,
+    },
+    /// The node published no map of this iteration's stamp in time.
+    #[error(
+        "no fused map of stamp {stamp_ns} ns within {timeout_s:.0} s: is `fitam run` serving these services?"
+    )]
+    NoMap {
+        /// The iteration's stamp.
+        stamp_ns: u64,
+        /// How long the drive waited.
+        timeout_s: f64,
+    },
+}
+
+impl RemoteBeliefError {
+    fn ipc(what: &'static str) -> impl FnOnce(&dyn std::fmt::Debug) -> BeliefError {
+        move |e| {
+            BeliefError::other(Self::Ipc {
+                what,
+                reason: format!("{e:?}"),
+            })
+        }
+    }
+}
 
 /// The far-field belief of a trial, held by a perception node reached over iceoryx2.
 pub struct RemoteBelief {
@@ -81,7 +131,7 @@ impl RemoteBelief {
         })
     }
 
-    fn publish_pose(&mut self, x: f32, y: f32, yaw: f32) -> Result<(), String> {
+    fn publish_pose(&mut self, x: f32, y: f32, yaw: f32) -> Result<(), BeliefError> {
         let pose = PoseMsg {
             seq: self.seq,
             stamp_ns: self.stamp_ns,
@@ -93,20 +143,22 @@ impl RemoteBelief {
         self.poses
             .send_copy(pose)
             .map(|_| ())
-            .map_err(|e| format!("publishing the pose: {e:?}"))
+            .map_err(|e| RemoteBeliefError::ipc("publishing the pose")(&e))
     }
 }
 
 impl FarFieldBelief for RemoteBelief {
-    fn begin(&mut self, _start: CellIndex) -> Result<(), String> {
+    fn begin(&mut self, _start: CellIndex) -> Result<(), BeliefError> {
         // A new epoch: the node starts an empty map at the first pose of this trial.
         self.epoch = self.epoch.wrapping_add(1);
         self.shown.clear();
         Ok(())
     }
 
-    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), String> {
-        let scene = ctx.scene.ok_or("no scene to render the frame from")?;
+    fn frame(&mut self, ctx: &FrameContext<'_>) -> Result<(), BeliefError> {
+        let scene = ctx
+            .scene
+            .ok_or_else(|| BeliefError::other(RemoteBeliefError::NoScene))?;
         self.stamp_ns += TICK_NS;
         self.seq += 1;
         self.robot = ctx.robot;
@@ -118,11 +170,11 @@ impl FarFieldBelief for RemoteBelief {
                 fitam_core::Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw),
                 ctx.frame_seed,
             )
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| BeliefError::other(RemoteBeliefError::Render(e)))?;
         let mut sample = self
             .frames
             .loan_uninit()
-            .map_err(|e| format!("loaning a frame: {e:?}"))?;
+            .map_err(|e| RemoteBeliefError::ipc("loaning a frame")(&e))?;
         let slot = sample.payload_mut().as_mut_ptr();
         // SAFETY: the header is written whole and the pixels through a raw pointer into the
         // loaned sample; bytes past the image are never read (the header bounds them) but are
@@ -145,16 +197,16 @@ impl FarFieldBelief for RemoteBelief {
         sample
             .send()
             .map(|_| ())
-            .map_err(|e| format!("publishing the frame: {e:?}"))
+            .map_err(|e| RemoteBeliefError::ipc("publishing the frame")(&e))
     }
 
-    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), String> {
+    fn local(&mut self, observation: &[(CellIndex, f32)]) -> Result<(), BeliefError> {
         let half = LOCAL_SIDE as i32 / 2;
         let origin = self.robot.offset(-half, -half);
         let mut sample = self
             .locals
             .loan_uninit()
-            .map_err(|e| format!("loaning a local costmap: {e:?}"))?;
+            .map_err(|e| RemoteBeliefError::ipc("loaning a local costmap")(&e))?;
         let slot = sample.payload_mut().as_mut_ptr();
         // SAFETY: header and every cost are written before assume_init.
         let sample = unsafe {
@@ -176,10 +228,10 @@ impl FarFieldBelief for RemoteBelief {
                 let (col, row) = (c.x - origin.x, c.y - origin.y);
                 if !(0..LOCAL_SIDE as i32).contains(&col) || !(0..LOCAL_SIDE as i32).contains(&row)
                 {
-                    return Err(format!(
-                        "observed cell ({}, {}) lies outside the {LOCAL_SIDE}-cell local costmap around the robot",
-                        c.x, c.y
-                    ));
+                    return Err(BeliefError::other(RemoteBeliefError::OutsideLocalCostmap {
+                        x: c.x,
+                        y: c.y,
+                    }));
                 }
                 cost.add(row as usize * LOCAL_SIDE + col as usize).write(v);
             }
@@ -188,29 +240,28 @@ impl FarFieldBelief for RemoteBelief {
         sample
             .send()
             .map(|_| ())
-            .map_err(|e| format!("publishing the local costmap: {e:?}"))
+            .map_err(|e| RemoteBeliefError::ipc("publishing the local costmap")(&e))
     }
 
     fn changes(
         &mut self,
         view: &BeliefView<'_>,
         out: &mut Vec<(CellIndex, f32)>,
-    ) -> Result<(), String> {
+    ) -> Result<(), BeliefError> {
         let deadline = Instant::now() + self.timeout;
         let sample = loop {
             match self
                 .maps
                 .receive()
-                .map_err(|e| format!("receiving a map: {e:?}"))?
+                .map_err(|e| RemoteBeliefError::ipc("receiving a map")(&e))?
             {
                 Some(s) if s.payload().0.header.stamp_ns == self.stamp_ns => break s,
                 Some(_) => continue,
                 None if Instant::now() > deadline => {
-                    return Err(format!(
-                        "no fused map of stamp {} ns within {:.0} s: is `fitam run` serving these services?",
-                        self.stamp_ns,
-                        self.timeout.as_secs_f64()
-                    ));
+                    return Err(BeliefError::other(RemoteBeliefError::NoMap {
+                        stamp_ns: self.stamp_ns,
+                        timeout_s: self.timeout.as_secs_f64(),
+                    }));
                 }
                 None => {
                     let _ = self.node.wait(Duration::from_micros(100));
