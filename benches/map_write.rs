@@ -8,8 +8,6 @@
 //! cargo bench -p fitam-core-benches --bench map_write
 //! ```
 
-use std::mem::MaybeUninit;
-
 use criterion::{Criterion, criterion_group, criterion_main};
 use fitam_core::config::FitamConfig;
 use fitam_core::message::{FusedMap, MapStamp};
@@ -20,10 +18,7 @@ type Grid = KalmanGrid<SIDE, SIDE>;
 type Map = FusedMap<SIDE, SIDE>;
 
 fn grid(cfg: &FitamConfig) -> Box<Grid> {
-    let mut slot: Box<MaybeUninit<Grid>> = Box::new_uninit();
-    Grid::init_in_place(&mut slot, cfg.fusion, CellIndex::new(-256, -256)).unwrap();
-    // SAFETY: init_in_place initialised it.
-    unsafe { slot.assume_init() }
+    Grid::new_boxed(cfg.fusion, CellIndex::new(-256, -256)).unwrap()
 }
 
 /// A robot's grid: six frames 20 m apart along x, each with its local disk.

@@ -41,10 +41,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let cfg = FitamConfig::default();
     let origin = CellIndex::new(-200, 100);
-    let mut slot = Box::<NodeGrid>::new_uninit();
-    NodeGrid::init_in_place(&mut slot, cfg.fusion, origin)?;
-    // SAFETY: initialised just above.
-    let mut grid = unsafe { slot.assume_init() };
+    let mut grid = NodeGrid::new_boxed(cfg.fusion, origin)?;
     for dy in 0..5 {
         for dx in 0..5 {
             grid.observe_local(origin.offset(10 + dx, 20 + dy), 0.5)?;

@@ -3,8 +3,6 @@
 
 #![allow(dead_code)]
 
-use std::mem::MaybeUninit;
-
 use fitam_core::config::FitamConfig;
 use fitam_core::{CellIndex, KalmanGrid, Measurement, PolarGeometry};
 
@@ -26,10 +24,7 @@ pub struct FrameInput {
 pub fn frame_input() -> FrameInput {
     let cfg = FitamConfig::default();
     let geometry = PolarGeometry::new(&cfg.polar, cfg.map.resolution).unwrap();
-    let mut slot: Box<MaybeUninit<Grid>> = Box::new_uninit();
-    Grid::init_in_place(&mut slot, cfg.fusion, CellIndex::new(-500, -500)).unwrap();
-    // SAFETY: init_in_place initialised it.
-    let mut grid = unsafe { slot.assume_init() };
+    let mut grid = Grid::new_boxed(cfg.fusion, CellIndex::new(-500, -500)).unwrap();
     let robot = CellIndex::new(3, -2);
     for dy in -25i32..=25 {
         for dx in -25i32..=25 {

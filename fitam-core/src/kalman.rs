@@ -184,7 +184,8 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
     }
 
     /// Initialises a grid in caller-provided storage — a `static` `MaybeUninit` on a vehicle
-    /// controller, or `Box::new_uninit()` on std — without building it on the stack.
+    /// controller — without building it on the stack. On the heap, use
+    /// [`new_boxed`](Self::new_boxed) (feature `alloc`).
     pub fn init_in_place(
         slot: &mut MaybeUninit<Self>,
         fusion: FusionConfig,
@@ -208,6 +209,40 @@ impl<const W: usize, const H: usize> KalmanGrid<W, H> {
             }
             Ok(slot.assume_init_mut())
         }
+    }
+
+    /// Builds a grid straight on the heap, never on the stack (grids are megabytes): the safe
+    /// form of [`init_in_place`](Self::init_in_place) into a `Box`. Needs the `alloc` feature.
+    #[cfg(any(test, feature = "alloc"))]
+    pub fn new_boxed(
+        fusion: FusionConfig,
+        origin: CellIndex,
+    ) -> Result<alloc::boxed::Box<Self>, ConfigError> {
+        // Nothing is allocated for a configuration that is rejected.
+        fusion.validate()?;
+        let mut slot = alloc::boxed::Box::<Self>::new_uninit();
+        Self::init_in_place(&mut slot, fusion, origin)?;
+        // SAFETY: init_in_place returned Ok, so it wrote every field.
+        Ok(unsafe { slot.assume_init() })
+    }
+
+    /// Resets the grid in its own storage, as [`new`](Self::new) would build it (all of its
+    /// history forgotten), without building one on the stack. On error the grid is unchanged.
+    pub fn reset(&mut self, fusion: FusionConfig, origin: CellIndex) -> Result<(), ConfigError> {
+        fusion.validate()?;
+        self.fusion = fusion;
+        self.origin = origin;
+        self.step = 0;
+        for row in &mut self.mean {
+            row.fill(fusion.initial_mean);
+        }
+        for row in &mut self.variance {
+            row.fill(fusion.initial_variance);
+        }
+        for row in &mut self.stamp {
+            row.fill(0);
+        }
+        Ok(())
     }
 
     /// Filter parameters.
@@ -1497,6 +1532,38 @@ mod tests {
         let mut bad = FusionConfig::default();
         bad.process_noise = f32::NAN;
         assert!(Small::new(bad, CellIndex::new(0, 0)).is_err());
+    }
+
+    #[test]
+    fn new_boxed_matches_new() {
+        let a = Small::new_boxed(FusionConfig::default(), CellIndex::new(-32, -24)).unwrap();
+        let b = grid();
+        assert_eq!((a.mean, a.variance, a.stamp), (b.mean, b.variance, b.stamp));
+        assert_eq!((a.origin, a.step, a.fusion), (b.origin, b.step, b.fusion));
+        let mut bad = FusionConfig::default();
+        bad.initial_variance = -1.0;
+        assert!(Small::new_boxed(bad, CellIndex::new(0, 0)).is_err());
+    }
+
+    #[test]
+    fn reset_matches_new() {
+        let mut a = grid();
+        a.observe_local(CellIndex::new(3, 4), 0.2).unwrap();
+        a.process_noise_step();
+        let mut fusion = FusionConfig::default();
+        fusion.initial_mean = 2.0;
+        let mut bad = fusion;
+        bad.process_noise = f32::NAN;
+        let before = a.clone();
+        assert!(a.reset(bad, CellIndex::new(1, 2)).is_err());
+        assert_eq!(
+            (a.mean, a.stamp, a.step),
+            (before.mean, before.stamp, before.step)
+        );
+        a.reset(fusion, CellIndex::new(1, 2)).unwrap();
+        let b = Small::new(fusion, CellIndex::new(1, 2)).unwrap();
+        assert_eq!((a.mean, a.variance, a.stamp), (b.mean, b.variance, b.stamp));
+        assert_eq!((a.origin, a.step, a.fusion), (b.origin, b.step, b.fusion));
     }
 
     #[test]

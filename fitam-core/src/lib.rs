@@ -5,6 +5,10 @@
 // Tests tweak one field of a default config at a time; that reads best as an assignment.
 #![cfg_attr(test, allow(clippy::field_reassign_with_default))]
 
+// Tests build on std, so they cover the `alloc` items whatever the features.
+#[cfg(any(test, feature = "alloc"))]
+extern crate alloc;
+
 pub mod config;
 pub mod cost;
 pub mod geometry;
@@ -18,5 +22,5 @@ pub use cost::{DecodeError, Measurement, VarianceModel};
 pub use geometry::{CellIndex, Pose, PoseError};
 pub use kalman::{CellEstimate, FarFieldError, FarFieldUpdate, KalmanGrid};
 pub use label::{BinLabel, CellObservation, LabelError, LocalCostmap, label_bin};
-pub use message::{FusedMap, MapHeader, SpeedLimitCommand};
+pub use message::{FusedMap, MapHeader};
 pub use polar::{FrameRow, FrameRows, FrameRun, PolarGeometry, SliceLayout, Swath, SwathError};

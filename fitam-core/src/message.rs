@@ -1,10 +1,8 @@
 //! Fixed-size messages that cross process or bus boundaries.
 //!
 //! The fused map goes to shared memory: `#[repr(C)]`, no pointers, every size in the type,
-//! filled in place. The speed-limit command goes over the wire: serde, encoded with postcard
-//! into a caller's buffer.
+//! filled in place. (The speed-limit command to the vehicle is firmware-bridge's CAN frame.)
 
-use core::fmt;
 use core::mem::MaybeUninit;
 use core::ptr::addr_of_mut;
 
@@ -187,85 +185,6 @@ impl<const W: usize, const H: usize> FusedMap<W, H> {
     }
 }
 
-/// Why the map-derived speed limit is what it is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u8)]
-pub enum SpeedLimitSource {
-    /// Derived from a fresh map.
-    Map = 0,
-    /// The map is stale: the safe speed.
-    StaleMap = 1,
-    /// No map yet: the safe speed.
-    Startup = 2,
-}
-
-/// Speed limit sent to the vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SpeedLimitCommand {
-    /// Increments by one per command; the vehicle rejects replays and reordering with it.
-    pub seq: u32,
-    /// Sender time, milliseconds (monotonic).
-    pub stamp_ms: u64,
-    /// Allowed speed, m/s, finite and ≥ 0.
-    pub limit_mps: f32,
-    /// Why.
-    pub source: SpeedLimitSource,
-}
-
-/// Most bytes a postcard-encoded [`SpeedLimitCommand`] takes (varints: 5 + 10 + 4 + 1).
-pub const SPEED_LIMIT_MAX_ENCODED: usize = 20;
-
-/// Why a wire message could not be encoded or decoded.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum WireError {
-    /// The output buffer is too small.
-    BufferTooSmall,
-    /// The bytes are not a valid encoding (truncated, corrupt, unknown enum tag).
-    Malformed,
-    /// Decoded, but the speed limit is NaN, infinite or negative.
-    InvalidLimit(f32),
-    /// Bytes were left over after the message.
-    TrailingBytes(usize),
-}
-
-impl fmt::Display for WireError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match *self {
-            WireError::BufferTooSmall => f.write_str("output buffer too small for the message"),
-            WireError::Malformed => f.write_str("bytes are not a valid speed-limit message"),
-            WireError::InvalidLimit(v) => {
-                write!(f, "speed limit {v} m/s is not a finite non-negative number")
-            }
-            WireError::TrailingBytes(n) => write!(f, "{n} bytes left over after the message"),
-        }
-    }
-}
-
-impl core::error::Error for WireError {}
-
-impl SpeedLimitCommand {
-    /// Encodes into `buf`, returning the bytes used.
-    pub fn encode<'a>(&self, buf: &'a mut [u8]) -> Result<&'a mut [u8], WireError> {
-        if !(self.limit_mps.is_finite() && self.limit_mps >= 0.0) {
-            return Err(WireError::InvalidLimit(self.limit_mps));
-        }
-        postcard::to_slice(self, buf).map_err(|_| WireError::BufferTooSmall)
-    }
-
-    /// Decodes exactly one command from `bytes` and checks its values.
-    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        let (cmd, rest): (Self, _) =
-            postcard::take_from_bytes(bytes).map_err(|_| WireError::Malformed)?;
-        if !rest.is_empty() {
-            return Err(WireError::TrailingBytes(rest.len()));
-        }
-        if !(cmd.limit_mps.is_finite() && cmd.limit_mps >= 0.0) {
-            return Err(WireError::InvalidLimit(cmd.limit_mps));
-        }
-        Ok(cmd)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,45 +195,6 @@ mod tests {
     fn header_has_no_padding() {
         assert_eq!(core::mem::size_of::<MapHeader>(), 8 * 5 + 4 * 10);
         assert_eq!(core::mem::size_of::<FusedMap<4, 2>>(), 80 + 32 + 32 + 8);
-    }
-
-    #[test]
-    fn speed_limit_round_trip_and_rejections() {
-        let cmd = SpeedLimitCommand {
-            seq: u32::MAX,
-            stamp_ms: u64::MAX,
-            limit_mps: 2.5,
-            source: SpeedLimitSource::StaleMap,
-        };
-        let mut buf = [0u8; SPEED_LIMIT_MAX_ENCODED];
-        let n = cmd.encode(&mut buf).unwrap().len();
-        assert!(n <= SPEED_LIMIT_MAX_ENCODED);
-        assert_eq!(SpeedLimitCommand::decode(&buf[..n]), Ok(cmd));
-        assert_eq!(
-            SpeedLimitCommand::decode(&buf[..n - 1]),
-            Err(WireError::Malformed)
-        );
-        let mut long = [0u8; 32];
-        long[..n].copy_from_slice(&buf[..n]);
-        assert_eq!(
-            SpeedLimitCommand::decode(&long[..n + 2]),
-            Err(WireError::TrailingBytes(2))
-        );
-        let mut bad_tag = buf;
-        bad_tag[n - 1] = 9;
-        assert_eq!(
-            SpeedLimitCommand::decode(&bad_tag[..n]),
-            Err(WireError::Malformed)
-        );
-        let nan = SpeedLimitCommand {
-            limit_mps: f32::NAN,
-            ..cmd
-        };
-        assert!(matches!(
-            nan.encode(&mut buf),
-            Err(WireError::InvalidLimit(_))
-        ));
-        assert_eq!(cmd.encode(&mut buf[..3]), Err(WireError::BufferTooSmall));
     }
 
     #[test]

@@ -12,7 +12,7 @@ use firmware_bridge::protocol::{Counter4, LimitSource, SpeedLimit, SpeedLimitFra
 use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 use fitam_core::config::FitamConfig;
 use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
-use fitam_core::message::{FusedMap, MapStamp, SpeedLimitCommand, SpeedLimitSource};
+use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{CellIndex, KalmanGrid, PolarGeometry, Pose, SliceLayout};
 
 type Grid = KalmanGrid<128, 128>;
@@ -83,15 +83,6 @@ fn run() -> Result<i32, ()> {
             byte_max_cost: 10.0,
         },
     );
-    let cmd = SpeedLimitCommand {
-        seq: 1,
-        stamp_ms: 0,
-        limit_mps: 2.0,
-        source: SpeedLimitSource::Map,
-    };
-    let mut buf = [0u8; fitam_core::message::SPEED_LIMIT_MAX_ENCODED];
-    let n = cmd.encode(&mut buf).map_err(|_| ())?.len();
-    let back = SpeedLimitCommand::decode(&buf[..n]).map_err(|_| ())?;
     // The bridge: limit from the map, CAN frame encode, vehicle-side decode and timeout.
     let decision = speed_limit(map, &pose, &LimitConfig::default()).map_err(|_| ())?;
     let from_grid = speed_limit(
@@ -121,10 +112,11 @@ fn run() -> Result<i32, ()> {
         && timed_out
         && decision.limit_mps == from_grid.limit_mps
         && decision.limit_mps > 0.0;
-    // Exit 0 only if the road ahead became confident and cheap and the wire round-trips held.
+    // Exit 0 only if the road ahead became confident and cheap and the bridge's CAN round trip
+    // held.
     let ahead = grid.planning_cost(robot.offset(60, 0)).ok_or(())?;
     Ok(
-        if back == cmd && ahead < 0.5 && map.costmap[64][64 + 60] < 100 && bridge_ok {
+        if ahead < 0.5 && map.costmap[64][64 + 60] < 100 && bridge_ok {
             0
         } else {
             1
