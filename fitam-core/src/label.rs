@@ -6,12 +6,16 @@
 //! class whose cells cover at least ρ_bin of the denominator — all bin cells (default, the
 //! reference) or the observed ones. When no class reaches ρ_bin the bin is labelled with the
 //! slowest class (reference) or gets no label (paper), as configured.
+//!
+//! [`label_frame`] applies the rule to every (slice, bin) of a frame: the one loop that
+//! ground-truth far field, held-out scoring and dataset building share.
 
 use core::fmt;
+use core::ops::Range;
 
 use crate::config::{CostClassConfig, LabelConfig, LabelDenominator, MAX_CLASSES, NoWinnerRule};
 use crate::geometry::CellIndex;
-use crate::polar::Swath;
+use crate::polar::{PolarGeometry, Swath, SwathError};
 
 /// What a local costmap knows about one cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,6 +117,79 @@ pub fn label_bin<M: LocalCostmap + ?Sized>(
     })
 }
 
+/// One polar bin of a frame with its label, as [`label_frame`] hands it to its visitor.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameBin<'a> {
+    /// Slice (0 = the frame's left edge).
+    pub slice: usize,
+    /// Range bin.
+    pub bin: usize,
+    /// The bin's swath, for callers that read more of its cells.
+    pub swath: &'a Swath,
+    /// The label rule's verdict ([`label_bin`]).
+    pub label: Option<BinLabel>,
+}
+
+/// Why [`label_frame`] stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameLabelError<E> {
+    /// A slice or its swath could not be formed (the yaw is not finite, or a slice ≥ K).
+    Swath(SwathError),
+    /// The costmap holds an invalid cost (see [`label_bin`]).
+    Label(LabelError),
+    /// The visitor returned this error.
+    Visit(E),
+}
+
+impl<E: fmt::Display> fmt::Display for FrameLabelError<E> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        // The cause's own message: the variant only says whose it is.
+        match self {
+            FrameLabelError::Swath(e) => e.fmt(f),
+            FrameLabelError::Label(e) => e.fmt(f),
+            FrameLabelError::Visit(e) => e.fmt(f),
+        }
+    }
+}
+
+impl<E: fmt::Debug + fmt::Display> core::error::Error for FrameLabelError<E> {}
+
+/// Labels slices `slices` (all of them: `0..geometry.slice_count()`) of a frame taken at
+/// `robot` with its left edge along `left_yaw`: for each slice in order, each range bin in
+/// order, the bin's swath goes through [`label_bin`] and `visit` gets the result. Stops at the
+/// first error, the visitor's included. Allocates nothing.
+#[allow(clippy::too_many_arguments)]
+pub fn label_frame<M: LocalCostmap + ?Sized, E>(
+    geometry: &PolarGeometry,
+    robot: CellIndex,
+    left_yaw: f32,
+    slices: Range<usize>,
+    map: &M,
+    classes: &CostClassConfig,
+    rule: &LabelConfig,
+    mut visit: impl FnMut(FrameBin<'_>) -> Result<(), E>,
+) -> Result<(), FrameLabelError<E>> {
+    for slice in slices {
+        let wedge = geometry
+            .slice_wedge(left_yaw, slice)
+            .map_err(FrameLabelError::Swath)?;
+        for bin in 0..geometry.bin_count() {
+            let swath = geometry
+                .swath_in_wedge(robot, wedge, bin)
+                .map_err(FrameLabelError::Swath)?;
+            let label = label_bin(&swath, map, classes, rule).map_err(FrameLabelError::Label)?;
+            visit(FrameBin {
+                slice,
+                bin,
+                swath: &swath,
+                label,
+            })
+            .map_err(FrameLabelError::Visit)?;
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,6 +276,80 @@ mod tests {
             .unwrap();
         assert_eq!(all.class, 0, "no class covers 20 % of all cells");
         assert_eq!(obs.class, 2, "road share of observed cells ≥ 0.2");
+    }
+
+    /// label_frame equals the hand loop over (slice, bin), for the whole frame and a part.
+    #[test]
+    fn label_frame_equals_the_hand_loop() {
+        let cfg = FitamConfig::default();
+        let g = PolarGeometry::new(&cfg.polar, 1.0).unwrap();
+        let (k, b) = (g.slice_count(), g.bin_count());
+        // Road along a diagonal band, unknown in one quadrant, grass elsewhere.
+        let map = FnMap(|c: CellIndex| {
+            if c.x < -20 && c.y < -20 {
+                CellObservation::Unknown
+            } else if (c.x - c.y).abs() < 15 {
+                CellObservation::Known(0.2)
+            } else {
+                CellObservation::Known(0.5)
+            }
+        });
+        let (robot, yaw) = (CellIndex::new(3, -4), 0.7);
+        for slices in [0..k, 5..9] {
+            let mut want = [None; 96];
+            for slice in slices.clone() {
+                let wedge = g.slice_wedge(yaw, slice).unwrap();
+                for bin in 0..b {
+                    let swath = g.swath_in_wedge(robot, wedge, bin).unwrap();
+                    want[slice * b + bin] =
+                        Some(label_bin(&swath, &map, &cfg.classes, &cfg.label).unwrap());
+                }
+            }
+            let mut got = [None; 96];
+            let mut order = 0;
+            label_frame(
+                &g,
+                robot,
+                yaw,
+                slices.clone(),
+                &map,
+                &cfg.classes,
+                &cfg.label,
+                |fb| {
+                    let at = fb.slice * b + fb.bin;
+                    assert_eq!(at, slices.start * b + order, "slice-major order");
+                    assert_eq!(*fb.swath, g.swath(robot, yaw, fb.slice, fb.bin).unwrap());
+                    got[at] = Some(fb.label);
+                    order += 1;
+                    Ok::<(), ()>(())
+                },
+            )
+            .unwrap();
+            assert_eq!(got, want);
+            assert_eq!(order, slices.len() * b);
+            // Over the whole frame some bins see the road, some only grass.
+            let class = |c| got.iter().any(|l| matches!(l, Some(Some(l)) if l.class == c));
+            assert!(slices.start > 0 || (class(2) && class(1)), "{got:?}");
+        }
+        // Errors: the swath's, the rule's, the visitor's (which stops the loop).
+        let nan = label_frame(&g, robot, f32::NAN, 0..k, &map, &cfg.classes, &cfg.label, |_| {
+            Ok::<(), ()>(())
+        });
+        assert_eq!(nan, Err(FrameLabelError::Swath(SwathError::YawNotFinite)));
+        let bad = FnMap(|_| CellObservation::Known(-1.0));
+        let invalid = label_frame(&g, robot, yaw, 0..k, &bad, &cfg.classes, &cfg.label, |_| {
+            Ok::<(), ()>(())
+        });
+        assert!(matches!(
+            invalid,
+            Err(FrameLabelError::Label(LabelError::InvalidCost { .. }))
+        ));
+        let mut visits = 0;
+        let stop = label_frame(&g, robot, yaw, 0..k, &map, &cfg.classes, &cfg.label, |_| {
+            visits += 1;
+            if visits == 4 { Err("enough") } else { Ok(()) }
+        });
+        assert_eq!((stop, visits), (Err(FrameLabelError::Visit("enough")), 4));
     }
 
     #[test]

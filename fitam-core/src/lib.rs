@@ -21,6 +21,9 @@ pub use config::{ConfigError, FitamConfig};
 pub use cost::{DecodeError, Measurement, VarianceModel};
 pub use geometry::{CellIndex, Pose, PoseError};
 pub use kalman::{CellEstimate, FarFieldError, FarFieldUpdate, KalmanGrid};
-pub use label::{BinLabel, CellObservation, LabelError, LocalCostmap, label_bin};
+pub use label::{
+    BinLabel, CellObservation, FrameBin, FrameLabelError, LabelError, LocalCostmap, label_bin,
+    label_frame,
+};
 pub use message::{FusedMap, MapHeader};
 pub use polar::{FrameRow, FrameRows, FrameRun, PolarGeometry, SliceLayout, Swath, SwathError};

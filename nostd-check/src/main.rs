@@ -11,7 +11,7 @@ use firmware_bridge::limit::{GridView, LimitConfig, speed_limit};
 use firmware_bridge::protocol::{Counter4, LimitSource, SpeedLimit, SpeedLimitFrame};
 use firmware_bridge::rx::{RxConfig, SpeedLimitReceiver};
 use fitam_core::config::FitamConfig;
-use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
+use fitam_core::label::{CellObservation, LocalCostmap, label_frame};
 use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{CellIndex, KalmanGrid, PolarGeometry, Pose, SliceLayout};
 
@@ -49,23 +49,26 @@ fn run() -> Result<i32, ()> {
         variance: 0.5,
         class: 0,
     }; 96];
-    for (i, m) in frame.iter_mut().enumerate() {
-        let label = label_bin(
-            &geometry
-                .swath(robot, layout.left_yaw(pose.yaw), i / 3, i % 3)
-                .map_err(|_| ())?,
-            &Road,
-            &cfg.classes,
-            &cfg.label,
-        )
-        .map_err(|_| ())?
-        .map_or(0, |l| l.class);
-        let p = cfg.classes.gt_distribution(label);
-        *m = cfg
-            .classes
-            .decode(&p, cfg.classes.variance_model)
-            .map_err(|_| ())?;
-    }
+    let b = geometry.bin_count();
+    label_frame(
+        &geometry,
+        robot,
+        layout.left_yaw(pose.yaw),
+        0..geometry.slice_count(),
+        &Road,
+        &cfg.classes,
+        &cfg.label,
+        |fb| -> Result<(), ()> {
+            let label = fb.label.map_or(0, |l| l.class);
+            let p = cfg.classes.gt_distribution(label);
+            frame[fb.slice * b + fb.bin] = cfg
+                .classes
+                .decode(&p, cfg.classes.variance_model)
+                .map_err(|_| ())?;
+            Ok(())
+        },
+    )
+    .map_err(|_| ())?;
     grid.observe_local(robot, 0.2).map_err(|_| ())?;
     grid.fuse_frame(&geometry, robot, layout.left_yaw(pose.yaw), &frame)
         .map_err(|_| ())?;
