@@ -328,13 +328,23 @@ mod tests {
             assert_eq!(got, want);
             assert_eq!(order, slices.len() * b);
             // Over the whole frame some bins see the road, some only grass.
-            let class = |c| got.iter().any(|l| matches!(l, Some(Some(l)) if l.class == c));
+            let class = |c| {
+                got.iter()
+                    .any(|l| matches!(l, Some(Some(l)) if l.class == c))
+            };
             assert!(slices.start > 0 || (class(2) && class(1)), "{got:?}");
         }
         // Errors: the swath's, the rule's, the visitor's (which stops the loop).
-        let nan = label_frame(&g, robot, f32::NAN, 0..k, &map, &cfg.classes, &cfg.label, |_| {
-            Ok::<(), ()>(())
-        });
+        let nan = label_frame(
+            &g,
+            robot,
+            f32::NAN,
+            0..k,
+            &map,
+            &cfg.classes,
+            &cfg.label,
+            |_| Ok::<(), ()>(()),
+        );
         assert_eq!(nan, Err(FrameLabelError::Swath(SwathError::YawNotFinite)));
         let bad = FnMap(|_| CellObservation::Known(-1.0));
         let invalid = label_frame(&g, robot, yaw, 0..k, &bad, &cfg.classes, &cfg.label, |_| {
