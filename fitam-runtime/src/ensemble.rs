@@ -9,7 +9,9 @@ use candle_core::{Device, Tensor};
 
 use crate::card::{CARD_FILE, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
 use crate::image::RgbView;
-use crate::model::{BackboneKind, ModelError, Network, RESNET18_PREFIX, slices_tensor};
+use crate::model::{
+    BackboneKind, ModelError, ModelInputError, Network, RESNET18_PREFIX, SpecError, slices_tensor,
+};
 
 /// A loaded model, ready for inference (plain tensors: no autograd graph is recorded).
 pub struct FarFieldModel {
@@ -31,13 +33,47 @@ pub enum ModelDirError {
         /// Cause (in the message, not a chained source, so it prints once).
         error: std::io::Error,
     },
-    /// The card is not valid.
-    #[error("{path}: {reason}")]
-    Card {
+    /// `model.json` is not JSON of a model card's shape.
+    #[error("{path}: not a model card")]
+    CardJson {
         /// The file.
         path: PathBuf,
-        /// What is wrong.
-        reason: String,
+        /// Cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The card's format tag is not [`CARD_FORMAT`].
+    #[error("{path}: format is `{found}`, expected `{CARD_FORMAT}`")]
+    CardFormat {
+        /// The file.
+        path: PathBuf,
+        /// The card's tag.
+        found: String,
+    },
+    /// The card's model spec is unusable.
+    #[error("{path}: invalid model spec")]
+    CardSpec {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with the spec.
+        #[source]
+        source: SpecError,
+    },
+    /// The card's range edges or class speeds do not fit its spec's bins and classes.
+    #[error(
+        "{path}: {range_edges} range edges and {class_speeds} class speeds do not fit {bins} bins and {classes} classes"
+    )]
+    CardShape {
+        /// The file.
+        path: PathBuf,
+        /// Range edges in the card (B + 1 needed).
+        range_edges: usize,
+        /// Class speeds in the card (G needed).
+        class_speeds: usize,
+        /// The spec's bins B.
+        bins: usize,
+        /// The spec's classes G.
+        classes: usize,
     },
     /// Weights or inference.
     #[error(transparent)]
@@ -124,32 +160,32 @@ impl FarFieldModel {
             path: path.clone(),
             error: source,
         })?;
-        let card: ModelCard = serde_json::from_slice(&bytes).map_err(|e| ModelDirError::Card {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+        let card: ModelCard =
+            serde_json::from_slice(&bytes).map_err(|source| ModelDirError::CardJson {
+                path: path.clone(),
+                source,
+            })?;
         if card.format != CARD_FORMAT {
-            return Err(ModelDirError::Card {
+            return Err(ModelDirError::CardFormat {
                 path,
-                reason: format!("format is `{}`, expected `{CARD_FORMAT}`", card.format),
+                found: card.format,
             });
         }
-        card.spec.validate().map_err(|e| ModelDirError::Card {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+        card.spec
+            .validate()
+            .map_err(|source| ModelDirError::CardSpec {
+                path: path.clone(),
+                source,
+            })?;
         if card.range_edges.len() != card.spec.bins + 1
             || card.class_speeds.len() != card.spec.classes
         {
-            return Err(ModelDirError::Card {
+            return Err(ModelDirError::CardShape {
                 path,
-                reason: format!(
-                    "{} range edges and {} class speeds do not fit {} bins and {} classes",
-                    card.range_edges.len(),
-                    card.class_speeds.len(),
-                    card.spec.bins,
-                    card.spec.classes
-                ),
+                range_edges: card.range_edges.len(),
+                class_speeds: card.class_speeds.len(),
+                bins: card.spec.bins,
+                classes: card.spec.classes,
             });
         }
         let device = Device::Cpu;
@@ -182,16 +218,18 @@ impl FarFieldModel {
         let image = image.into();
         let spec = &self.card.spec;
         if image.height as usize != spec.input_height {
-            return Err(ModelError::Input(format!(
-                "frame is {} px high, the model reads {} px",
-                image.height, spec.input_height
-            )));
+            return Err(ModelInputError::FrameHeight {
+                height: image.height,
+                expected: spec.input_height,
+            }
+            .into());
         }
         if image.width != self.card.panorama_width {
-            return Err(ModelError::Input(format!(
-                "frame is {} px wide, the model was trained on {}-px panoramas",
-                image.width, self.card.panorama_width
-            )));
+            return Err(ModelInputError::FrameWidth {
+                width: image.width,
+                expected: self.card.panorama_width,
+            }
+            .into());
         }
         let x = slices_tensor(image, columns, spec.input_width as u32, &self.device)?;
         let net = self.network()?;

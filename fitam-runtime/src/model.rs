@@ -87,49 +87,253 @@ impl ConvLayer {
 /// Why a model could not be made, loaded or run.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    /// The spec is unusable.
-    #[error("model spec: {0}")]
-    Spec(String),
-    /// A weights file does not match the spec.
-    #[error("weights `{path}`: {reason}")]
-    Weights {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        reason: String,
-    },
+    /// The spec is unusable ([`ModelSpec::validate`]).
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    /// Tensors handed to a network or to [`save_weights`] do not fit the spec.
+    #[error(transparent)]
+    Tensors(#[from] TensorsError),
+    /// A weights file cannot be read or written, or does not match the spec.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
     /// An input does not fit the model.
-    #[error("input: {0}")]
-    Input(String),
+    #[error(transparent)]
+    Input(#[from] ModelInputError),
     /// candle failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
 }
 
+/// Why a [`ModelSpec`] is unusable ([`ModelSpec::validate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    /// `bins` or `members` is 0, or `classes` is below 2.
+    #[error("model spec: bins {bins}, classes {classes}, members {members}: need ≥ 1, ≥ 2, ≥ 1")]
+    Counts {
+        /// Range bins B.
+        bins: usize,
+        /// Classes G.
+        classes: usize,
+        /// Members M.
+        members: usize,
+    },
+    /// A ResNet-18 spec reads slices smaller than 32 × 32 px.
+    #[error("model spec: ResNet-18 needs inputs of at least 32 × 32 px, got {height} × {width}")]
+    ResNetInput {
+        /// Input rows.
+        height: usize,
+        /// Input columns.
+        width: usize,
+    },
+    /// A patchify spec has no layers, or a layer with a zero kernel or no channels.
+    #[error("model spec: layers {layers:?} must be non-empty with kernels and channels > 0")]
+    Layers {
+        /// The spec's layers.
+        layers: Vec<ConvLayer>,
+    },
+    /// A patchify spec's input is empty or not a multiple of the layers' total stride.
+    #[error(
+        "model spec: input {height} × {width} px must be a non-zero multiple of the layers' total stride {stride}"
+    )]
+    Stride {
+        /// Input rows.
+        height: usize,
+        /// Input columns.
+        width: usize,
+        /// Product of the layers' kernels.
+        stride: usize,
+    },
+}
+
+/// Why tensors do not fit a spec ([`Network::new`], [`Network::with_resnet`],
+/// [`save_weights`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TensorsError {
+    /// More or fewer tensors than the spec names.
+    #[error("model spec: {given} tensors given, the spec has {expected}")]
+    Count {
+        /// Tensors given.
+        given: usize,
+        /// Tensors the spec names.
+        expected: usize,
+    },
+    /// A tensor's shape is not the spec's.
+    #[error("model spec: tensor `{name}` is {found:?}, the spec needs {expected:?}")]
+    Shape {
+        /// Tensor name.
+        name: String,
+        /// Its shape.
+        found: Vec<usize>,
+        /// The spec's shape.
+        expected: Vec<usize>,
+    },
+    /// [`Network::new`] was given a ResNet-18 spec.
+    #[error("model spec: a ResNet-18 model needs its backbone: use Network::with_resnet")]
+    NeedsResNet,
+    /// [`Network::with_resnet`] was given a patchify spec or not exactly two head tensors.
+    #[error("model spec: with_resnet takes a ResNet-18 spec and its two head tensors")]
+    NotResNetHeads,
+    /// [`save_weights`] was given tensors whose count or shapes differ from the spec's.
+    #[error("model spec: the tensors do not match the spec's names and shapes")]
+    Mismatch,
+}
+
+/// Why a weights file could not be read or written, or does not match the spec
+/// ([`load_weights`], [`load_resnet18`], [`save_weights`]).
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    /// The file cannot be read as safetensors (missing, unreadable, corrupt).
+    #[error("weights `{path}`: cannot read a safetensors file")]
+    Read {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Cause.
+        #[source]
+        source: candle_core::Error,
+    },
+    /// The file cannot be written.
+    #[error("weights `{path}`: cannot write")]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Cause.
+        #[source]
+        source: candle_core::Error,
+    },
+    /// A tensor the spec names is not in the file.
+    #[error("weights `{path}`: tensor `{name}` is missing")]
+    Missing {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Tensor name.
+        name: String,
+    },
+    /// A tensor is not f32.
+    #[error("weights `{path}`: tensor `{name}` is {found:?}, expected F32")]
+    DType {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Tensor name.
+        name: String,
+        /// Its dtype.
+        found: DType,
+    },
+    /// A tensor's shape is not the model card's.
+    #[error("weights `{path}`: tensor `{name}` is {found:?}, the model card says {expected:?}")]
+    Shape {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Tensor name.
+        name: String,
+        /// Its shape.
+        found: Vec<usize>,
+        /// The spec's shape.
+        expected: Vec<usize>,
+    },
+    /// A tensor holds NaN or infinite values.
+    #[error("weights `{path}`: tensor `{name}` holds NaN or infinite values")]
+    NonFinite {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Tensor name.
+        name: String,
+    },
+    /// The file holds a tensor the spec does not name.
+    #[error("weights `{path}`: unexpected tensor `{name}`")]
+    Unexpected {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Tensor name.
+        name: String,
+    },
+    /// The tensors under the prefix do not build a ResNet-18 (missing or misshapen).
+    #[error("weights `{path}`: not a ResNet-18 state dict")]
+    NotResNet18 {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Cause.
+        #[source]
+        source: candle_core::Error,
+    },
+}
+
+/// Why an input does not fit the model ([`Network::features`], [`append_slices`],
+/// [`crate::FarFieldModel::predict`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelInputError {
+    /// A batch is not NHWC `[N, input_height, input_width, 3]`.
+    #[error("input: batch is {found:?}, the model reads [N, {height}, {width}, 3]")]
+    Batch {
+        /// The batch's shape.
+        found: Vec<usize>,
+        /// Rows the model reads.
+        height: usize,
+        /// Columns the model reads.
+        width: usize,
+    },
+    /// An image's pixel buffer is not `width · height · 3` bytes.
+    #[error("input: image data has {len} bytes, {width} × {height} RGB needs {expected}")]
+    ImageData {
+        /// Bytes given.
+        len: usize,
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+        /// Bytes needed.
+        expected: usize,
+    },
+    /// A slice reaches past the image's right edge.
+    #[error("input: slice at column {column}, {width} px wide, leaves the {image_width}-px image")]
+    SliceOutside {
+        /// First column of the slice.
+        column: u32,
+        /// Slice width.
+        width: u32,
+        /// Image width.
+        image_width: usize,
+    },
+    /// A frame's height is not the model's input height.
+    #[error("input: frame is {height} px high, the model reads {expected} px")]
+    FrameHeight {
+        /// The frame's rows.
+        height: u32,
+        /// The model's input rows.
+        expected: usize,
+    },
+    /// A frame's width is not the panorama width the model was trained on.
+    #[error("input: frame is {width} px wide, the model was trained on {expected}-px panoramas")]
+    FrameWidth {
+        /// The frame's columns.
+        width: u32,
+        /// The card's panorama width.
+        expected: u32,
+    },
+}
+
 impl ModelSpec {
     /// Checks sizes.
-    pub fn validate(&self) -> Result<(), ModelError> {
-        let bad = |m: String| Err(ModelError::Spec(m));
+    pub fn validate(&self) -> Result<(), SpecError> {
         if self.bins == 0 || self.classes < 2 || self.members == 0 {
-            return bad(format!(
-                "bins {}, classes {}, members {}: need ≥ 1, ≥ 2, ≥ 1",
-                self.bins, self.classes, self.members
-            ));
+            return Err(SpecError::Counts {
+                bins: self.bins,
+                classes: self.classes,
+                members: self.members,
+            });
         }
         if self.backbone == BackboneKind::ResNet18 {
             if self.input_height < 32 || self.input_width < 32 {
-                return bad(format!(
-                    "ResNet-18 needs inputs of at least 32 × 32 px, got {} × {}",
-                    self.input_height, self.input_width
-                ));
+                return Err(SpecError::ResNetInput {
+                    height: self.input_height,
+                    width: self.input_width,
+                });
             }
             return Ok(());
         }
         if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0) {
-            return bad(format!(
-                "layers {:?} must be non-empty with kernels and channels > 0",
-                self.layers
-            ));
+            return Err(SpecError::Layers {
+                layers: self.layers.clone(),
+            });
         }
         let stride: usize = self.layers.iter().map(|l| l.kernel).product();
         if self.input_height == 0
@@ -137,10 +341,11 @@ impl ModelSpec {
             || !self.input_height.is_multiple_of(stride)
             || !self.input_width.is_multiple_of(stride)
         {
-            return bad(format!(
-                "input {} × {} px must be a non-zero multiple of the layers' total stride {stride}",
-                self.input_height, self.input_width
-            ));
+            return Err(SpecError::Stride {
+                height: self.input_height,
+                width: self.input_width,
+                stride,
+            });
         }
         Ok(())
     }
@@ -264,24 +469,24 @@ impl<'a> Network<'a> {
     pub fn new(spec: &'a ModelSpec, tensors: &'a [Tensor]) -> Result<Self, ModelError> {
         let shapes = spec.tensor_shapes();
         if shapes.len() != tensors.len() {
-            return Err(ModelError::Spec(format!(
-                "{} tensors given, the spec has {}",
-                tensors.len(),
-                shapes.len()
-            )));
+            return Err(TensorsError::Count {
+                given: tensors.len(),
+                expected: shapes.len(),
+            }
+            .into());
         }
         for ((name, shape), t) in shapes.iter().zip(tensors) {
             if t.dims() != shape.as_slice() {
-                return Err(ModelError::Spec(format!(
-                    "tensor `{name}` is {:?}, the spec needs {shape:?}",
-                    t.dims()
-                )));
+                return Err(TensorsError::Shape {
+                    name: name.clone(),
+                    found: t.dims().to_vec(),
+                    expected: shape.clone(),
+                }
+                .into());
             }
         }
         if spec.backbone == BackboneKind::ResNet18 {
-            return Err(ModelError::Spec(
-                "a ResNet-18 model needs its backbone: use Network::with_resnet".into(),
-            ));
+            return Err(TensorsError::NeedsResNet.into());
         }
         Ok(Self {
             spec,
@@ -298,16 +503,16 @@ impl<'a> Network<'a> {
     ) -> Result<Self, ModelError> {
         let shapes = spec.tensor_shapes();
         if spec.backbone != BackboneKind::ResNet18 || heads.len() != 2 {
-            return Err(ModelError::Spec(
-                "with_resnet takes a ResNet-18 spec and its two head tensors".into(),
-            ));
+            return Err(TensorsError::NotResNetHeads.into());
         }
         for ((name, shape), t) in shapes.iter().zip(heads) {
             if t.dims() != shape.as_slice() {
-                return Err(ModelError::Spec(format!(
-                    "tensor `{name}` is {:?}, the spec needs {shape:?}",
-                    t.dims()
-                )));
+                return Err(TensorsError::Shape {
+                    name: name.clone(),
+                    found: t.dims().to_vec(),
+                    expected: shape.clone(),
+                }
+                .into());
             }
         }
         Ok(Self {
@@ -323,10 +528,12 @@ impl<'a> Network<'a> {
         let n = x.dims()[0];
         let (mut h, mut w, mut c) = (self.spec.input_height, self.spec.input_width, 3);
         if x.dims() != [n, h, w, c] {
-            return Err(ModelError::Input(format!(
-                "batch is {:?}, the model reads [N, {h}, {w}, 3]",
-                x.dims()
-            )));
+            return Err(ModelInputError::Batch {
+                found: x.dims().to_vec(),
+                height: h,
+                width: w,
+            }
+            .into());
         }
         if let Some(resnet) = self.resnet {
             let nchw = x.permute((0, 3, 1, 2))?.contiguous()?;
@@ -435,19 +642,24 @@ pub fn append_slices<'a>(
     let image = image.into();
     let (w, h) = (image.width as usize, image.height as usize);
     if image.data.len() != w * h * 3 {
-        return Err(ModelError::Input(format!(
-            "image data has {} bytes, {w} × {h} RGB needs {}",
-            image.data.len(),
-            w * h * 3
-        )));
+        return Err(ModelInputError::ImageData {
+            len: image.data.len(),
+            width: w,
+            height: h,
+            expected: w * h * 3,
+        }
+        .into());
     }
     let scale: [f32; 3] = core::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
     let shift: [f32; 3] = core::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
     for &col in columns {
         if col as usize + width as usize > w {
-            return Err(ModelError::Input(format!(
-                "slice at column {col}, {width} px wide, leaves the {w}-px image"
-            )));
+            return Err(ModelInputError::SliceOutside {
+                column: col,
+                width,
+                image_width: w,
+            }
+            .into());
         }
         for r in 0..h {
             let row = &image.data[(r * w + col as usize) * 3..][..width as usize * 3];
@@ -469,28 +681,35 @@ pub fn load_weights(
     device: &Device,
 ) -> Result<Vec<Tensor>, ModelError> {
     spec.validate()?;
-    let err = |reason: String| ModelError::Weights {
-        path: path.display().to_string(),
-        reason,
-    };
-    let mut map = candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string()))?;
+    let file = || path.to_path_buf();
+    let mut map =
+        candle_core::safetensors::load(path, device).map_err(|source| WeightsError::Read {
+            path: file(),
+            source,
+        })?;
     let shapes = spec.tensor_shapes();
     let mut out = Vec::with_capacity(shapes.len());
     for (name, shape) in &shapes {
-        let t = map
-            .remove(name)
-            .ok_or_else(|| err(format!("tensor `{name}` is missing")))?;
+        let t = map.remove(name).ok_or_else(|| WeightsError::Missing {
+            path: file(),
+            name: name.clone(),
+        })?;
         if t.dtype() != DType::F32 {
-            return Err(err(format!(
-                "tensor `{name}` is {:?}, expected F32",
-                t.dtype()
-            )));
+            return Err(WeightsError::DType {
+                path: file(),
+                name: name.clone(),
+                found: t.dtype(),
+            }
+            .into());
         }
         if t.dims() != shape.as_slice() {
-            return Err(err(format!(
-                "tensor `{name}` is {:?}, the model card says {shape:?}",
-                t.dims()
-            )));
+            return Err(WeightsError::Shape {
+                path: file(),
+                name: name.clone(),
+                found: t.dims().to_vec(),
+                expected: shape.clone(),
+            }
+            .into());
         }
         let finite = t
             .flatten_all()?
@@ -498,7 +717,11 @@ pub fn load_weights(
             .iter()
             .all(|v| v.is_finite());
         if !finite {
-            return Err(err(format!("tensor `{name}` holds NaN or infinite values")));
+            return Err(WeightsError::NonFinite {
+                path: file(),
+                name: name.clone(),
+            }
+            .into());
         }
         out.push(t);
     }
@@ -506,7 +729,11 @@ pub fn load_weights(
         map.retain(|k, _| !k.starts_with(RESNET18_PREFIX));
     }
     if let Some(extra) = map.keys().next() {
-        return Err(err(format!("unexpected tensor `{extra}`")));
+        return Err(WeightsError::Unexpected {
+            path: file(),
+            name: extra.clone(),
+        }
+        .into());
     }
     Ok(out)
 }
@@ -520,11 +747,11 @@ pub fn load_resnet18(
     prefix: &str,
     device: &Device,
 ) -> Result<(crate::resnet::ResNet18, Vec<(String, Tensor)>), ModelError> {
-    let err = |reason: String| ModelError::Weights {
-        path: path.display().to_string(),
-        reason,
-    };
-    let map = candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string()))?;
+    let map =
+        candle_core::safetensors::load(path, device).map_err(|source| WeightsError::Read {
+            path: path.into(),
+            source,
+        })?;
     let strip = if prefix.is_empty() {
         String::new()
     } else {
@@ -544,8 +771,10 @@ pub fn load_resnet18(
     }
     named.sort_by(|a, b| a.0.cmp(&b.0));
     let vb = candle_nn::VarBuilder::from_tensors(own, DType::F32, device);
-    let net = crate::resnet::ResNet18::new(vb)
-        .map_err(|e| err(format!("not a ResNet-18 state dict: {e}")))?;
+    let net = crate::resnet::ResNet18::new(vb).map_err(|source| WeightsError::NotResNet18 {
+        path: path.into(),
+        source,
+    })?;
     Ok((net, named))
 }
 
@@ -564,9 +793,7 @@ pub fn save_weights(
             .zip(tensors)
             .any(|((_, s), t)| t.dims() != s.as_slice())
     {
-        return Err(ModelError::Spec(
-            "the tensors do not match the spec's names and shapes".into(),
-        ));
+        return Err(TensorsError::Mismatch.into());
     }
     let named: Vec<(String, Tensor)> = shapes
         .into_iter()
@@ -580,8 +807,11 @@ pub fn save_weights(
             .collect::<std::collections::HashMap<_, _>>(),
         path,
     )
-    .map_err(|e| ModelError::Weights {
-        path: path.display().to_string(),
-        reason: e.to_string(),
+    .map_err(|source| {
+        WeightsError::Write {
+            path: path.into(),
+            source,
+        }
+        .into()
     })
 }
