@@ -23,14 +23,15 @@ use std::f32::consts::TAU;
 use std::path::{Path, PathBuf};
 
 use fitam_core::config::{CameraModel, FitamConfig};
+use fitam_core::label::LabelError;
 use fitam_core::label::label_bin;
-use fitam_core::{CellIndex, PolarGeometry};
+use fitam_core::{CellIndex, ConfigError, PolarGeometry, PoseError, SwathError};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::drivelog::{COVER_UNKNOWN, DriveLog};
+use crate::drivelog::{COVER_UNKNOWN, DriveLog, DriveLogError};
 
 /// Which balancing group a labelled sample (with its dominant cover) belongs to.
 type GroupKey = Box<dyn Fn(&(Sample, Option<u8>)) -> usize>;
@@ -160,16 +161,93 @@ pub struct Dataset {
     pub samples: Vec<Sample>,
 }
 
-/// Why a dataset could not be built, read or written.
+/// Why a dataset could not be built ([`Dataset::build`], [`slice_px`]), read
+/// ([`Dataset::load`]) or written ([`Dataset::save`]).
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
-    /// Bad configuration.
-    #[error("dataset configuration: {0}")]
-    Config(String),
-    /// The drive log cannot make a dataset.
-    #[error("drive log: {0}")]
-    Log(String),
-    /// File system.
+    /// The FITAM configuration is invalid, or its polar geometry cannot be built.
+    #[error(transparent)]
+    Fitam(#[from] ConfigError),
+    /// The camera is not a panorama (the only model the dataset builder and the model read).
+    #[error(
+        "dataset configuration: only panorama cameras are supported by the dataset builder and the model"
+    )]
+    NotPanorama,
+    /// A bin width is not a whole number of panorama columns.
+    #[error(
+        "dataset configuration: polar.slice_width spans {exact:.3} columns of a {width_px}-px panorama; it must be a whole number"
+    )]
+    SliceWidth {
+        /// Columns one bin width spans.
+        exact: f32,
+        /// Panorama width, pixels.
+        width_px: u32,
+    },
+    /// `sample_density` is not finite and > 0.
+    #[error("dataset configuration: sample_density must be > 0, got {0}")]
+    SampleDensity(f32),
+    /// The configuration's map resolution is not the drive log's.
+    #[error(
+        "dataset configuration: map.resolution is {config} m but the drive log's map has {log} m cells"
+    )]
+    Resolution {
+        /// `map.resolution` of the configuration.
+        config: f32,
+        /// The log's cell edge.
+        log: f32,
+    },
+    /// A class listed for land-cover balancing is not one of the log's cover classes.
+    #[error(
+        "dataset configuration: balancing.classes: `{class}` is not a cover class of the log ({names:?})"
+    )]
+    UnknownCoverClass {
+        /// The listed class.
+        class: String,
+        /// The log's cover names.
+        names: Vec<String>,
+    },
+    /// `balancing.max_imbalance_ratio` is NaN or not > 0.
+    #[error("dataset configuration: balancing.max_imbalance_ratio must be > 0, got {0}")]
+    ImbalanceRatio(f32),
+    /// The drive log is invalid ([`DriveLog::validate`]).
+    #[error(transparent)]
+    InvalidLog(#[from] DriveLogError),
+    /// The drive log has no frames.
+    #[error("drive log: no frames")]
+    NoFrames,
+    /// Land-cover balancing was asked for a log without a cover layer.
+    #[error(
+        "drive log: land-cover balancing needs the log's cover layer; use cost_class balancing for logs without one"
+    )]
+    NoCoverLayer,
+    /// A frame's position has no grid cell at the map's resolution.
+    #[error("drive log: frame {frame}: position has no grid cell")]
+    FramePosition {
+        /// Frame index.
+        frame: usize,
+        /// Cause.
+        #[source]
+        source: PoseError,
+    },
+    /// A frame's slice wedge or bin swath cannot be built.
+    #[error("drive log: frame {frame}: slice geometry")]
+    FrameSwath {
+        /// Frame index.
+        frame: usize,
+        /// Cause.
+        #[source]
+        source: SwathError,
+    },
+    /// The label rule rejected a bin of a frame (an invalid cost in the log's map).
+    #[error("drive log: frame {frame}: cannot label a bin")]
+    FrameLabel {
+        /// Frame index.
+        frame: usize,
+        /// Cause.
+        #[source]
+        source: LabelError,
+    },
+    /// A file or directory cannot be read, written or created.
     #[error("{path}: {error}")]
     Io {
         /// The file.
@@ -177,13 +255,36 @@ pub enum DatasetError {
         /// Cause (in the message, not a chained source, so it prints once).
         error: std::io::Error,
     },
-    /// A file is not what the format says.
-    #[error("{path}: {reason}")]
-    Format {
+    /// `dataset.json` is not JSON of a dataset's shape.
+    #[error("{path}: not a dataset's metadata")]
+    Json {
         /// The file.
         path: PathBuf,
-        /// What is wrong.
-        reason: String,
+        /// Cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// `dataset.json`'s format tag is not [`FORMAT`].
+    #[error("{path}: format is {found}, expected `{FORMAT}`")]
+    UnsupportedFormat {
+        /// The file.
+        path: PathBuf,
+        /// The `format` value found (JSON).
+        found: serde_json::Value,
+    },
+    /// A row of `samples.csv` has the wrong field count, a field that does not parse, or a
+    /// value out of range.
+    #[error("{path}: line {line}: {what}: `{row}`")]
+    BadRow {
+        /// The file.
+        path: PathBuf,
+        /// Line number (1-based).
+        line: usize,
+        /// What is wrong: `expected 5 fields`, the field that does not parse, `bin or label
+        /// out of range`, `weight must be in [0, 1]`.
+        what: &'static str,
+        /// The row.
+        row: String,
     },
 }
 
@@ -191,16 +292,12 @@ pub enum DatasetError {
 /// of columns, so that every slice image has one size.
 pub fn slice_px(fitam: &FitamConfig, width_px: u32) -> Result<u32, DatasetError> {
     if fitam.polar.camera != CameraModel::Panorama {
-        return Err(DatasetError::Config(
-            "only panorama cameras are supported by the dataset builder and the model".into(),
-        ));
+        return Err(DatasetError::NotPanorama);
     }
     let exact = fitam.polar.slice_width / TAU * width_px as f32;
     let px = exact.round();
     if px < 1.0 || (exact - px).abs() > 1e-3 {
-        return Err(DatasetError::Config(format!(
-            "polar.slice_width spans {exact:.3} columns of a {width_px}-px panorama; it must be a whole number"
-        )));
+        return Err(DatasetError::SliceWidth { exact, width_px });
     }
     Ok(px as u32)
 }
@@ -228,32 +325,22 @@ impl Dataset {
         fitam: &FitamConfig,
         cfg: &DatasetConfig,
     ) -> Result<Self, DatasetError> {
-        fitam
-            .validate()
-            .map_err(|e| DatasetError::Config(e.to_string()))?;
-        log.validate()
-            .map_err(|e| DatasetError::Log(e.to_string()))?;
+        fitam.validate()?;
+        log.validate()?;
         if !(cfg.sample_density.is_finite() && cfg.sample_density > 0.0) {
-            return Err(DatasetError::Config(format!(
-                "sample_density must be > 0, got {}",
-                cfg.sample_density
-            )));
+            return Err(DatasetError::SampleDensity(cfg.sample_density));
         }
-        let first = log
-            .frames
-            .first()
-            .ok_or_else(|| DatasetError::Log("no frames".into()))?;
+        let first = log.frames.first().ok_or(DatasetError::NoFrames)?;
         let (width, height) = (first.image.width, first.image.height);
         let spx = slice_px(fitam, width)?;
         let res = log.map.resolution;
         if (res - fitam.map.resolution).abs() > 1e-6 {
-            return Err(DatasetError::Config(format!(
-                "map.resolution is {} m but the drive log's map has {res} m cells",
-                fitam.map.resolution
-            )));
+            return Err(DatasetError::Resolution {
+                config: fitam.map.resolution,
+                log: res,
+            });
         }
-        let geometry = PolarGeometry::new(&fitam.polar, res)
-            .map_err(|e| DatasetError::Config(e.to_string()))?;
+        let geometry = PolarGeometry::new(&fitam.polar, res)?;
         let b = geometry.bin_count();
         let g = fitam.classes.class_count();
         let columns = sample_columns(width, spx, geometry.slice_count(), cfg.sample_density);
@@ -268,16 +355,15 @@ impl Dataset {
             } => {
                 let names = &log.map.cover_names;
                 if log.map.cover.is_none() {
-                    return Err(DatasetError::Log(
-                        "land-cover balancing needs the log's cover layer; use cost_class balancing for logs without one".into(),
-                    ));
+                    return Err(DatasetError::NoCoverLayer);
                 }
                 let mut keep = vec![false; names.len()];
                 for c in classes {
                     let i = names.iter().position(|n| n == c).ok_or_else(|| {
-                        DatasetError::Config(format!(
-                            "balancing.classes: `{c}` is not a cover class of the log ({names:?})"
-                        ))
+                        DatasetError::UnknownCoverClass {
+                            class: c.clone(),
+                            names: names.clone(),
+                        }
                     })?;
                     keep[i] = true;
                 }
@@ -289,18 +375,18 @@ impl Dataset {
         let mut cover_counts = vec![0u32; log.map.cover_names.len()];
         for (fi, frame) in log.frames.iter().enumerate() {
             let robot = CellIndex::containing(frame.x, frame.y, res)
-                .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                .map_err(|source| DatasetError::FramePosition { frame: fi, source })?;
             for &col in &columns {
                 let left = frame.left_yaw - col as f32 * TAU / width as f32;
                 let wedge = geometry
                     .slice_wedge(left, 0)
-                    .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                    .map_err(|source| DatasetError::FrameSwath { frame: fi, source })?;
                 for bin in 0..b {
                     let swath = geometry
                         .swath_in_wedge(robot, wedge, bin)
-                        .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                        .map_err(|source| DatasetError::FrameSwath { frame: fi, source })?;
                     let label = label_bin(&swath, &log.map, &fitam.classes, &fitam.label)
-                        .map_err(|e| DatasetError::Log(format!("frame {fi}: {e}")))?;
+                        .map_err(|source| DatasetError::FrameLabel { frame: fi, source })?;
                     let Some(label) = label else { continue };
                     let sample = Sample {
                         frame: fi as u32,
@@ -380,9 +466,7 @@ impl Dataset {
                 } => (Box::new(|r| r.0.label as usize), *max_imbalance_ratio, 0),
             };
             if ratio.is_nan() || ratio <= 0.0 {
-                return Err(DatasetError::Config(format!(
-                    "balancing.max_imbalance_ratio must be > 0, got {ratio}"
-                )));
+                return Err(DatasetError::ImbalanceRatio(ratio));
             }
             let mut groups: BTreeMap<usize, Vec<Sample>> = BTreeMap::new();
             for r in &rows {
@@ -486,31 +570,34 @@ impl Dataset {
             error: source,
         })?;
         let value: serde_json::Value =
-            serde_json::from_slice(&bytes).map_err(|e| DatasetError::Format {
+            serde_json::from_slice(&bytes).map_err(|source| DatasetError::Json {
                 path: path.clone(),
-                reason: e.to_string(),
+                source,
             })?;
         if value["format"] != FORMAT {
-            return Err(DatasetError::Format {
+            return Err(DatasetError::UnsupportedFormat {
                 path,
-                reason: format!("format is {}, expected `{FORMAT}`", value["format"]),
+                found: value["format"].clone(),
             });
         }
         let mut value = value;
         value.as_object_mut().expect("object").remove("format");
-        let mut ds: Dataset = serde_json::from_value(value).map_err(|e| DatasetError::Format {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+        let mut ds: Dataset =
+            serde_json::from_value(value).map_err(|source| DatasetError::Json {
+                path: path.clone(),
+                source,
+            })?;
         let path = dir.join("samples.csv");
         let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
             path: path.clone(),
             error: source,
         })?;
         for (n, line) in text.lines().enumerate().skip(1) {
-            let bad = |what: &str| DatasetError::Format {
+            let bad = |what| DatasetError::BadRow {
                 path: path.clone(),
-                reason: format!("line {}: {what}: `{line}`", n + 1),
+                line: n + 1,
+                what,
+                row: line.to_owned(),
             };
             let f: Vec<&str> = line.split(',').collect();
             if f.len() != 5 {

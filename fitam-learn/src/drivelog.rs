@@ -99,10 +99,11 @@ pub struct DriveLog {
     pub map: ObservedMap,
 }
 
-/// Why a drive log could not be read, written or used.
+/// Why a drive log could not be read ([`DriveLog::load`]), written ([`DriveLog::save`]) or
+/// used ([`DriveLog::validate`]).
 #[derive(Debug, thiserror::Error)]
 pub enum DriveLogError {
-    /// File system.
+    /// A file or directory cannot be read, written or created.
     #[error("{path}: {error}")]
     Io {
         /// The file.
@@ -110,20 +111,177 @@ pub enum DriveLogError {
         /// Cause (in the message, not a chained source, so it prints once).
         error: std::io::Error,
     },
-    /// A file is not what the format says.
-    #[error("{path}: {reason}")]
-    Format {
+    /// `drivelog.json` is not JSON of the format's shape.
+    #[error("{path}: not a drive log's metadata")]
+    Json {
         /// The file.
         path: PathBuf,
-        /// What is wrong.
-        reason: String,
+        /// Cause.
+        #[source]
+        source: serde_json::Error,
     },
-    /// The log's contents are inconsistent.
-    #[error("invalid drive log: {0}")]
-    Invalid(String),
-    /// A frame's pixels do not match its size.
-    #[error("invalid drive log: {0}")]
-    Image(#[from] fitam_runtime::ImageError),
+    /// `drivelog.json`'s format tag is not [`FORMAT`].
+    #[error("{path}: format is `{found}`, expected `{FORMAT}`")]
+    UnsupportedFormat {
+        /// The file.
+        path: PathBuf,
+        /// The tag found.
+        found: String,
+    },
+    /// `map.safetensors` cannot be parsed or written.
+    #[error("{path}: cannot {} the safetensors map", if *.writing { "write" } else { "read" })]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// Whether it was being written (else read).
+        writing: bool,
+        /// Cause.
+        #[source]
+        source: safetensors::SafeTensorError,
+    },
+    /// `map.safetensors` has no `cost` tensor.
+    #[error("{path}: tensor `cost` is missing")]
+    MissingCost {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: safetensors::SafeTensorError,
+    },
+    /// A map tensor is not of the dtype or the `[height, width]` shape `drivelog.json` gives.
+    #[error(
+        "{path}: tensor `{name}` is {dtype:?} {shape:?}, expected {expected:?} [{height}, {width}]"
+    )]
+    MapTensor {
+        /// The file.
+        path: PathBuf,
+        /// `cost` or `cover`.
+        name: &'static str,
+        /// Its dtype.
+        dtype: safetensors::Dtype,
+        /// Its shape.
+        shape: Vec<usize>,
+        /// The dtype expected.
+        expected: safetensors::Dtype,
+        /// Map rows in `drivelog.json`.
+        height: usize,
+        /// Map columns in `drivelog.json`.
+        width: usize,
+    },
+    /// A frame's image cannot be decoded or encoded.
+    #[error("{path}: cannot {} the image", if *.writing { "write" } else { "read" })]
+    FrameImage {
+        /// The file.
+        path: PathBuf,
+        /// Whether it was being written (else read).
+        writing: bool,
+        /// Cause.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A frame's image on disk is not the size of the log's camera.
+    #[error(
+        "{path}: image is {width} × {height}, the log's camera is {camera_width} × {camera_height}"
+    )]
+    FrameFileSize {
+        /// The file.
+        path: PathBuf,
+        /// Image columns.
+        width: u32,
+        /// Image rows.
+        height: u32,
+        /// Camera columns in `drivelog.json`.
+        camera_width: u32,
+        /// Camera rows in `drivelog.json`.
+        camera_height: u32,
+    },
+    /// A decoded frame's pixels do not match its size.
+    #[error("{path}: pixels do not match the image size")]
+    FramePixels {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: fitam_runtime::ImageError,
+    },
+    /// The map has no cells or a resolution that is not finite and > 0.
+    #[error("invalid drive log: map is {width} × {height} cells of {resolution} m")]
+    MapSize {
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+        /// Cell edge, metres.
+        resolution: f32,
+    },
+    /// The cost layer's length is not `width · height`.
+    #[error("invalid drive log: map cost has {len} cells, {width} × {height} expected")]
+    CostLength {
+        /// Cells in the cost layer.
+        len: usize,
+        /// Map columns.
+        width: usize,
+        /// Map rows.
+        height: usize,
+    },
+    /// A cost is negative.
+    #[error("invalid drive log: map cost at element {index} is negative ({cost})")]
+    NegativeCost {
+        /// Row-major element.
+        index: usize,
+        /// Its cost.
+        cost: f32,
+    },
+    /// The cover layer's length is not the cost layer's.
+    #[error("invalid drive log: map cover has {len} cells, {expected} expected")]
+    CoverLength {
+        /// Cells in the cover layer.
+        len: usize,
+        /// Cells in the cost layer.
+        expected: usize,
+    },
+    /// A cover value is neither [`COVER_UNKNOWN`] nor the index of a cover name.
+    #[error(
+        "invalid drive log: map cover at element {index} is class {class} but only {names} names are given"
+    )]
+    CoverClass {
+        /// Row-major element.
+        index: usize,
+        /// Its cover value.
+        class: u8,
+        /// Cover names given.
+        names: usize,
+    },
+    /// A frame's position or left yaw is NaN or infinite.
+    #[error("invalid drive log: frame {index}: pose ({x}, {y}, left yaw {left_yaw}) is not finite")]
+    FramePose {
+        /// Frame index.
+        index: usize,
+        /// East, metres.
+        x: f32,
+        /// North, metres.
+        y: f32,
+        /// Left yaw, radians.
+        left_yaw: f32,
+    },
+    /// A frame's image is not frame 0's size, or its pixel buffer does not match its size.
+    #[error(
+        "invalid drive log: frame {index}: image {width} × {height} ({len} bytes) differs from frame 0's {first_width} × {first_height}"
+    )]
+    FrameSize {
+        /// Frame index.
+        index: usize,
+        /// Its columns.
+        width: u32,
+        /// Its rows.
+        height: u32,
+        /// Its pixel bytes.
+        len: usize,
+        /// Frame 0's columns.
+        first_width: u32,
+        /// Frame 0's rows.
+        first_height: u32,
+    },
 }
 
 #[derive(Serialize, Deserialize)]
@@ -164,42 +322,41 @@ impl DriveLog {
     pub fn validate(&self) -> Result<(), DriveLogError> {
         let m = &self.map;
         if m.width == 0 || m.height == 0 || !(m.resolution.is_finite() && m.resolution > 0.0) {
-            return Err(DriveLogError::Invalid(format!(
-                "map is {} × {} cells of {} m",
-                m.width, m.height, m.resolution
-            )));
+            return Err(DriveLogError::MapSize {
+                width: m.width,
+                height: m.height,
+                resolution: m.resolution,
+            });
         }
         if m.cost.len() != m.width * m.height {
-            return Err(DriveLogError::Invalid(format!(
-                "map cost has {} cells, {} × {} expected",
-                m.cost.len(),
-                m.width,
-                m.height
-            )));
+            return Err(DriveLogError::CostLength {
+                len: m.cost.len(),
+                width: m.width,
+                height: m.height,
+            });
         }
         if let Some(i) = m.cost.iter().position(|&c| c < 0.0) {
-            return Err(DriveLogError::Invalid(format!(
-                "map cost at element {i} is negative ({})",
-                m.cost[i]
-            )));
+            return Err(DriveLogError::NegativeCost {
+                index: i,
+                cost: m.cost[i],
+            });
         }
         if let Some(cover) = &m.cover {
             if cover.len() != m.cost.len() {
-                return Err(DriveLogError::Invalid(format!(
-                    "map cover has {} cells, {} expected",
-                    cover.len(),
-                    m.cost.len()
-                )));
+                return Err(DriveLogError::CoverLength {
+                    len: cover.len(),
+                    expected: m.cost.len(),
+                });
             }
             if let Some(i) = cover
                 .iter()
                 .position(|&c| c != COVER_UNKNOWN && c as usize >= m.cover_names.len())
             {
-                return Err(DriveLogError::Invalid(format!(
-                    "map cover at element {i} is class {} but only {} names are given",
-                    cover[i],
-                    m.cover_names.len()
-                )));
+                return Err(DriveLogError::CoverClass {
+                    index: i,
+                    class: cover[i],
+                    names: m.cover_names.len(),
+                });
             }
         }
         let Some(first) = self.frames.first() else {
@@ -207,22 +364,24 @@ impl DriveLog {
         };
         for (i, f) in self.frames.iter().enumerate() {
             if !(f.x.is_finite() && f.y.is_finite() && f.left_yaw.is_finite()) {
-                return Err(DriveLogError::Invalid(format!(
-                    "frame {i}: pose ({}, {}, left yaw {}) is not finite",
-                    f.x, f.y, f.left_yaw
-                )));
+                return Err(DriveLogError::FramePose {
+                    index: i,
+                    x: f.x,
+                    y: f.y,
+                    left_yaw: f.left_yaw,
+                });
             }
             if (f.image.width, f.image.height) != (first.image.width, first.image.height)
                 || f.image.data.len() != f.image.width as usize * f.image.height as usize * 3
             {
-                return Err(DriveLogError::Invalid(format!(
-                    "frame {i}: image {} × {} ({} bytes) differs from frame 0's {} × {}",
-                    f.image.width,
-                    f.image.height,
-                    f.image.data.len(),
-                    first.image.width,
-                    first.image.height
-                )));
+                return Err(DriveLogError::FrameSize {
+                    index: i,
+                    width: f.image.width,
+                    height: f.image.height,
+                    len: f.image.data.len(),
+                    first_width: first.image.width,
+                    first_height: first.image.height,
+                });
             }
         }
         Ok(())
@@ -245,9 +404,10 @@ impl DriveLog {
                 f.image.height,
                 image::ColorType::Rgb8,
             )
-            .map_err(|e| DriveLogError::Format {
+            .map_err(|source| DriveLogError::FrameImage {
                 path: path.clone(),
-                reason: e.to_string(),
+                writing: true,
+                source,
             })?;
             metas.push(FrameMeta {
                 file,
@@ -301,9 +461,12 @@ impl DriveLog {
             );
         }
         let path = dir.join("map.safetensors");
-        safetensors::serialize_to_file(tensors, None, &path).map_err(|e| DriveLogError::Format {
-            path: path.clone(),
-            reason: e.to_string(),
+        safetensors::serialize_to_file(tensors, None, &path).map_err(|source| {
+            DriveLogError::Safetensors {
+                path: path.clone(),
+                writing: true,
+                source,
+            }
         })
     }
 
@@ -312,38 +475,47 @@ impl DriveLog {
         let dir = dir.as_ref();
         let path = dir.join("drivelog.json");
         let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let meta: Meta = serde_json::from_slice(&bytes).map_err(|e| DriveLogError::Format {
+        let meta: Meta = serde_json::from_slice(&bytes).map_err(|source| DriveLogError::Json {
             path: path.clone(),
-            reason: e.to_string(),
+            source,
         })?;
         if meta.format != FORMAT {
-            return Err(DriveLogError::Format {
+            return Err(DriveLogError::UnsupportedFormat {
                 path,
-                reason: format!("format is `{}`, expected `{FORMAT}`", meta.format),
+                found: meta.format,
             });
         }
         let path = dir.join("map.safetensors");
         let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let st =
-            safetensors::SafeTensors::deserialize(&bytes).map_err(|e| DriveLogError::Format {
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|source| {
+            DriveLogError::Safetensors {
                 path: path.clone(),
-                reason: e.to_string(),
-            })?;
+                writing: false,
+                source,
+            }
+        })?;
         let (w, h) = (meta.map.width, meta.map.height);
-        let fmt_err = |reason: String| DriveLogError::Format {
-            path: path.clone(),
-            reason,
+        let check = |name, t: &safetensors::tensor::TensorView<'_>, expected| {
+            if t.dtype() != expected || t.shape() != [h, w] {
+                return Err(DriveLogError::MapTensor {
+                    path: path.clone(),
+                    name,
+                    dtype: t.dtype(),
+                    shape: t.shape().to_vec(),
+                    expected,
+                    height: h,
+                    width: w,
+                });
+            }
+            Ok(())
         };
         let cost = st
             .tensor("cost")
-            .map_err(|e| fmt_err(format!("tensor `cost`: {e}")))?;
-        if cost.dtype() != safetensors::Dtype::F32 || cost.shape() != [h, w] {
-            return Err(fmt_err(format!(
-                "tensor `cost` is {:?} {:?}, expected F32 [{h}, {w}]",
-                cost.dtype(),
-                cost.shape()
-            )));
-        }
+            .map_err(|source| DriveLogError::MissingCost {
+                path: path.clone(),
+                source,
+            })?;
+        check("cost", &cost, safetensors::Dtype::F32)?;
         let cost: Vec<f32> = cost
             .data()
             .chunks_exact(4)
@@ -351,13 +523,7 @@ impl DriveLog {
             .collect();
         let cover = match st.tensor("cover") {
             Ok(t) => {
-                if t.dtype() != safetensors::Dtype::U8 || t.shape() != [h, w] {
-                    return Err(fmt_err(format!(
-                        "tensor `cover` is {:?} {:?}, expected U8 [{h}, {w}]",
-                        t.dtype(),
-                        t.shape()
-                    )));
-                }
+                check("cover", &t, safetensors::Dtype::U8)?;
                 Some(t.data().to_vec())
             }
             Err(_) => None,
@@ -366,27 +532,30 @@ impl DriveLog {
         for f in &meta.frames {
             let path = dir.join(&f.file);
             let img = image::open(&path)
-                .map_err(|e| DriveLogError::Format {
+                .map_err(|source| DriveLogError::FrameImage {
                     path: path.clone(),
-                    reason: e.to_string(),
+                    writing: false,
+                    source,
                 })?
                 .into_rgb8();
             let (iw, ih) = img.dimensions();
             if (iw, ih) != (meta.camera.width, meta.camera.height) {
-                return Err(DriveLogError::Format {
+                return Err(DriveLogError::FrameFileSize {
                     path,
-                    reason: format!(
-                        "image is {iw} × {ih}, the log's camera is {} × {}",
-                        meta.camera.width, meta.camera.height
-                    ),
+                    width: iw,
+                    height: ih,
+                    camera_width: meta.camera.width,
+                    camera_height: meta.camera.height,
                 });
             }
+            let image = RgbImage::new(iw, ih, img.into_raw())
+                .map_err(|source| DriveLogError::FramePixels { path, source })?;
             frames.push(LoggedFrame {
                 x: f.x,
                 y: f.y,
                 left_yaw: f.left_yaw,
                 time_s: f.time_s,
-                image: RgbImage::new(iw, ih, img.into_raw())?,
+                image,
             });
         }
         let log = DriveLog {

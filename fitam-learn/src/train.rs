@@ -23,24 +23,87 @@ pub use fitam_runtime::card::{
     ClassWeighting, EpochStats, OptimizerConfig, TrainConfig, TrainReport,
 };
 use fitam_runtime::model::{
-    BackboneKind, ConvLayer, ModelError, ModelSpec, Network, append_slices,
+    BackboneKind, ConvLayer, ModelError, ModelSpec, Network, SpecError, append_slices,
 };
 
 use crate::dataset::{Dataset, Sample};
 use crate::drivelog::DriveLog;
 
-/// Why training failed.
+/// Why training failed ([`train`], [`train_frozen`], [`FrozenBackbone`]).
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    /// Bad configuration.
-    #[error("training configuration: {0}")]
-    Config(String),
-    /// The dataset cannot train this model.
-    #[error("dataset: {0}")]
-    Data(String),
+    /// `bootstrap_fraction` is not in (0, 1).
+    #[error("training configuration: bootstrap_fraction must be in (0, 1), got {0}")]
+    BootstrapFraction(f32),
+    /// `batch_size` or `max_epochs` is 0.
+    #[error(
+        "training configuration: batch_size and max_epochs must be ≥ 1, got {batch_size} and {max_epochs}"
+    )]
+    BatchOrEpochs {
+        /// `batch_size`.
+        batch_size: usize,
+        /// `max_epochs`.
+        max_epochs: usize,
+    },
+    /// The optimizer's learning rate is not finite and > 0.
+    #[error("training configuration: optimizer.lr must be > 0, got {0}")]
+    LearningRate(f64),
+    /// [`FrozenBackbone::from_model`] was given a model whose backbone is not patchify.
+    #[error(
+        "training configuration: from_model takes a patchify model; load a ResNet-18 with FrozenBackbone::resnet18"
+    )]
+    NotPatchify,
+    /// A sample refers to a frame the drive log does not have.
+    #[error("dataset: sample refers to frame {frame} but the drive log has {frames}")]
+    MissingFrame {
+        /// The sample's frame index.
+        frame: u32,
+        /// Frames in the log.
+        frames: usize,
+    },
+    /// A sample's slice does not fit its frame (another height, or past the right edge).
+    #[error(
+        "dataset: sample at frame {frame} column {column} does not fit the {width} × {height} frame"
+    )]
+    SliceOutside {
+        /// The sample's frame index.
+        frame: u32,
+        /// The slice's first column.
+        column: u32,
+        /// Frame columns.
+        width: u32,
+        /// Frame rows.
+        height: u32,
+    },
+    /// A bin has fewer than 2 samples (one to train, one to validate).
+    #[error(
+        "dataset: bin {bin} has {samples} samples; each bin needs at least 2 (one to train, one to validate)"
+    )]
+    TooFewSamples {
+        /// Range bin.
+        bin: usize,
+        /// Its samples.
+        samples: usize,
+    },
+    /// The validation loss became NaN or infinite.
+    #[error(
+        "training diverged: validation loss became {loss} at epoch {epoch}; lower optimizer.lr"
+    )]
+    Diverged {
+        /// The loss.
+        loss: f64,
+        /// The epoch.
+        epoch: usize,
+    },
     /// Model or candle error.
     #[error(transparent)]
     Model(#[from] ModelError),
+}
+
+impl From<SpecError> for TrainError {
+    fn from(e: SpecError) -> Self {
+        TrainError::Model(e.into())
+    }
 }
 
 impl From<candle_core::Error> for TrainError {
@@ -120,45 +183,43 @@ pub fn train(
 /// Checks the configuration and the dataset, and derives the model's shape.
 fn check_inputs(ds: &Dataset, log: &DriveLog, cfg: &TrainConfig) -> Result<Vec<usize>, TrainError> {
     if !(cfg.bootstrap_fraction > 0.0 && cfg.bootstrap_fraction < 1.0) {
-        return Err(TrainError::Config(format!(
-            "bootstrap_fraction must be in (0, 1), got {}",
-            cfg.bootstrap_fraction
-        )));
+        return Err(TrainError::BootstrapFraction(cfg.bootstrap_fraction));
     }
     if cfg.batch_size == 0 || cfg.max_epochs == 0 {
-        return Err(TrainError::Config(
-            "batch_size and max_epochs must be ≥ 1".into(),
-        ));
+        return Err(TrainError::BatchOrEpochs {
+            batch_size: cfg.batch_size,
+            max_epochs: cfg.max_epochs,
+        });
     }
     let lr = match cfg.optimizer {
         OptimizerConfig::Sgd { lr } | OptimizerConfig::AdamW { lr, .. } => lr,
     };
     if !(lr.is_finite() && lr > 0.0) {
-        return Err(TrainError::Config(format!(
-            "optimizer.lr must be > 0, got {lr}"
-        )));
+        return Err(TrainError::LearningRate(lr));
     }
     for s in &ds.samples {
-        let f = log.frames.get(s.frame as usize).ok_or_else(|| {
-            TrainError::Data(format!(
-                "sample refers to frame {} but the drive log has {}",
-                s.frame,
-                log.frames.len()
-            ))
-        })?;
+        let f = log
+            .frames
+            .get(s.frame as usize)
+            .ok_or(TrainError::MissingFrame {
+                frame: s.frame,
+                frames: log.frames.len(),
+            })?;
         if f.image.height != ds.image_height || s.column + ds.slice_px > f.image.width {
-            return Err(TrainError::Data(format!(
-                "sample at frame {} column {} does not fit the {} × {} frame",
-                s.frame, s.column, f.image.width, f.image.height
-            )));
+            return Err(TrainError::SliceOutside {
+                frame: s.frame,
+                column: s.column,
+                width: f.image.width,
+                height: f.image.height,
+            });
         }
     }
     let samples_per_bin: Vec<usize> = (0..ds.bins).map(|k| ds.bin_samples(k).count()).collect();
     if let Some(k) = samples_per_bin.iter().position(|&n| n < 2) {
-        return Err(TrainError::Data(format!(
-            "bin {k} has {} samples; each bin needs at least 2 (one to train, one to validate)",
-            samples_per_bin[k]
-        )));
+        return Err(TrainError::TooFewSamples {
+            bin: k,
+            samples: samples_per_bin[k],
+        });
     }
     Ok(samples_per_bin)
 }
@@ -280,9 +341,7 @@ pub(crate) fn fit(
         ));
         history.push(stats);
         if !val.is_finite() {
-            return Err(TrainError::Data(format!(
-                "validation loss became {val} at epoch {epoch}; lower optimizer.lr"
-            )));
+            return Err(TrainError::Diverged { loss: val, epoch });
         }
         if best.as_ref().is_none_or(|(b, _, _)| val < *b) {
             let snapshot = tensors
@@ -456,10 +515,7 @@ impl FrozenBackbone {
     pub fn from_model(model: &fitam_runtime::FarFieldModel) -> Result<Self, TrainError> {
         let spec = &model.card().spec;
         if spec.backbone != BackboneKind::Patchify {
-            return Err(TrainError::Config(
-                "from_model takes a patchify model; load a ResNet-18 with FrozenBackbone::resnet18"
-                    .into(),
-            ));
+            return Err(TrainError::NotPatchify);
         }
         let n = model.tensors().len() - 2;
         Ok(FrozenBackbone::Patchify {

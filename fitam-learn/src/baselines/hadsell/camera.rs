@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::HadsellError;
+use super::{CameraError, HadsellError};
 
 /// The vertical model of the renderer's panorama: `width` columns over 360° (column 0 along
 /// the frame's left yaw, clockwise), `height` rows evenly spaced in the tangent of elevation
@@ -38,9 +38,7 @@ impl PanoramaCamera {
         if ok {
             Ok(())
         } else {
-            Err(HadsellError::Camera(format!(
-                "invalid panorama camera {self:?}"
-            )))
+            Err(CameraError::Invalid(*self).into())
         }
     }
 
@@ -63,7 +61,8 @@ impl PanoramaCamera {
         if !(range_m.is_finite() && range_m > 0.0) {
             return Err(HadsellError::Config {
                 field: "range",
-                reason: format!("{range_m} m must be finite and > 0"),
+                value: range_m.into(),
+                expected: "finite and > 0 m",
             });
         }
         Ok(self.row_of_slope(-self.camera_height / range_m))

@@ -74,62 +74,64 @@ impl Default for HadsellConfig {
 impl HadsellConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), HadsellError> {
-        let bad = |field: &'static str, reason: String| Err(HadsellError::Config { field, reason });
+        let bad = |field: &'static str, value: f64, expected: &'static str| {
+            Err(HadsellError::Config {
+                field,
+                value,
+                expected,
+            })
+        };
         if !(self.min_range_m.is_finite() && self.min_range_m > FOOTLINE_BIN_MARGIN_M) {
             return bad(
                 "min_range_m",
-                format!("{} must be > {FOOTLINE_BIN_MARGIN_M} m", self.min_range_m),
+                self.min_range_m.into(),
+                "> FOOTLINE_BIN_MARGIN_M (1 m)",
             );
         }
         if !(self.max_range_m.is_finite() && self.max_range_m > self.min_range_m) {
-            return bad(
-                "max_range_m",
-                format!("{} must be > min_range_m", self.max_range_m),
-            );
+            return bad("max_range_m", self.max_range_m.into(), "> min_range_m");
         }
         if !(2..=16).contains(&self.footlines) {
-            return bad("footlines", format!("{} is outside 2..=16", self.footlines));
+            return bad("footlines", self.footlines as f64, "in 2..=16");
         }
         if !(self.band_height_m.is_finite() && self.band_height_m > 0.0) {
-            return bad(
-                "band_height_m",
-                format!("{} must be > 0", self.band_height_m),
-            );
+            return bad("band_height_m", self.band_height_m.into(), "> 0");
         }
         for (field, v) in [
             ("patch_rows", self.patch_rows),
             ("patch_cols", self.patch_cols),
         ] {
             if v < 10 || !v.is_multiple_of(2) || v > 256 {
-                return bad(field, format!("{v} must be even and in 10..=256"));
+                return bad(field, v as f64, "even and in 10..=256");
             }
         }
         if !(self.dilation_m.is_finite() && self.dilation_m >= 0.0) {
-            return bad("dilation_m", format!("{} must be ≥ 0", self.dilation_m));
+            return bad("dilation_m", self.dilation_m.into(), "≥ 0");
         }
         if !(self.obstacle_cost.is_finite() && self.obstacle_cost > 0.0) {
-            return bad(
-                "obstacle_cost",
-                format!("{} must be finite and > 0", self.obstacle_cost),
-            );
+            return bad("obstacle_cost", self.obstacle_cost.into(), "finite and > 0");
         }
         if self.max_per_class == 0 {
-            return bad("max_per_class", "must be ≥ 1".into());
+            return bad("max_per_class", 0.0, "≥ 1");
         }
         if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
             return bad(
                 "validation_fraction",
-                format!("{} must be in (0, 1)", self.validation_fraction),
+                self.validation_fraction.into(),
+                "in (0, 1)",
             );
         }
-        if self.batch_size == 0 || self.max_epochs == 0 {
-            return bad("batch_size", "batch_size and max_epochs must be ≥ 1".into());
+        if self.batch_size == 0 {
+            return bad("batch_size", 0.0, "≥ 1");
+        }
+        if self.max_epochs == 0 {
+            return bad("max_epochs", 0.0, "≥ 1");
         }
         let lr = match self.optimizer {
             OptimizerConfig::Sgd { lr } | OptimizerConfig::AdamW { lr, .. } => lr,
         };
         if !(lr.is_finite() && lr > 0.0) {
-            return bad("optimizer.lr", format!("{lr} must be > 0"));
+            return bad("optimizer.lr", lr, "> 0");
         }
         Ok(())
     }

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::drivelog::{DriveLog, ObservedMap};
 
-use super::{HadsellConfig, HadsellError, PatchLayout};
+use super::{DataError, HadsellConfig, HadsellError, PatchLayout};
 
 /// Obstacle mask of `map` dilated by `radius` cells (city-block: a cross element iterated
 /// `radius` times); +inf cost is an obstacle, unobserved cells are not.
@@ -85,11 +85,13 @@ impl PatchDataset {
         labels: Vec<u8>,
     ) -> Result<Self, HadsellError> {
         if data.len() != labels.len() * rows * cols * 3 || labels.iter().any(|&l| l > 1) {
-            return Err(HadsellError::Data(format!(
-                "{} values for {} labels of {rows} × {cols} × 3 patches (labels must be 0 or 1)",
-                data.len(),
-                labels.len()
-            )));
+            return Err(DataError::Shape {
+                values: data.len(),
+                labels: labels.len(),
+                rows,
+                cols,
+            }
+            .into());
         }
         let obst = labels.iter().filter(|&&l| l == 1).count();
         Ok(Self {
@@ -140,10 +142,11 @@ pub fn build_dataset(
     let labelled = (by_class[0].len(), by_class[1].len());
     let keep = labelled.0.min(labelled.1).min(cfg.max_per_class);
     if keep == 0 {
-        return Err(HadsellError::Data(format!(
-            "{} free and {} obstacle patches: both classes are needed",
-            labelled.0, labelled.1
-        )));
+        return Err(DataError::MissingClass {
+            free: labelled.0,
+            obstacle: labelled.1,
+        }
+        .into());
     }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xba1a);
     let mut chosen: Vec<(u32, u32, u8)> = Vec::with_capacity(2 * keep);

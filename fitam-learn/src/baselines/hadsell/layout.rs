@@ -5,7 +5,7 @@ use std::f32::consts::TAU;
 use fitam_runtime::RgbImage;
 use fitam_runtime::model::{IMAGENET_MEAN, IMAGENET_STD};
 
-use super::{HadsellConfig, HadsellError, PanoramaCamera};
+use super::{CameraError, HadsellConfig, HadsellError, InputError, PanoramaCamera};
 
 /// One distance-normalised band around a footline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,10 +64,13 @@ impl PatchLayout {
             let top = camera.row_of_slope((foot + half).tan());
             let bottom = camera.row_of_slope((foot - half).tan());
             if top < 0.0 || bottom > camera.height as f32 {
-                return Err(HadsellError::Camera(format!(
-                    "the band of the {d:.1} m footline spans rows {top:.1}…{bottom:.1}, outside the {}-row image",
-                    camera.height
-                )));
+                return Err(CameraError::BandOutside {
+                    range_m: d,
+                    top,
+                    bottom,
+                    rows: camera.height,
+                }
+                .into());
             }
             let band_rows = bottom - top;
             let width = ((w * rows as f32 / band_rows).round() as usize).max(cols);
@@ -173,22 +176,27 @@ impl PatchLayout {
     ) -> Result<(), HadsellError> {
         let (w, h) = (image.width as usize, image.height as usize);
         if image.width != self.camera.width || image.height != self.camera.height {
-            return Err(HadsellError::Input(format!(
-                "image is {w} × {h}, the layout's camera is {} × {}",
-                self.camera.width, self.camera.height
-            )));
+            return Err(InputError::ImageSize {
+                width: image.width,
+                height: image.height,
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            }
+            .into());
         }
         if image.data.len() != w * h * 3 {
-            return Err(HadsellError::Input(format!(
-                "image data has {} bytes, {w} × {h} RGB needs {}",
-                image.data.len(),
-                w * h * 3
-            )));
+            return Err(InputError::ImageData {
+                len: image.data.len(),
+                width: w,
+                height: h,
+                expected: w * h * 3,
+            }
+            .into());
         }
-        let s = self
-            .sites
-            .get(site)
-            .ok_or_else(|| HadsellError::Input(format!("patch {site} of {}", self.sites.len())))?;
+        let s = self.sites.get(site).ok_or(InputError::NoSuchPatch {
+            site,
+            sites: self.sites.len(),
+        })?;
         let band = &self.bands[s.band];
         let sy = band.rows / self.rows as f32;
         let sx = w as f32 / band.width as f32;

@@ -51,7 +51,7 @@ pub use net::SpatialLabelNet;
 pub use train::{SpatialLabelReport, train_net};
 pub use update::SpatialLabelUpdate;
 
-use fitam_core::CellIndex;
+use fitam_core::{CellIndex, ConfigError, SwathError};
 
 use crate::train::TrainError;
 use fitam_runtime::RgbImage;
@@ -64,32 +64,224 @@ pub const FOOTLINE_BIN_MARGIN_M: f32 = 1.0;
 /// Why the baseline could not be set up, trained or run.
 #[derive(Debug, thiserror::Error)]
 pub enum HadsellError {
-    /// A configuration field is out of range.
-    #[error("hadsell configuration: {field}: {reason}")]
+    /// A configuration field is out of range ([`HadsellConfig::validate`],
+    /// [`PanoramaCamera::flat_ground_row`]).
+    #[error("hadsell configuration: {field}: {value} must be {expected}")]
     Config {
         /// The field.
         field: &'static str,
-        /// What is wrong.
-        reason: String,
+        /// Its value.
+        value: f64,
+        /// What it must be, in words.
+        expected: &'static str,
     },
-    /// The camera cannot be used (not a panorama, or a band leaves the image).
-    #[error("camera: {0}")]
-    Camera(String),
-    /// An image or frame does not fit the layout.
-    #[error("input: {0}")]
-    Input(String),
-    /// The drive log gives no usable training set.
-    #[error("training data: {0}")]
-    Data(String),
+    /// [`SpatialLabelNet::init`] was asked for patches that are odd or smaller than 10 px.
+    #[error("hadsell configuration: patch_rows: {rows} × {cols} patches: both even and ≥ 10")]
+    NetPatchSize {
+        /// Patch rows.
+        rows: usize,
+        /// Patch columns.
+        cols: usize,
+    },
+    /// [`SpatialLabelBaseline::new`]: the net reads another patch size than the layout cuts.
+    #[error(
+        "hadsell configuration: patch_rows: the net reads {} × {} patches, the layout cuts {layout:?}",
+        .net.0,
+        .net.1
+    )]
+    PatchMismatch {
+        /// The net's (rows, cols).
+        net: (usize, usize),
+        /// The layout's (rows, cols).
+        layout: (usize, usize),
+    },
+    /// The camera cannot be used.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    /// An image, a frame or a patch buffer does not fit the layout or the net.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// The drive log or the patch dataset gives no usable training set.
+    #[error(transparent)]
+    Data(#[from] DataError),
     /// The polar geometry of the map update.
-    #[error("map update geometry: {0}")]
-    Geometry(String),
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    /// The net's weights file cannot be written ([`SpatialLabelNet::save`]).
+    #[error("writing {path}")]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Cause.
+        #[source]
+        source: candle_core::Error,
+    },
     /// The network.
     #[error(transparent)]
     Model(#[from] ModelError),
     /// Training.
     #[error(transparent)]
     Train(#[from] TrainError),
+}
+
+/// Why a camera cannot carry the baseline's layout ([`PanoramaCamera::validate`],
+/// [`PatchLayout::new`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    /// A field is zero, NaN or out of range (vertical FOV under 120°, |pitch| + FOV/2 under
+    /// 85°, height > 0).
+    #[error("camera: invalid panorama camera {0:?}")]
+    Invalid(PanoramaCamera),
+    /// A footline's band reaches above or below the image.
+    #[error(
+        "camera: the band of the {range_m:.1} m footline spans rows {top:.1}…{bottom:.1}, outside the {rows}-row image"
+    )]
+    BandOutside {
+        /// The footline's range, metres.
+        range_m: f32,
+        /// The band's top row.
+        top: f32,
+        /// The band's bottom row.
+        bottom: f32,
+        /// Image rows.
+        rows: u32,
+    },
+}
+
+/// Why an input does not fit the layout or the net ([`PatchLayout::extract`],
+/// [`SpatialLabelNet::obstacle_probability`], [`SpatialLabelUpdate::writes`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// The image is not the layout camera's size.
+    #[error(
+        "input: image is {width} × {height}, the layout's camera is {camera_width} × {camera_height}"
+    )]
+    ImageSize {
+        /// Image columns.
+        width: u32,
+        /// Image rows.
+        height: u32,
+        /// Camera columns.
+        camera_width: u32,
+        /// Camera rows.
+        camera_height: u32,
+    },
+    /// The image's pixel buffer is not `width · height · 3` bytes.
+    #[error("input: image data has {len} bytes, {width} × {height} RGB needs {expected}")]
+    ImageData {
+        /// Bytes given.
+        len: usize,
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+        /// Bytes needed.
+        expected: usize,
+    },
+    /// The patch index is not one of the layout's sites.
+    #[error("input: patch {site} of {sites}")]
+    NoSuchPatch {
+        /// Requested site.
+        site: usize,
+        /// Sites in the layout.
+        sites: usize,
+    },
+    /// A patch buffer is empty or not a whole number of patches.
+    #[error("input: {len} values are not a whole number of {rows} × {cols} × 3 patches")]
+    PatchData {
+        /// Values given.
+        len: usize,
+        /// Patch rows.
+        rows: usize,
+        /// Patch columns.
+        cols: usize,
+    },
+    /// The frame's left yaw or the unknown cost is NaN or infinite.
+    #[error("input: left yaw {left_yaw} and unknown cost {unknown_cost} must be finite")]
+    NotFinite {
+        /// The frame's left yaw.
+        left_yaw: f32,
+        /// The unknown cost.
+        unknown_cost: f32,
+    },
+}
+
+/// Why there is no usable training set ([`PatchDataset::new`], [`build_dataset`],
+/// [`train_net`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DataError {
+    /// The pixel buffer does not hold `labels` patches, or a label is not 0 or 1.
+    #[error(
+        "training data: {values} values for {labels} labels of {rows} × {cols} × 3 patches (labels must be 0 or 1)"
+    )]
+    Shape {
+        /// Values given.
+        values: usize,
+        /// Labels given.
+        labels: usize,
+        /// Patch rows.
+        rows: usize,
+        /// Patch columns.
+        cols: usize,
+    },
+    /// The drive log labels no patch of one of the classes.
+    #[error("training data: {free} free and {obstacle} obstacle patches: both classes are needed")]
+    MissingClass {
+        /// Free patches labelled.
+        free: usize,
+        /// Obstacle patches labelled.
+        obstacle: usize,
+    },
+    /// The dataset has fewer than 2 patches of a class (one to train, one to validate).
+    #[error("training data: {free} free and {obstacle} obstacle patches: need at least 2 of each")]
+    TooFewPatches {
+        /// Free patches.
+        free: usize,
+        /// Obstacle patches.
+        obstacle: usize,
+    },
+    /// The dataset's patches are not the configuration's size.
+    #[error(
+        "training data: patches are {rows} × {cols}, the configuration's {cfg_rows} × {cfg_cols}"
+    )]
+    PatchSize {
+        /// The dataset's patch rows.
+        rows: usize,
+        /// The dataset's patch columns.
+        cols: usize,
+        /// `patch_rows`.
+        cfg_rows: usize,
+        /// `patch_cols`.
+        cfg_cols: usize,
+    },
+}
+
+/// Why the map update's polar geometry cannot be built or used ([`SpatialLabelUpdate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GeometryError {
+    /// More footlines than the polar configuration holds range edges.
+    #[error("map update geometry: {0} range edges exceed the capacity")]
+    TooManyEdges(usize),
+    /// The core rejected the polar configuration.
+    #[error("map update geometry: invalid polar configuration")]
+    Polar(#[source] ConfigError),
+    /// The polar geometry does not have one slice per yaw bin and one range bin per band.
+    #[error(
+        "map update geometry: {slices} × {bins} polar bins for {yaw_bins} yaw bins × {bands} bands"
+    )]
+    BinCount {
+        /// Slices K.
+        slices: usize,
+        /// Range bins B.
+        bins: usize,
+        /// The layout's yaw bins.
+        yaw_bins: usize,
+        /// The layout's bands.
+        bands: usize,
+    },
+    /// A slice wedge or a bin swath cannot be built.
+    #[error("map update geometry: slice swath")]
+    Swath(#[source] SwathError),
 }
 
 impl From<candle_core::Error> for HadsellError {
@@ -116,14 +308,9 @@ impl SpatialLabelBaseline {
         update: SpatialLabelUpdate,
     ) -> Result<Self, HadsellError> {
         if (net.rows, net.cols) != layout.patch_size() {
-            return Err(HadsellError::Config {
-                field: "patch_rows",
-                reason: format!(
-                    "the net reads {} × {} patches, the layout cuts {:?}",
-                    net.rows,
-                    net.cols,
-                    layout.patch_size()
-                ),
+            return Err(HadsellError::PatchMismatch {
+                net: (net.rows, net.cols),
+                layout: layout.patch_size(),
             });
         }
         let mut read_sites: Vec<usize> = layout.first.iter().flatten().copied().collect();

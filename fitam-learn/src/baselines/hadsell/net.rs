@@ -2,9 +2,9 @@
 
 use candle_core::{Device, Tensor};
 
-use fitam_runtime::model::{ModelError, seeded_uniform};
+use fitam_runtime::model::{ModelError, TensorsError, seeded_uniform};
 
-use super::HadsellError;
+use super::{HadsellError, InputError};
 
 use super::ops::forward;
 
@@ -41,10 +41,7 @@ impl SpatialLabelNet {
     /// Seeded initial weights (uniform ±1/√fan_in, PyTorch's default scale; zero biases).
     pub fn init(rows: usize, cols: usize, seed: u64) -> Result<Self, HadsellError> {
         if rows < 10 || cols < 10 || !rows.is_multiple_of(2) || !cols.is_multiple_of(2) {
-            return Err(HadsellError::Config {
-                field: "patch_rows",
-                reason: format!("{rows} × {cols} patches: both even and ≥ 10"),
-            });
+            return Err(HadsellError::NetPatchSize { rows, cols });
         }
         // PyTorch's default: uniform in ±1/√fan_in.
         let tensors = seeded_uniform(
@@ -76,13 +73,22 @@ impl SpatialLabelNet {
                 .zip(&tensors)
                 .any(|((_, s), t)| t.dims() != s.as_slice())
         {
-            return Err(HadsellError::Model(ModelError::Spec(format!(
-                "spatial-label net tensors {:?} do not match {shapes:?}",
-                tensors
-                    .iter()
-                    .map(|t| t.dims().to_vec())
-                    .collect::<Vec<_>>()
-            ))));
+            let mismatch = shapes
+                .iter()
+                .zip(&tensors)
+                .find(|((_, s), t)| t.dims() != s.as_slice());
+            let error = match mismatch {
+                Some(((name, shape), t)) => TensorsError::Shape {
+                    name: (*name).to_owned(),
+                    found: t.dims().to_vec(),
+                    expected: shape.clone(),
+                },
+                None => TensorsError::Count {
+                    given: tensors.len(),
+                    expected: shapes.len(),
+                },
+            };
+            return Err(ModelError::from(error).into());
         }
         Ok(Self {
             rows,
@@ -99,8 +105,12 @@ impl SpatialLabelNet {
                 .zip(&self.tensors)
                 .map(|((n, _), t)| (n.to_string(), t.clone()))
                 .collect();
-        candle_core::safetensors::save(&named, path.as_ref())
-            .map_err(|e| HadsellError::Input(format!("writing {}: {e}", path.as_ref().display())))
+        candle_core::safetensors::save(&named, path.as_ref()).map_err(|source| {
+            HadsellError::Write {
+                path: path.as_ref().into(),
+                source,
+            }
+        })
     }
 
     /// The tensors, in [`SpatialLabelNet::tensor_shapes`] order.
@@ -110,19 +120,19 @@ impl SpatialLabelNet {
 
     /// Logits \[N, 2\] (free, obstacle) of normalised NHWC patches \[N, rows, cols, 3\].
     pub fn logits(&self, x: &Tensor) -> Result<Tensor, HadsellError> {
-        forward(&self.tensors, self.rows, self.cols, x)
+        Ok(forward(&self.tensors, self.rows, self.cols, x)?)
     }
 
     /// P(obstacle) of each of the `data.len() / (rows · cols · 3)` patches in `data`.
     pub fn obstacle_probability(&self, data: &[f32]) -> Result<Vec<f32>, HadsellError> {
         let len = self.rows * self.cols * 3;
         if data.is_empty() || !data.len().is_multiple_of(len) {
-            return Err(HadsellError::Input(format!(
-                "{} values are not a whole number of {} × {} × 3 patches",
-                data.len(),
-                self.rows,
-                self.cols
-            )));
+            return Err(InputError::PatchData {
+                len: data.len(),
+                rows: self.rows,
+                cols: self.cols,
+            }
+            .into());
         }
         let n = data.len() / len;
         let x = Tensor::from_slice(data, (n, self.rows, self.cols, 3), &Device::Cpu)?;

@@ -2,7 +2,7 @@
 
 use candle_core::Tensor;
 
-use super::HadsellError;
+use fitam_runtime::model::{ModelError, ModelInputError};
 
 /// im2col of a k × k convolution without padding: NHWC \[N, H, W, C\] → \[N·(H−k+1)·(W−k+1),
 /// k·k·C\] ordered (ky, kx, c). A candle op of its own: each (output pixel, kernel row) is one
@@ -147,13 +147,15 @@ pub(super) fn forward(
     rows: usize,
     cols: usize,
     x: &Tensor,
-) -> Result<Tensor, HadsellError> {
+) -> Result<Tensor, ModelError> {
     let n = x.dims()[0];
     if x.dims() != [n, rows, cols, 3] {
-        return Err(HadsellError::Input(format!(
-            "batch is {:?}, the net reads [N, {rows}, {cols}, 3]",
-            x.dims()
-        )));
+        return Err(ModelInputError::Batch {
+            found: x.dims().to_vec(),
+            height: rows,
+            width: cols,
+        }
+        .into());
     }
     // "same" padding of an even kernel: (k − 1) / 2 before, the rest after (PyTorch).
     let (before, after) = ((K1 - 1) / 2, K1 - 1 - (K1 - 1) / 2);

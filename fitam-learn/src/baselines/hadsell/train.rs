@@ -10,7 +10,7 @@ use crate::train::{
     ClassWeighting, EpochStats, Labelled, TrainConfig, TrainError, fit, make_plan, select_rows,
 };
 
-use super::{HadsellConfig, HadsellError, PatchDataset, SpatialLabelNet};
+use super::{DataError, HadsellConfig, HadsellError, PatchDataset, SpatialLabelNet};
 
 use super::ops::forward;
 
@@ -43,20 +43,24 @@ pub fn train_net(
     cfg.validate()?;
     let started = Instant::now();
     if ds.rows != cfg.patch_rows || ds.cols != cfg.patch_cols {
-        return Err(HadsellError::Data(format!(
-            "patches are {} × {}, the configuration's {} × {}",
-            ds.rows, ds.cols, cfg.patch_rows, cfg.patch_cols
-        )));
+        return Err(DataError::PatchSize {
+            rows: ds.rows,
+            cols: ds.cols,
+            cfg_rows: cfg.patch_rows,
+            cfg_cols: cfg.patch_cols,
+        }
+        .into());
     }
     let counts = ds.labels.iter().fold([0usize; 2], |mut c, &l| {
         c[l as usize] += 1;
         c
     });
     if counts[0] < 2 || counts[1] < 2 {
-        return Err(HadsellError::Data(format!(
-            "{} free and {} obstacle patches: need at least 2 of each",
-            counts[0], counts[1]
-        )));
+        return Err(DataError::TooFewPatches {
+            free: counts[0],
+            obstacle: counts[1],
+        }
+        .into());
     }
     let samples: Vec<Sample> = ds
         .labels
@@ -98,10 +102,7 @@ pub fn train_net(
     let (rows, cols) = (ds.rows, ds.cols);
     let logits_of = |tensors: &[Tensor], chunk: &[usize]| -> Result<Tensor, TrainError> {
         let xb = select_rows(&x, chunk)?;
-        let logits = forward(tensors, rows, cols, &xb).map_err(|e| match e {
-            HadsellError::Model(m) => TrainError::Model(m),
-            other => TrainError::Data(other.to_string()),
-        })?;
+        let logits = forward(tensors, rows, cols, &xb)?;
         Ok(logits.reshape((chunk.len(), 1, 1, 2))?)
     };
     let fitted = fit(&labelled, &tc, &plan, vars, &logits_of, progress)?;

@@ -5,7 +5,7 @@ use std::f32::consts::TAU;
 use fitam_core::config::{CameraModel, PolarConfig};
 use fitam_core::{CellIndex, PolarGeometry};
 
-use super::{HadsellConfig, HadsellError, PatchLayout};
+use super::{GeometryError, HadsellConfig, HadsellError, InputError, PatchLayout};
 
 /// The baseline's map update: polar bins of the footlines, the shadow rule, the costs.
 #[derive(Debug, Clone)]
@@ -26,22 +26,20 @@ impl SpatialLabelUpdate {
         cfg.validate()?;
         let edges = cfg.range_edges();
         let config = PolarConfig {
-            range_edges: heapless::Vec::from_slice(&edges).map_err(|_| {
-                HadsellError::Geometry(format!("{} range edges exceed the capacity", edges.len()))
-            })?,
+            range_edges: heapless::Vec::from_slice(&edges)
+                .map_err(|_| GeometryError::TooManyEdges(edges.len()))?,
             slice_width: TAU / layout.yaw_bins as f32,
             camera: CameraModel::Panorama,
         };
-        let geometry = PolarGeometry::new(&config, resolution)
-            .map_err(|e| HadsellError::Geometry(e.to_string()))?;
+        let geometry = PolarGeometry::new(&config, resolution).map_err(GeometryError::Polar)?;
         if geometry.slice_count() != layout.yaw_bins || geometry.bin_count() != layout.bands.len() {
-            return Err(HadsellError::Geometry(format!(
-                "{} × {} polar bins for {} yaw bins × {} bands",
-                geometry.slice_count(),
-                geometry.bin_count(),
-                layout.yaw_bins,
-                layout.bands.len()
-            )));
+            return Err(GeometryError::BinCount {
+                slices: geometry.slice_count(),
+                bins: geometry.bin_count(),
+                yaw_bins: layout.yaw_bins,
+                bands: layout.bands.len(),
+            }
+            .into());
         }
         Ok(Self {
             geometry,
@@ -72,15 +70,17 @@ impl SpatialLabelUpdate {
     ) -> Result<(), HadsellError> {
         out.clear();
         if !left_yaw.is_finite() || !unknown_cost.is_finite() {
-            return Err(HadsellError::Input(format!(
-                "left yaw {left_yaw} and unknown cost {unknown_cost} must be finite"
-            )));
+            return Err(InputError::NotFinite {
+                left_yaw,
+                unknown_cost,
+            }
+            .into());
         }
         for j in 0..self.yaw_bins {
             let wedge = self
                 .geometry
                 .slice_wedge(left_yaw, j)
-                .map_err(|e| HadsellError::Geometry(e.to_string()))?;
+                .map_err(GeometryError::Swath)?;
             for b in 0..self.bands {
                 let Some(is_obstacle) = obstacle(j, b) else {
                     continue;
@@ -93,7 +93,7 @@ impl SpatialLabelUpdate {
                 let swath = self
                     .geometry
                     .swath_in_wedge(robot, wedge, b)
-                    .map_err(|e| HadsellError::Geometry(e.to_string()))?;
+                    .map_err(GeometryError::Swath)?;
                 out.extend(swath.cells().filter(|&c| !is_local(c)).map(|c| (c, cost)));
                 if is_obstacle {
                     break;
