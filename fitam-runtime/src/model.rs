@@ -93,15 +93,22 @@ pub enum ModelError {
     /// Tensors handed to a network or to [`save_weights`] do not fit the spec.
     #[error(transparent)]
     Tensors(#[from] TensorsError),
-    /// A weights file cannot be read or written, or does not match the spec.
+    /// A weights file cannot be read or written, or does not match the spec (boxed: it is
+    /// the largest and the rarest).
     #[error(transparent)]
-    Weights(#[from] WeightsError),
+    Weights(Box<WeightsError>),
     /// An input does not fit the model.
     #[error(transparent)]
     Input(#[from] ModelInputError),
     /// candle failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
+}
+
+impl From<WeightsError> for ModelError {
+    fn from(e: WeightsError) -> Self {
+        ModelError::Weights(Box::new(e))
+    }
 }
 
 /// Why a [`ModelSpec`] is unusable ([`ModelSpec::validate`]).
