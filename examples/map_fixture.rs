@@ -14,8 +14,7 @@ use std::time::Duration;
 
 use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{CellIndex, FitamConfig, Measurement, PolarGeometry};
-use fitam_ipc::{self as ipc, FusedMapMsg, MAP_SIDE, Topic};
-use fitam_runtime::perception::NodeGrid;
+use fitam_ipc::{self as ipc, FusedMapMsg, MAP_WINDOW, Topic};
 use iceoryx2::node::NodeWaitFailure;
 
 /// Publishes a fused map of known content (see the module documentation).
@@ -41,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let cfg = FitamConfig::default();
     let origin = CellIndex::new(-200, 100);
-    let mut grid = NodeGrid::new_boxed(cfg.fusion, origin)?;
+    let mut grid = fitam_core::KalmanGrid::<MAP_WINDOW, MAP_WINDOW>::new_boxed(cfg.fusion, origin)?;
     for dy in 0..5 {
         for dx in 0..5 {
             grid.observe_local(origin.offset(10 + dx, 20 + dy), 0.5)?;
@@ -72,7 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
 
     if let Some(path) = expect {
-        let mut map = Box::new(FusedMap::<MAP_SIDE, MAP_SIDE>::zeroed());
+        let mut map = Box::new(FusedMap::<MAP_WINDOW, MAP_WINDOW>::zeroed());
         map.fill_from_grid(&grid, stamp(0));
         let cell = |c: CellIndex| {
             let (col, row) = ((c.x - origin.x) as usize, (c.y - origin.y) as usize);
@@ -86,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let expected = serde_json::json!({
             "type_name": "FitamFusedMap",
             "size": std::mem::size_of::<FusedMapMsg>(),
-            "side": MAP_SIDE,
+            "side": MAP_WINDOW,
             "header": {
                 "layout_version": h.layout_version, "width": h.width, "height": h.height,
                 "resolution_m": h.resolution_m, "origin_cell_x": h.origin_cell_x,
@@ -114,7 +113,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let slot = &mut *sample
                 .payload_mut()
                 .as_mut_ptr()
-                .cast::<std::mem::MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>>();
+                .cast::<std::mem::MaybeUninit<FusedMap<MAP_WINDOW, MAP_WINDOW>>>();
             FusedMap::init_from_grid(slot, &grid, stamp(seq));
             sample.assume_init()
         };

@@ -15,7 +15,7 @@
 use std::time::Duration;
 
 use fitam_core::message::FusedMap;
-use fitam_ipc::{self as ipc, FusedMapMsg, MAP_SIDE, PoseMsg, Topic};
+use fitam_ipc::{self as ipc, FusedMapMsg, MAP_WINDOW, PoseMsg, Topic};
 use iceoryx2::node::NodeWaitFailure;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -178,7 +178,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let maps = ipc::subscriber::<FusedMapMsg>(&node, &prefix, Topic::FusedMap)?;
     let poses = ipc::subscriber::<PoseMsg>(&node, &prefix, Topic::Pose)?;
     eprintln!(
-        "mppi: planning to ({}, {}) on `{}` ({MAP_SIDE}² cells)",
+        "mppi: planning to ({}, {}) on `{}` ({MAP_WINDOW}² cells)",
         goal.0,
         goal.1,
         Topic::FusedMap.service_name(&prefix)

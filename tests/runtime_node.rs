@@ -12,7 +12,7 @@ use candle_core::{Device, Tensor};
 use fitam_core::FitamConfig;
 use fitam_ipc::{
     self as ipc, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE,
-    LocalCostmapMsg, LocalHeader, MAP_SIDE, PoseMsg, Topic,
+    LocalCostmapMsg, LocalHeader, MAP_WINDOW, PoseMsg, Topic,
 };
 use fitam_runtime::node::NodeConfig;
 use fitam_runtime::perception::{InputError, Perception, PerceptionConfig};
@@ -289,7 +289,7 @@ impl Robot {
             while let Some(s) = self.maps.receive().unwrap() {
                 let m = &s.payload().0;
                 if m.header.stamp_ns == self.seq * 100_000_000 {
-                    assert_eq!(m.header.width as usize, MAP_SIDE);
+                    assert_eq!(m.header.width as usize, MAP_WINDOW);
                     // World cell (300, 300) in array coordinates.
                     let col = (300 - m.header.origin_cell_x) as usize;
                     let row = (300 - m.header.origin_cell_y) as usize;

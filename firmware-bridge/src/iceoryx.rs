@@ -12,7 +12,7 @@ use fitam_ipc::iceoryx2::node::Node;
 use fitam_ipc::iceoryx2::port::subscriber::Subscriber;
 use fitam_ipc::iceoryx2::prelude::ipc;
 use fitam_ipc::iceoryx2::sample::Sample;
-use fitam_ipc::{FusedMapMsg, IpcError, MAP_SIDE, PoseMsg, Topic};
+use fitam_ipc::{FusedMapMsg, IpcError, MAP_WINDOW, PoseMsg, Topic};
 
 use crate::clock::Clock;
 use crate::input::{MapSource, PoseSource};
@@ -47,7 +47,7 @@ impl<C: Clock> IceoryxMapSource<C> {
 }
 
 impl<C: Clock> MapSource for IceoryxMapSource<C> {
-    type Map = FusedMap<MAP_SIDE, MAP_SIDE>;
+    type Map = FusedMap<MAP_WINDOW, MAP_WINDOW>;
 
     fn with_latest<R>(&mut self, f: impl FnOnce(&Self::Map, Duration) -> R) -> Option<R> {
         loop {

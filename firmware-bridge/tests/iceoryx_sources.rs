@@ -9,7 +9,7 @@ use firmware_bridge::protocol::{LimitSource, SPEED_LIMIT_ID, SpeedLimitFrame};
 use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
 use firmware_bridge::transport::MockBus;
 use fitam_core::message::FusedMap;
-use fitam_ipc::{FusedMapMsg, MAP_SIDE, PoseMsg, Topic};
+use fitam_ipc::{FusedMapMsg, MAP_WINDOW, PoseMsg, Topic};
 
 /// Publishes a map of uniform, known `cost` around the origin.
 fn publish_map(
@@ -26,11 +26,11 @@ fn publish_map(
     // SAFETY: every bit pattern is a valid map; zeroed, then the fields set.
     let s = unsafe {
         std::ptr::write_bytes(p, 0, 1);
-        let m: &mut FusedMap<MAP_SIDE, MAP_SIDE> = &mut (*p).0;
+        let m: &mut FusedMap<MAP_WINDOW, MAP_WINDOW> = &mut (*p).0;
         m.header.seq = seq;
         m.header.resolution_m = 1.0;
-        m.header.origin_cell_x = -(MAP_SIDE as i32) / 2;
-        m.header.origin_cell_y = -(MAP_SIDE as i32) / 2;
+        m.header.origin_cell_x = -(MAP_WINDOW as i32) / 2;
+        m.header.origin_cell_y = -(MAP_WINDOW as i32) / 2;
         m.header.unknown_cost = 1.0;
         for row in m.cost.iter_mut() {
             row.fill(cost);

@@ -9,6 +9,13 @@
 #[cfg(any(test, feature = "alloc"))]
 extern crate alloc;
 
+/// Side, in cells, of the rolling far-field window: the map the robot's node fuses and
+/// publishes (`fitam-ipc`'s fused-map service) and the simulator's beliefs keep. 512 cells at
+/// 1 m: the 100 m far field fits, with room to drive before the window re-centres (when the
+/// robot is more than a quarter of it from the centre). A design value of the map service's
+/// contract, so it has this one home.
+pub const MAP_WINDOW: usize = 512;
+
 pub mod config;
 pub mod cost;
 pub mod geometry;

@@ -12,9 +12,9 @@ use fitam_core::message::FusedMap;
 /// The iceoryx2 this crate was built with, for clients of its services.
 pub use iceoryx2;
 
-/// Side of the fused map, cells: the node's rolling Kalman window (512 m at 1 m, so the
-/// 100 m far field fits with room to move before the window re-centres).
-pub const MAP_SIDE: usize = 512;
+/// Side of the fused map, cells: the core's rolling-window size, re-exported as part of this
+/// service contract.
+pub use fitam_core::MAP_WINDOW;
 /// Largest camera frame, bytes (1024 × 128 RGB).
 pub const FRAME_CAPACITY: usize = 1024 * 128 * 3;
 /// Side of the local costmap window, cells (a 25 m sensor radius needs 51 at 1 m).
@@ -105,11 +105,11 @@ pub struct LocalCostmapMsg {
     pub cost: [f32; LOCAL_SIDE * LOCAL_SIDE],
 }
 
-/// The fused map of the node: [`fitam_core::message::FusedMap`] at [`MAP_SIDE`]², layout in
+/// The fused map of the node: [`fitam_core::message::FusedMap`] at [`MAP_WINDOW`]², layout in
 /// the README ("Map layout").
 #[derive(Debug)]
 #[repr(transparent)]
-pub struct FusedMapMsg(pub FusedMap<MAP_SIDE, MAP_SIDE>);
+pub struct FusedMapMsg(pub FusedMap<MAP_WINDOW, MAP_WINDOW>);
 
 // SAFETY: `FusedMap` is `#[repr(C)]`, made only of integers and floats (no pointers, no
 // references, no drop glue), so it is valid in any process that maps the segment; the name

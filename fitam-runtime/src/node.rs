@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use fitam_ipc::{
     self, CameraFrameMsg, FrameHeader, FusedMapMsg, IpcError, LocalCostmapMsg, LocalHeader,
-    MAP_SIDE, PoseMsg, Topic,
+    MAP_WINDOW, PoseMsg, Topic,
 };
 
 use crate::ensemble::{FarFieldModel, ModelDirError};
@@ -279,7 +279,7 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
                         &mut *sample
                             .payload_mut()
                             .as_mut_ptr()
-                            .cast::<MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>>()
+                            .cast::<MaybeUninit<FusedMap<MAP_WINDOW, MAP_WINDOW>>>()
                     };
                     // Every field is written in place: no 2.4 MB zeroing first.
                     if state.init_map(slot, seq).is_none() {

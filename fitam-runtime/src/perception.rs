@@ -18,15 +18,12 @@ use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{
     CellIndex, ConfigError, DecodeError, FarFieldError, KalmanGrid, Measurement, PolarGeometry,
 };
-use fitam_ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_SIDE, PoseMsg};
+use fitam_ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_WINDOW, PoseMsg};
 
 use crate::card::CardMismatch;
 use crate::ensemble::FarFieldModel;
 use crate::image::RgbView;
 use crate::model::ModelError;
-
-/// The node's rolling grid.
-pub type NodeGrid = KalmanGrid<MAP_SIDE, MAP_SIDE>;
 
 /// Decodes the ensemble's distributions for the slices of `image` into one measurement per
 /// (slice, bin), slice-major, each variance floored at `min_variance` (which caps the
@@ -267,7 +264,7 @@ pub struct Perception {
     cfg: PerceptionConfig,
     geometry: PolarGeometry,
     columns: Vec<u32>,
-    grid: Option<Box<NodeGrid>>,
+    grid: Option<Box<KalmanGrid<MAP_WINDOW, MAP_WINDOW>>>,
     epoch: Option<u32>,
     poses: VecDeque<PoseMsg>,
     /// Width and height of the frames the model reads.
@@ -330,7 +327,7 @@ impl Perception {
     }
 
     /// The grid (None before the first pose).
-    pub fn grid(&self) -> Option<&NodeGrid> {
+    pub fn grid(&self) -> Option<&KalmanGrid<MAP_WINDOW, MAP_WINDOW>> {
         self.grid.as_deref()
     }
 
@@ -360,33 +357,18 @@ impl Perception {
         }
         let robot = self.robot_cell(pose)?;
         if self.epoch != Some(pose.map_epoch) {
-            let half = MAP_SIDE as i32 / 2;
+            let half = MAP_WINDOW as i32 / 2;
             let origin = robot.offset(-half, -half);
+            let fail = |e| InputError::Fusion {
+                seq: pose.seq,
+                source: FusionError::Grid(e),
+            };
             match self.grid.as_deref_mut() {
                 // Same storage, every cell back to the prior.
-                Some(g) => {
-                    NodeGrid::init_in_place(
-                        // SAFETY: a `&mut NodeGrid` is a valid `&mut MaybeUninit<NodeGrid>`;
-                        // init_in_place overwrites every field.
-                        unsafe { &mut *(g as *mut NodeGrid as *mut std::mem::MaybeUninit<_>) },
-                        self.cfg.fitam.fusion,
-                        origin,
-                    )
-                    .map_err(|e| InputError::Fusion {
-                        seq: pose.seq,
-                        source: FusionError::Grid(e),
-                    })?;
-                }
+                Some(g) => g.reset(self.cfg.fitam.fusion, origin).map_err(fail)?,
                 None => {
-                    let mut slot = Box::<NodeGrid>::new_uninit();
-                    NodeGrid::init_in_place(&mut slot, self.cfg.fitam.fusion, origin).map_err(
-                        |e| InputError::Fusion {
-                            seq: pose.seq,
-                            source: FusionError::Grid(e),
-                        },
-                    )?;
-                    // SAFETY: initialised by init_in_place just above.
-                    self.grid = Some(unsafe { slot.assume_init() });
+                    self.grid =
+                        Some(KalmanGrid::new_boxed(self.cfg.fitam.fusion, origin).map_err(fail)?)
                 }
             }
             self.epoch = Some(pose.map_epoch);
@@ -553,7 +535,7 @@ impl Perception {
     }
 
     /// Writes the fused map into `map` (shared memory, in place); false before the first pose.
-    pub fn write_map(&self, map: &mut FusedMap<MAP_SIDE, MAP_SIDE>, seq: u64) -> bool {
+    pub fn write_map(&self, map: &mut FusedMap<MAP_WINDOW, MAP_WINDOW>, seq: u64) -> bool {
         let Some(grid) = self.grid.as_deref() else {
             return false;
         };
@@ -565,9 +547,9 @@ impl Perception {
     /// field, so it needs no zeroing first; None (and nothing written) before the first pose.
     pub fn init_map<'a>(
         &self,
-        slot: &'a mut MaybeUninit<FusedMap<MAP_SIDE, MAP_SIDE>>,
+        slot: &'a mut MaybeUninit<FusedMap<MAP_WINDOW, MAP_WINDOW>>,
         seq: u64,
-    ) -> Option<&'a mut FusedMap<MAP_SIDE, MAP_SIDE>> {
+    ) -> Option<&'a mut FusedMap<MAP_WINDOW, MAP_WINDOW>> {
         let grid = self.grid.as_deref()?;
         Some(FusedMap::init_from_grid(slot, grid, self.map_stamp(seq)))
     }

@@ -15,9 +15,7 @@ use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField, Predi
 use crate::planner::DStarLite;
 use crate::world::World;
 
-/// Side of the rolling far-field window, cells. The window is re-centred when the robot is
-/// more than a quarter of it from the centre, so the 100 m far field always fits inside.
-pub const FAR_FIELD_WINDOW: usize = 512;
+use fitam_core::MAP_WINDOW;
 
 /// A step of the loop that calls into a [`FarFieldBelief`] (named in [`BeliefError::NotStarted`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,7 +136,7 @@ pub struct KalmanBelief<'p> {
     predictor: &'p dyn FarFieldPredictor,
     geometry: PolarGeometry,
     fusion: FusionConfig,
-    grid: Option<Box<KalmanGrid<FAR_FIELD_WINDOW, FAR_FIELD_WINDOW>>>,
+    grid: Option<Box<KalmanGrid<MAP_WINDOW, MAP_WINDOW>>>,
     /// Per world cell, the iteration that listed it as a candidate (deduplication).
     listed: Vec<u32>,
     iteration: u32,
@@ -185,11 +183,11 @@ impl<'p> KalmanBelief<'p> {
 
 impl FarFieldBelief for KalmanBelief<'_> {
     fn begin(&mut self, start: CellIndex) -> Result<(), BeliefError> {
-        let mut slot = Box::<KalmanGrid<FAR_FIELD_WINDOW, FAR_FIELD_WINDOW>>::new_uninit();
-        let half = FAR_FIELD_WINDOW as i32 / 2;
-        KalmanGrid::init_in_place(&mut slot, self.fusion, start.offset(-half, -half))?;
-        // SAFETY: initialised by init_in_place just above.
-        self.grid = Some(unsafe { slot.assume_init() });
+        let half = MAP_WINDOW as i32 / 2;
+        self.grid = Some(KalmanGrid::new_boxed(
+            self.fusion,
+            start.offset(-half, -half),
+        )?);
         self.listed.clear();
         self.iteration = 0;
         self.candidates.clear();

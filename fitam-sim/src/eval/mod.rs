@@ -15,8 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use belief::{
-    BeliefError, BeliefStep, BeliefView, FAR_FIELD_WINDOW, FarFieldBelief, KalmanBelief,
-    MostRecentBelief,
+    BeliefError, BeliefStep, BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief,
 };
 pub use farfield::{
     FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, TrueMap,

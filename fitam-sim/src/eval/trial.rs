@@ -17,9 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use super::belief::{
-    BeliefView, FAR_FIELD_WINDOW, FarFieldBelief, KalmanBelief, MostRecentBelief,
-};
+pub use super::belief::{BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief};
 use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
 use crate::planner::{CostGrid, DStarLite, SearchBudget, step_length_m};
 use crate::render::Scene;
