@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 
 use fitam_core::config::{CameraModel, FitamConfig};
 use fitam_core::label::LabelError;
-use fitam_core::label::label_bin;
+use fitam_core::label::{FrameLabelError, label_frame};
 use fitam_core::{CellIndex, ConfigError, PolarGeometry, PoseError, SwathError};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -378,56 +378,71 @@ impl Dataset {
                 .map_err(|source| DatasetError::FramePosition { frame: fi, source })?;
             for &col in &columns {
                 let left = frame.left_yaw - col as f32 * TAU / width as f32;
-                let wedge = geometry
-                    .slice_wedge(left, 0)
-                    .map_err(|source| DatasetError::FrameSwath { frame: fi, source })?;
-                for bin in 0..b {
-                    let swath = geometry
-                        .swath_in_wedge(robot, wedge, bin)
-                        .map_err(|source| DatasetError::FrameSwath { frame: fi, source })?;
-                    let label = label_bin(&swath, &log.map, &fitam.classes, &fitam.label)
-                        .map_err(|source| DatasetError::FrameLabel { frame: fi, source })?;
-                    let Some(label) = label else { continue };
-                    let sample = Sample {
-                        frame: fi as u32,
-                        column: col,
-                        bin: bin as u8,
-                        label: label.class,
-                        weight: label.weight,
-                    };
-                    let dominant = match (&cover_filter, &log.map.cover) {
-                        (Some((keep, min_w, min_d)), Some(cover)) => {
-                            if label.weight <= *min_w {
-                                continue;
-                            }
-                            cover_counts.iter_mut().for_each(|c| *c = 0);
-                            let mut total = 0u32;
-                            for cell in swath.cells() {
-                                if let Some(i) = log.map.index(cell) {
-                                    total += 1;
-                                    let c = cover[i];
-                                    if c != COVER_UNKNOWN {
-                                        cover_counts[c as usize] += 1;
+                // The sample slice starting at `col` is slice 0 of a frame whose left edge is
+                // that column's.
+                label_frame(
+                    &geometry,
+                    robot,
+                    left,
+                    0..1,
+                    &log.map,
+                    &fitam.classes,
+                    &fitam.label,
+                    |fb| {
+                        let Some(label) = fb.label else {
+                            return Ok(());
+                        };
+                        let sample = Sample {
+                            frame: fi as u32,
+                            column: col,
+                            bin: fb.bin as u8,
+                            label: label.class,
+                            weight: label.weight,
+                        };
+                        let dominant = match (&cover_filter, &log.map.cover) {
+                            (Some((keep, min_w, min_d)), Some(cover)) => {
+                                if label.weight <= *min_w {
+                                    return Ok(());
+                                }
+                                cover_counts.iter_mut().for_each(|c| *c = 0);
+                                let mut total = 0u32;
+                                for cell in fb.swath.cells() {
+                                    if let Some(i) = log.map.index(cell) {
+                                        total += 1;
+                                        let c = cover[i];
+                                        if c != COVER_UNKNOWN {
+                                            cover_counts[c as usize] += 1;
+                                        }
                                     }
                                 }
-                            }
-                            let best = (0..cover_counts.len())
-                                .filter(|&c| keep[c])
-                                .max_by_key(|&c| (cover_counts[c], std::cmp::Reverse(c)));
-                            match best {
-                                Some(c)
-                                    if total > 0
-                                        && cover_counts[c] as f32 / total as f32 >= *min_d =>
-                                {
-                                    Some(c as u8)
+                                let best = (0..cover_counts.len())
+                                    .filter(|&c| keep[c])
+                                    .max_by_key(|&c| (cover_counts[c], std::cmp::Reverse(c)));
+                                match best {
+                                    Some(c)
+                                        if total > 0
+                                            && cover_counts[c] as f32 / total as f32 >= *min_d =>
+                                    {
+                                        Some(c as u8)
+                                    }
+                                    _ => return Ok(()),
                                 }
-                                _ => continue,
                             }
-                        }
-                        _ => None,
-                    };
-                    labelled.push((sample, dominant));
-                }
+                            _ => None,
+                        };
+                        labelled.push((sample, dominant));
+                        Ok::<(), std::convert::Infallible>(())
+                    },
+                )
+                .map_err(|e| match e {
+                    FrameLabelError::Swath(source) => {
+                        DatasetError::FrameSwath { frame: fi, source }
+                    }
+                    FrameLabelError::Label(source) => {
+                        DatasetError::FrameLabel { frame: fi, source }
+                    }
+                    FrameLabelError::Visit(never) => match never {},
+                })?;
             }
         }
 

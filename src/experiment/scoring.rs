@@ -1,7 +1,7 @@
 //! Held-out scoring of a trained model on simulated worlds labelled from their true maps.
 
 use fitam_core::config::FitamConfig;
-use fitam_core::label::label_bin;
+use fitam_core::label::label_frame;
 use fitam_core::{CellIndex, PolarGeometry, Pose};
 use fitam_learn::weighted_auc;
 use fitam_runtime::{FarFieldModel, ModelMetrics, RgbImage};
@@ -73,19 +73,24 @@ pub fn heldout_metrics(
             let left_yaw = rng.random_range(0.0..std::f32::consts::TAU);
             let image = to_rgb(renderer.render(&scene, Pose::new(px, py, left_yaw), 0)?);
             let p = model.predict(&image, &columns, None)?;
-            for (slice, _) in columns.iter().enumerate() {
-                let wedge = geometry.slice_wedge(left_yaw, slice)?;
-                for bin in 0..b {
-                    let swath = geometry.swath_in_wedge(robot, wedge, bin)?;
-                    if let Some(l) =
-                        label_bin(&swath, &TrueMap(world), &fitam.classes, &fitam.label)?
-                    {
-                        let at = (slice * b + bin) * g;
-                        probs[bin].extend_from_slice(&p[at..at + g]);
-                        labels[bin].push(l.class);
+            label_frame(
+                &geometry,
+                robot,
+                left_yaw,
+                0..columns.len(),
+                &TrueMap(world),
+                &fitam.classes,
+                &fitam.label,
+                |fb| {
+                    if let Some(l) = fb.label {
+                        let at = (fb.slice * b + fb.bin) * g;
+                        probs[fb.bin].extend_from_slice(&p[at..at + g]);
+                        labels[fb.bin].push(l.class);
                     }
-                }
-            }
+                    Ok::<(), std::convert::Infallible>(())
+                },
+            )
+            .map_err(|e| anyhow::anyhow!("labelling a held-out panorama: {e}"))?;
             let mut ood = image.clone();
             out_of_distribution(&mut ood);
             conf_in += mean_conf(&p);

@@ -1,7 +1,7 @@
 //! Far-field predictors plugged into the sense–plan–act loop, and the ground-truth one.
 
 use fitam_core::config::FitamConfig;
-use fitam_core::label::{CellObservation, LocalCostmap, label_bin};
+use fitam_core::label::{CellObservation, FrameLabelError, LocalCostmap, label_frame};
 use fitam_core::{CellIndex, Measurement, PolarGeometry, Pose};
 
 use crate::render::Scene;
@@ -149,12 +149,16 @@ impl GroundTruthFarField {
         out: &mut Vec<Option<Measurement>>,
     ) -> Result<(), GroundTruthError> {
         let classes = &ctx.config.classes;
-        for slice in 0..ctx.geometry.slice_count() {
-            let wedge = ctx.geometry.slice_wedge(ctx.left_yaw, slice)?;
-            for bin in 0..ctx.geometry.bin_count() {
-                let swath = ctx.geometry.swath_in_wedge(ctx.robot, wedge, bin)?;
-                let label = label_bin(&swath, &TrueMap(ctx.world), classes, &ctx.config.label)?;
-                let m = match label {
+        label_frame(
+            ctx.geometry,
+            ctx.robot,
+            ctx.left_yaw,
+            0..ctx.geometry.slice_count(),
+            &TrueMap(ctx.world),
+            classes,
+            &ctx.config.label,
+            |bin| {
+                let m = match bin.label {
                     Some(l) => Some(
                         classes
                             .decode(&classes.gt_distribution(l.class), classes.variance_model)?,
@@ -162,8 +166,13 @@ impl GroundTruthFarField {
                     None => None,
                 };
                 out.push(m);
-            }
-        }
-        Ok(())
+                Ok(())
+            },
+        )
+        .map_err(|e| match e {
+            FrameLabelError::Swath(e) => GroundTruthError::Swath(e),
+            FrameLabelError::Label(e) => GroundTruthError::Label(e),
+            FrameLabelError::Visit(e) => GroundTruthError::Decode(e),
+        })
     }
 }
