@@ -18,6 +18,7 @@ pub const MAP_WINDOW: usize = 512;
 
 pub mod config;
 pub mod cost;
+pub mod error;
 pub mod geometry;
 pub mod kalman;
 pub mod label;
@@ -26,6 +27,7 @@ pub mod polar;
 
 pub use config::{ConfigError, FitamConfig};
 pub use cost::{DecodeError, Measurement, VarianceModel};
+pub use error::ErrorChain;
 pub use geometry::{CellIndex, Pose, PoseError};
 pub use kalman::{CellEstimate, FarFieldError, FarFieldUpdate, KalmanGrid};
 pub use label::{

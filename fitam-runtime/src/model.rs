@@ -101,7 +101,7 @@ pub enum ModelError {
     #[error(transparent)]
     Input(#[from] ModelInputError),
     /// candle failed.
-    #[error("candle: {0}")]
+    #[error("candle")]
     Candle(#[from] candle_core::Error),
 }
 

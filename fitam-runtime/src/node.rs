@@ -79,7 +79,7 @@ impl NodeConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
     /// The configuration file cannot be read.
-    #[error("node configuration {path}: {source}")]
+    #[error("node configuration {path}")]
     ConfigRead {
         /// File.
         path: PathBuf,
@@ -87,7 +87,7 @@ pub enum NodeError {
         source: std::io::Error,
     },
     /// The configuration file is not a valid node configuration.
-    #[error("node configuration {path}: {source}")]
+    #[error("node configuration {path}")]
     ConfigParse {
         /// File.
         path: PathBuf,
@@ -98,7 +98,7 @@ pub enum NodeError {
     #[error("node configuration max_pose_age_s: must be finite and ≥ 0, got {0}")]
     MaxPoseAge(f64),
     /// The model directory is missing or corrupt.
-    #[error("model {path}: {source}")]
+    #[error("model {path}")]
     Model {
         /// Model directory.
         path: PathBuf,
@@ -106,7 +106,7 @@ pub enum NodeError {
         source: ModelDirError,
     },
     /// The weights file cannot be read to identify the model.
-    #[error("model {path}: {source}")]
+    #[error("model {path}")]
     ModelId {
         /// Model directory.
         path: PathBuf,
@@ -114,7 +114,7 @@ pub enum NodeError {
         source: std::io::Error,
     },
     /// The model does not fit the configuration.
-    #[error("model {path}: {source}")]
+    #[error("model {path}")]
     Perception {
         /// Model directory.
         path: PathBuf,
@@ -198,7 +198,10 @@ impl<F> Pending<F> {
 /// flood the log.
 fn log_rejection(count: u64, e: &InputError) {
     if count <= 10 || count.is_multiple_of(100) {
-        log::warn!("rejected ({count} so far of this kind): {e}");
+        log::warn!(
+            "rejected ({count} so far of this kind): {}",
+            fitam_core::ErrorChain(e)
+        );
     }
 }
 

@@ -210,7 +210,7 @@ pub enum InputError {
         cost: f32,
     },
     /// The model or the fusion failed on a valid frame.
-    #[error("frame {seq}: {source}")]
+    #[error("frame {seq}")]
     Fusion {
         /// Sequence number.
         seq: u64,

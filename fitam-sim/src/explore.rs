@@ -89,7 +89,7 @@ pub struct Exploration {
 #[derive(Debug, thiserror::Error)]
 pub enum ExploreError {
     /// The far-field configuration is invalid.
-    #[error("exploration configuration: {0}")]
+    #[error("exploration configuration")]
     Fitam(#[source] fitam_core::ConfigError),
     /// [`ExploreConfig::duration_s`] is not finite and > 0.
     #[error("exploration configuration: duration_s must be > 0, got {0}")]
@@ -98,14 +98,14 @@ pub enum ExploreError {
     #[error("exploration configuration: frame_spacing_m must be > 0, got {0}")]
     FrameSpacing(f32),
     /// The local sensor's parameters (radius, resolution) are invalid.
-    #[error("exploration configuration: {0}")]
+    #[error("exploration configuration")]
     Sensor(#[source] crate::sensing::SensorError),
     /// The robot's belief costmap could not be built (invalid speed or unknown cost).
-    #[error("exploration configuration: {0}")]
+    #[error("exploration configuration")]
     Belief(#[source] crate::planner::CostGridError),
     /// An observed cell's cost could not be written to the belief (a cell outside the world
     /// or a cost below the robot's minimum).
-    #[error("exploration configuration: {0}")]
+    #[error("exploration configuration")]
     ObservedCost(#[source] crate::planner::CellCostError),
     /// The world is too small for [`ExploreConfig::edge_margin_m`].
     #[error("world: {width} × {height} cells leave no room inside a {margin}-cell margin")]
@@ -121,7 +121,7 @@ pub enum ExploreError {
     #[error("world: no traversable cell")]
     NoTraversableCell,
     /// Rendering failed.
-    #[error("render: {0}")]
+    #[error("render")]
     Render(#[from] crate::render::RenderError),
 }
 

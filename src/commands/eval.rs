@@ -55,7 +55,7 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
     let trial_secs = t1.elapsed().as_secs_f64();
     let summaries = eval::summarize(&records, BASELINE);
     eval::write_results(out, &records, &summaries)?;
-    eval::write_plots(out, &worlds, &records, &outcomes, &policies).map_err(anyhow::Error::msg)?;
+    eval::write_plots(out, &worlds, &records, &outcomes, &policies)?;
     println!("{}", eval::markdown_table(&summaries, BASELINE));
     println!(
         "{} trials in {:.1} s ({:.1} trials/min on {} threads; {:.1} s total with world generation)",

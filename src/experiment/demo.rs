@@ -241,8 +241,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
         let dir = out.join("eval");
         std::fs::create_dir_all(&dir)?;
         eval::write_results(&dir, &records, &summaries)?;
-        eval::write_plots(&dir, &worlds, &records, &outcomes, &policies)
-            .map_err(anyhow::Error::msg)?;
+        eval::write_plots(&dir, &worlds, &records, &outcomes, &policies)?;
     }
     stage("evaluate", &mut t);
     Ok(DemoResult {

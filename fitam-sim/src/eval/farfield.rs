@@ -33,7 +33,7 @@ pub struct FrameContext<'a> {
 /// and the cause, typed where this crate knows it ([`GroundTruthError`]) and boxed for
 /// predictors implemented elsewhere (a message or any error converts with `.into()`).
 #[derive(Debug, thiserror::Error)]
-#[error("far-field predictor `{predictor}`: {source}")]
+#[error("far-field predictor `{predictor}`")]
 pub struct PredictError {
     /// Predictor name.
     pub predictor: String,

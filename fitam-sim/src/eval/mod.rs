@@ -115,7 +115,7 @@ pub struct TrialRecord {
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     /// A world could not be generated.
-    #[error("world {index}: {source}")]
+    #[error("world {index}")]
     World {
         /// World index.
         index: usize,
@@ -123,7 +123,7 @@ pub enum EvalError {
         source: crate::world::WorldError,
     },
     /// Queries could not be drawn.
-    #[error("world {index}: {source}")]
+    #[error("world {index}")]
     Queries {
         /// World index.
         index: usize,
@@ -131,7 +131,7 @@ pub enum EvalError {
         source: QueryError,
     },
     /// A world could not be prepared for rendering.
-    #[error("world {index}: scene: {source}")]
+    #[error("world {index}: scene")]
     Scene {
         /// World index.
         index: usize,
@@ -142,10 +142,10 @@ pub enum EvalError {
     #[error(transparent)]
     Setup(#[from] trial::TrialSetupError),
     /// The thread pool could not start.
-    #[error("thread pool: {0}")]
+    #[error("thread pool")]
     Threads(#[source] rayon::ThreadPoolBuildError),
     /// Writing results failed.
-    #[error("writing {path}: {source}")]
+    #[error("writing {path}")]
     Io {
         /// File.
         path: String,

@@ -12,7 +12,7 @@ use crate::world::{World, preview_image};
 
 /// Why a figure could not be written.
 #[derive(Debug, thiserror::Error)]
-#[error("{}: {source}", path.display())]
+#[error("{}", path.display())]
 pub struct PlotError {
     /// The PNG file.
     pub path: PathBuf,

@@ -56,7 +56,7 @@ pub enum QueryError {
         attempts: usize,
     },
     /// The world's cost grid is invalid for planning.
-    #[error("world cannot be planned on: {0}")]
+    #[error("world cannot be planned on")]
     Grid(#[source] crate::planner::CostGridError),
 }
 

@@ -12,7 +12,7 @@ use std::f32::consts::TAU;
 use std::sync::Arc;
 
 use fitam_core::config::FitamConfig;
-use fitam_core::{CellIndex, PolarGeometry, Pose};
+use fitam_core::{CellIndex, ErrorChain, PolarGeometry, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -144,10 +144,10 @@ pub struct TrialRunner {
 #[derive(Debug, thiserror::Error)]
 pub enum TrialSetupError {
     /// The far-field configuration is invalid.
-    #[error("invalid far-field configuration: {0}")]
+    #[error("invalid far-field configuration")]
     Config(#[from] fitam_core::ConfigError),
     /// The sensor parameters are invalid.
-    #[error("invalid local sensor: {0}")]
+    #[error("invalid local sensor")]
     Sensor(#[from] crate::sensing::SensorError),
     /// Loop parameters out of range.
     #[error("invalid trial configuration: {0}")]
@@ -262,17 +262,17 @@ impl TrialRunner {
             unknown.max(min_cost),
         ) {
             Ok(g) => g,
-            Err(e) => return fail(outcome, TrialFailure::Planner(e.to_string())),
+            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
         };
         let budget = SearchBudget::new(self.config.max_expansions_per_plan);
         let mut planner = match DStarLite::new(grid, query.start, query.goal, budget) {
             Ok(p) => p,
-            Err(e) => return fail(outcome, TrialFailure::Planner(e.to_string())),
+            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
         };
         if let Some(b) = belief.as_deref_mut()
             && let Err(e) = b.begin(query.start)
         {
-            return fail(outcome, TrialFailure::Predictor(e.to_string()));
+            return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
         }
 
         // Cells observed locally, with their true cost (NaN = never observed).
@@ -301,7 +301,7 @@ impl TrialRunner {
                     scene,
                 };
                 if let Err(e) = b.frame(&ctx) {
-                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
+                    return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
 
@@ -333,11 +333,11 @@ impl TrialRunner {
                     .local(&observation)
                     .and_then(|()| b.changes(&view, &mut changes))
                 {
-                    return fail(outcome, TrialFailure::Predictor(e.to_string()));
+                    return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
             if let Err(e) = planner.update_cells(changes.iter().copied()) {
-                return fail(outcome, TrialFailure::Planner(e.to_string()));
+                return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
             }
 
             if robot == query.goal {
@@ -347,7 +347,7 @@ impl TrialRunner {
             // 4. Plan and move.
             let path = match planner.compute_path() {
                 Ok(p) => p,
-                Err(e) => return fail(outcome, TrialFailure::Planner(e.to_string())),
+                Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
             };
             let mut travelled = 0.0f32;
             for &next in &path.cells[1..] {
@@ -364,7 +364,7 @@ impl TrialRunner {
                 robot = next;
                 outcome.path.push(next);
                 if let Err(e) = planner.move_start(robot) {
-                    return fail(outcome, TrialFailure::Planner(e.to_string()));
+                    return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
                 }
             }
             if robot == query.goal {

@@ -48,7 +48,7 @@ pub enum WorldError {
     #[error("inconsistent world: {0}")]
     InvalidWorld(String),
     /// Reading or writing a file or directory failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file or directory.
         path: PathBuf,
@@ -57,7 +57,7 @@ pub enum WorldError {
         source: std::io::Error,
     },
     /// A PNG could not be decoded (corrupt, truncated, not a PNG) or encoded.
-    #[error("{}: not a valid PNG: {source}", path.display())]
+    #[error("{}: not a valid PNG", path.display())]
     Png {
         /// The image file.
         path: PathBuf,
@@ -66,7 +66,7 @@ pub enum WorldError {
         source: image::ImageError,
     },
     /// `world.json` is not valid JSON or lacks / mistypes a field.
-    #[error("{}: invalid world metadata JSON: {source}", path.display())]
+    #[error("{}: invalid world metadata JSON", path.display())]
     Json {
         /// The metadata file.
         path: PathBuf,

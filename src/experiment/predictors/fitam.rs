@@ -29,10 +29,7 @@ impl FitamFarField {
         panorama: PanoramaConfig,
         fitam: &FitamConfig,
     ) -> anyhow::Result<Self> {
-        model
-            .card()
-            .check_against(fitam)
-            .map_err(anyhow::Error::msg)?;
+        model.card().check_against(fitam)?;
         if panorama.width != model.card().panorama_width
             || panorama.height as usize != model.card().spec.input_height
         {
