@@ -96,10 +96,11 @@ fn impossible_queries_are_a_clear_error() {
     };
     let err = eval::prepare_worlds(&cfg)
         .err()
-        .expect("a 320 m world has no 5 km queries")
-        .to_string();
+        .expect("a 320 m world has no 5 km queries");
+    // The world's index, then the cause, each once.
+    let err = fitam_core::ErrorChain(&err).to_string();
     assert!(
-        err.contains("world 0") && err.contains("min_distance_m"),
+        err.starts_with("world 0: ") && err.matches("min_distance_m").count() == 1,
         "{err}"
     );
 }
