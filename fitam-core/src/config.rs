@@ -239,7 +239,7 @@ pub enum ConfigError {
         /// Index within the field, for lists.
         index: Option<usize>,
     },
-    /// A list of edges is not strictly increasing at `index` (edges[index] ≤ edges[index − 1]).
+    /// A list of edges is not strictly increasing at `index` (`edges[index] ≤ edges[index − 1]`).
     NotIncreasing {
         /// Field path.
         field: &'static str,

@@ -28,9 +28,9 @@ pub struct MapHeader {
     pub seq: u64,
     /// Time of the newest data fused, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
-    /// World x of the centre of cell [0][0], metres.
+    /// World x of the centre of cell `[0][0]`, metres.
     pub origin_x_m: f64,
-    /// World y of the centre of cell [0][0], metres.
+    /// World y of the centre of cell `[0][0]`, metres.
     pub origin_y_m: f64,
     /// [`MAP_LAYOUT_VERSION`].
     pub layout_version: u32,
@@ -40,9 +40,9 @@ pub struct MapHeader {
     pub height: u32,
     /// Cell edge, metres.
     pub resolution_m: f32,
-    /// World cell index of cell [0][0], x.
+    /// World cell index of cell `[0][0]`, x.
     pub origin_cell_x: i32,
-    /// World cell index of cell [0][0], y.
+    /// World cell index of cell `[0][0]`, y.
     pub origin_cell_y: i32,
     /// Identifies the model whose predictions were fused (e.g. a hash of its weights).
     pub model_id: u64,
