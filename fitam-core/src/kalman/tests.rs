@@ -99,7 +99,13 @@ fn fuse_frame_equals_per_swath_updates() {
         (forward(2.0), 3, 1.0),
         // K = 3 slices of 1.45 rad: 4.35 rad in all.
         (forward(3.0), 2, 0.9667),
-    ] {
+    ]
+    .into_iter()
+    .enumerate()
+    // Miri (slow; see miri.sh) takes a sweeping panorama, an overlapping one and a forward
+    // camera, from one pose, for one step.
+    .filter_map(|(i, c)| (!cfg!(miri) || [1, 4, 5].contains(&i)).then_some(c))
+    {
         cfg.camera = camera;
         cfg.slice_width = camera.fov() / slices as f32 * widen;
         let geo = PolarGeometry::new(&cfg, 1.0).unwrap();
@@ -114,7 +120,10 @@ fn fuse_frame_equals_per_swath_updates() {
             (CellIndex::new(0, 0), 0.3),
             (CellIndex::new(-30, 20), 2.0),
             (CellIndex::new(25, -22), -1.1),
-        ] {
+        ]
+        .into_iter()
+        .take(if cfg!(miri) { 1 } else { 3 })
+        {
             let mut a = grid();
             // Frozen cells, some impassable, and a window that wraps.
             a.move_window(CellIndex::new(-45, -30));
@@ -128,7 +137,7 @@ fn fuse_frame_equals_per_swath_updates() {
             let ms: [Measurement; 64] =
                 core::array::from_fn(|i| m(rnd() * 5.0, if i % 7 == 0 { 0.0 } else { rnd() }));
             let ms = &ms[..k];
-            for _ in 0..2 {
+            for _ in 0..if cfg!(miri) { 1 } else { 2 } {
                 // The portable row loop (what a CPU without AVX2 runs) agrees too.
                 let mut c = a.clone();
                 let mut rows = geo.frame_rows(robot, yaw).unwrap().unwrap();
@@ -210,8 +219,10 @@ fn simd_kernels_equal_scalar() {
         &[Kernel::Auto][..]
     };
     let mut compared = 0;
-    for start in 0..5 {
-        for end in start..N {
+    // Miri (slow) takes the shorter lengths: every tail still comes.
+    let (starts, longest) = if cfg!(miri) { (2, 20) } else { (5, N) };
+    for start in 0..starts {
+        for end in start..longest {
             // A measurement slice that ends at the range, or a few cells past it.
             for extra in [0, 3, 8] {
                 let zl = (end - start + extra).min(N - start);
@@ -238,7 +249,7 @@ fn simd_kernels_equal_scalar() {
             }
         }
     }
-    assert!(compared > 1000);
+    assert!(compared > if cfg!(miri) { 300 } else { 1000 });
     #[cfg(target_arch = "x86_64")]
     if !simd::has_avx2() {
         extern crate std;
