@@ -14,6 +14,15 @@ fn grid() -> Small {
     Small::new(FusionConfig::default(), CellIndex::new(-32, -24)).unwrap()
 }
 
+/// One range bin from `inner` to `outer` metres, default slices, 1 m cells.
+fn ring(inner: f32, outer: f32) -> PolarGeometry {
+    let polar = PolarConfig {
+        range_edges: heapless::Vec::from_slice(&[inner, outer]).unwrap(),
+        ..PolarConfig::default()
+    };
+    PolarGeometry::new(&polar, 1.0).unwrap()
+}
+
 fn m(cost: f32, variance: f32) -> Measurement {
     Measurement {
         cost,
@@ -25,14 +34,7 @@ fn m(cost: f32, variance: f32) -> Measurement {
 #[test]
 fn kalman_formula_and_process_noise() {
     let mut g = grid();
-    let geo = PolarGeometry::new(
-        &PolarConfig {
-            range_edges: heapless::Vec::from_slice(&[5.0, 20.0]).unwrap(),
-            ..PolarConfig::default()
-        },
-        1.0,
-    )
-    .unwrap();
+    let geo = ring(5.0, 20.0);
     let sw = geo.swath(CellIndex::new(0, 0), 0.0, 3, 0).unwrap();
     let cell = sw.cells().next().unwrap();
     g.process_noise_step();
@@ -55,14 +57,7 @@ fn local_observations_freeze_cells() {
     let mut g = grid();
     let c = CellIndex::new(3, 4);
     assert_eq!(g.observe_local(c, f32::INFINITY), Ok(true));
-    let geo = PolarGeometry::new(
-        &PolarConfig {
-            range_edges: heapless::Vec::from_slice(&[1.0, 10.0]).unwrap(),
-            ..PolarConfig::default()
-        },
-        1.0,
-    )
-    .unwrap();
+    let geo = ring(1.0, 10.0);
     let mut frame = [m(0.2, 0.01); 32];
     frame[0].cost = 0.3;
     let up = g
@@ -260,14 +255,7 @@ fn simd_kernels_equal_scalar() {
 #[test]
 fn bad_frames_change_nothing() {
     let mut g = grid();
-    let geo = PolarGeometry::new(
-        &PolarConfig {
-            range_edges: heapless::Vec::from_slice(&[1.0, 10.0]).unwrap(),
-            ..PolarConfig::default()
-        },
-        1.0,
-    )
-    .unwrap();
+    let geo = ring(1.0, 10.0);
     let before = g.clone();
     let mut frame = [m(0.2, 0.1); 32];
     frame[7].variance = f32::NAN;
