@@ -1,18 +1,13 @@
 //! Procedural worlds: determinism, layout, road connectivity, obstacle densities, save/load,
 //! and the 5 km generation measurement (ignored by default).
 
-use std::collections::HashSet;
 use std::fs;
 use std::path::PathBuf;
 
 use fitam_core::CellIndex;
-use fitam_sim::sensing::{
-    LOCAL_RADIUS_M, LocalSensor, OcclusionModel, line_of_sight, observe_local, perfect_vision,
-};
+use fitam_sim::sensing::LocalSensor;
 use fitam_sim::world::{self, LandCover, World, WorldError};
 use fitam_sim::worldgen::{WorldConfig, generate, generate_with_report};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
@@ -506,7 +501,7 @@ fn peak_rss_mib() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
-/// Measurement, not a test: `cargo test --release --test sim_world_sensing -- --ignored --nocapture`.
+/// Measurement, not a test: `cargo test --release --test sim_world -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn measure_5km_generation() {

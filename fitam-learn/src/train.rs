@@ -151,16 +151,7 @@ pub fn train(
 ) -> Result<(ModelSpec, Vec<Tensor>, TrainReport), TrainError> {
     let started = Instant::now();
     let samples_per_bin = check_inputs(ds, log, cfg)?;
-    let spec = ModelSpec {
-        bins: ds.bins,
-        classes: ds.classes,
-        members: cfg.members,
-        input_height: ds.image_height as usize,
-        input_width: ds.slice_px as usize,
-        layers: cfg.layers.clone(),
-        backbone: BackboneKind::Patchify,
-    };
-    spec.validate()?;
+    let spec = spec_of(ds, cfg, cfg.layers.clone(), BackboneKind::Patchify)?;
     let plan = make_plan(&ds.into(), cfg);
 
     let device = Device::Cpu;
@@ -552,19 +543,11 @@ pub fn train_frozen(
 ) -> Result<(fitam_runtime::FarFieldModel, TrainReport), TrainError> {
     let started = Instant::now();
     let samples_per_bin = check_inputs(ds, log, cfg)?;
-    let spec = ModelSpec {
-        bins: ds.bins,
-        classes: ds.classes,
-        members: cfg.members,
-        input_height: ds.image_height as usize,
-        input_width: ds.slice_px as usize,
-        layers: match &backbone {
-            FrozenBackbone::Patchify { layers, .. } => layers.clone(),
-            FrozenBackbone::ResNet18 { .. } => Vec::new(),
-        },
-        backbone: backbone.kind(),
+    let layers = match &backbone {
+        FrozenBackbone::Patchify { layers, .. } => layers.clone(),
+        FrozenBackbone::ResNet18 { .. } => Vec::new(),
     };
-    spec.validate()?;
+    let spec = spec_of(ds, cfg, layers, backbone.kind())?;
     let device = Device::Cpu;
     // Cache the features of every sample.
     let all: Vec<usize> = (0..ds.samples.len()).collect();
@@ -615,6 +598,26 @@ pub fn train_frozen(
         }
     };
     Ok((model, report))
+}
+
+/// The network `ds` and `cfg` describe, validated.
+fn spec_of(
+    ds: &Dataset,
+    cfg: &TrainConfig,
+    layers: Vec<ConvLayer>,
+    backbone: BackboneKind,
+) -> Result<ModelSpec, TrainError> {
+    let spec = ModelSpec {
+        bins: ds.bins,
+        classes: ds.classes,
+        members: cfg.members,
+        input_height: ds.image_height as usize,
+        input_width: ds.slice_px as usize,
+        layers,
+        backbone,
+    };
+    spec.validate()?;
+    Ok(spec)
 }
 
 /// Seeded initial head tensors (weight, bias) of `spec`.

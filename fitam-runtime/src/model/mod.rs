@@ -243,6 +243,20 @@ pub struct Network<'a> {
     resnet: Option<&'a crate::resnet::ResNet18>,
 }
 
+/// Checks each tensor's shape against `shapes` (name, dims), in order.
+fn check_shapes(shapes: &[(String, Vec<usize>)], tensors: &[Tensor]) -> Result<(), TensorsError> {
+    for ((name, shape), t) in shapes.iter().zip(tensors) {
+        if t.dims() != shape.as_slice() {
+            return Err(TensorsError::Shape {
+                name: name.clone(),
+                found: t.dims().to_vec(),
+                expected: shape.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
 impl<'a> Network<'a> {
     /// Views `tensors` (from [`ModelSpec::init`], trainable vars or a weights file) as the net.
     pub fn new(spec: &'a ModelSpec, tensors: &'a [Tensor]) -> Result<Self, ModelError> {
@@ -254,16 +268,7 @@ impl<'a> Network<'a> {
             }
             .into());
         }
-        for ((name, shape), t) in shapes.iter().zip(tensors) {
-            if t.dims() != shape.as_slice() {
-                return Err(TensorsError::Shape {
-                    name: name.clone(),
-                    found: t.dims().to_vec(),
-                    expected: shape.clone(),
-                }
-                .into());
-            }
-        }
+        check_shapes(&shapes, tensors)?;
         if spec.backbone == BackboneKind::ResNet18 {
             return Err(TensorsError::NeedsResNet.into());
         }
@@ -284,16 +289,7 @@ impl<'a> Network<'a> {
         if spec.backbone != BackboneKind::ResNet18 || heads.len() != 2 {
             return Err(TensorsError::NotResNetHeads.into());
         }
-        for ((name, shape), t) in shapes.iter().zip(heads) {
-            if t.dims() != shape.as_slice() {
-                return Err(TensorsError::Shape {
-                    name: name.clone(),
-                    found: t.dims().to_vec(),
-                    expected: shape.clone(),
-                }
-                .into());
-            }
-        }
+        check_shapes(&shapes, heads)?;
         Ok(Self {
             spec,
             tensors: heads,
