@@ -8,6 +8,10 @@
 // Tests build on std, so they cover the `alloc` items whatever the features.
 #[cfg(any(test, feature = "alloc"))]
 extern crate alloc;
+// `camera::StdTrig`: the platform's `f32::tan`/`atan`, for callers whose outputs were made with
+// them.
+#[cfg(feature = "std")]
+extern crate std;
 
 /// Side, in cells, of the rolling far-field window: the map the robot's node fuses and
 /// publishes (`fitam-ipc`'s fused-map service) and the simulator's beliefs keep. 512 cells at
@@ -16,6 +20,7 @@ extern crate alloc;
 /// contract, so it has this one home.
 pub const MAP_WINDOW: usize = 512;
 
+pub mod camera;
 pub mod config;
 pub mod cost;
 pub mod error;
@@ -25,6 +30,7 @@ pub mod label;
 pub mod message;
 pub mod polar;
 
+pub use camera::{CameraIntrinsics, CameraIntrinsicsError, CameraRows};
 pub use config::{ConfigError, FitamConfig};
 pub use cost::{DecodeError, Measurement, VarianceModel};
 pub use error::ErrorChain;
