@@ -21,8 +21,8 @@ fn panorama(c: &mut Criterion) {
         let mut k = 0;
         let name = format!(
             "{}x{}_1km_{}",
-            config.width,
-            config.height,
+            config.camera.width,
+            config.camera.height,
             if hills { "hills" } else { "flat" }
         );
         group.bench_function(name, |b| {

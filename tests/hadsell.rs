@@ -6,8 +6,9 @@ use std::sync::Arc;
 
 use fitam::experiment::predictors::hadsell::camera_of;
 use fitam_core::CellIndex;
+use fitam_core::camera::{CameraIntrinsics, CameraModel, CameraRows, StdTrig};
 use fitam_learn::baselines::hadsell::{
-    HadsellConfig, HadsellError, PanoramaCamera, PatchDataset, PatchLayout, SpatialLabelUpdate,
+    CameraError, HadsellConfig, HadsellError, PatchDataset, PatchLayout, SpatialLabelUpdate,
     build_dataset, dilated_obstacles, label_patches, train_net,
 };
 use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
@@ -18,8 +19,13 @@ use fitam_sim::world::{LandCover, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn camera() -> PanoramaCamera {
+fn camera() -> CameraIntrinsics {
     camera_of(&PanoramaConfig::default()).unwrap()
+}
+
+/// The camera's vertical model as the baseline evaluates it.
+fn rows() -> CameraRows {
+    camera().rows::<StdTrig>()
 }
 
 fn layout() -> PatchLayout {
@@ -66,12 +72,13 @@ fn footlines_are_log_spaced_and_the_bands_shrink_with_range() {
 
 #[test]
 fn the_flat_ground_row_of_a_range_projects_back_to_it_and_matches_the_renderer() {
-    let cam = camera();
+    let cam = rows();
     let renderer = Renderer::new(PanoramaConfig::default()).unwrap();
-    for r in 0..cam.height {
+    for r in 0..camera().height {
+        // The same intrinsics and maths: bit for bit.
         let a = renderer.row_slope(r).unwrap();
         let b = cam.slope_of_row(r as f32 + 0.5);
-        assert!((a - b).abs() < 1e-6, "row {r}: renderer {a}, camera {b}");
+        assert_eq!(a, b, "row {r}: renderer {a}, camera {b}");
     }
     for d in HadsellConfig::default().footline_ranges() {
         let y = cam.flat_ground_row(d).unwrap();
@@ -82,10 +89,7 @@ fn the_flat_ground_row_of_a_range_projects_back_to_it_and_matches_the_renderer()
         cam.flat_ground_range(0.0).is_none(),
         "the top row looks above the horizon"
     );
-    assert!(matches!(
-        cam.flat_ground_row(-3.0),
-        Err(HadsellError::Config { .. })
-    ));
+    assert_eq!(cam.flat_ground_row(-3.0).unwrap_err().field, "range");
 }
 
 /// Grass with a band of water 45–55 m east of the camera at (50, 100); `grade` > 0 raises the
@@ -122,7 +126,7 @@ fn ground_hit(grade: f32, t: f32) -> f32 {
 
 #[test]
 fn on_flat_ground_the_50_m_footline_shows_what_lies_50_m_away_and_on_a_slope_it_does_not() {
-    let cam = camera();
+    let cam = rows();
     let renderer = Renderer::new(PanoramaConfig::default()).unwrap();
     let y = cam.flat_ground_row(50.0).unwrap();
     let row = y.floor() as u32;
@@ -467,7 +471,7 @@ fn bad_input_gives_typed_errors() {
         Err(HadsellError::Config { .. })
     ));
     // A camera pitched up so far that the near bands fall below the image.
-    let up = PanoramaCamera {
+    let up = CameraIntrinsics {
         pitch: 3f32.to_radians(),
         ..camera()
     };
@@ -475,11 +479,22 @@ fn bad_input_gives_typed_errors() {
         PatchLayout::new(up, &HadsellConfig::default()),
         Err(HadsellError::Camera(_))
     ));
-    let nan = PanoramaCamera {
+    let nan = CameraIntrinsics {
         camera_height: f32::NAN,
         ..camera()
     };
-    assert!(matches!(nan.validate(), Err(HadsellError::Camera(_))));
+    assert!(matches!(
+        PatchLayout::new(nan, &HadsellConfig::default()),
+        Err(HadsellError::Camera(CameraError::Invalid { .. }))
+    ));
+    let forward = CameraIntrinsics {
+        model: CameraModel::Forward { fov: 1.5 },
+        ..camera()
+    };
+    assert!(matches!(
+        PatchLayout::new(forward, &HadsellConfig::default()),
+        Err(HadsellError::Camera(CameraError::NotPanorama(_)))
+    ));
     let l = layout();
     let small = RgbImage::new(64, 64, vec![0; 64 * 64 * 3]).unwrap();
     assert!(matches!(

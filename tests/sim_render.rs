@@ -3,7 +3,8 @@
 
 use std::f32::consts::{PI, TAU};
 
-use fitam_core::config::{CameraModel, PolarConfig};
+use fitam_core::camera::{CameraIntrinsics, CameraModel, StdTrig};
+use fitam_core::config::PolarConfig;
 use fitam_core::{CellIndex, PolarGeometry, Pose, SliceLayout};
 use fitam_sim::render::{Image, PanoramaConfig, Renderer, Scene, SceneStyle, demo};
 use fitam_sim::world::{LandCover, World};
@@ -36,6 +37,14 @@ fn fill(
     }
 }
 
+/// The default renderer settings with `camera`.
+fn camera(camera: CameraIntrinsics) -> PanoramaConfig {
+    PanoramaConfig {
+        camera,
+        ..PanoramaConfig::default()
+    }
+}
+
 fn render(world: &World, config: PanoramaConfig, pose: Pose) -> (Renderer, Image) {
     let scene = Scene::new(world).unwrap();
     let r = Renderer::new(config).unwrap();
@@ -45,7 +54,7 @@ fn render(world: &World, config: PanoramaConfig, pose: Pose) -> (Renderer, Image
 
 /// Panorama column whose centre looks closest to `yaw`.
 fn column_at(r: &Renderer, camera_yaw: f32, yaw: f32) -> u32 {
-    let w = r.config().width;
+    let w = r.config().camera.width;
     (0..w)
         .min_by(|&a, &b| {
             let d = |c: u32| {
@@ -59,7 +68,7 @@ fn column_at(r: &Renderer, camera_yaw: f32, yaw: f32) -> u32 {
 
 /// Image row whose centre sees the ground (or a point) at slope `s`, the nearest.
 fn row_at(r: &Renderer, s: f32) -> u32 {
-    (0..r.config().height)
+    (0..r.config().camera.height)
         .min_by(|&a, &b| {
             (r.row_slope(a).unwrap() - s)
                 .abs()
@@ -91,9 +100,12 @@ fn same_inputs_render_identical_bytes() {
     let world = demo::demo_world(21, 500, true);
     let poses = demo::demo_viewpoints(&world, 4, 21);
     let forward = PanoramaConfig {
-        camera: CameraModel::Forward { fov: 1.6 },
-        width: 640,
-        height: 128,
+        camera: CameraIntrinsics {
+            model: CameraModel::Forward { fov: 1.6 },
+            width: 640,
+            height: 128,
+            ..CameraIntrinsics::default()
+        },
         jitter: 0.03,
         ..PanoramaConfig::default()
     };
@@ -160,13 +172,13 @@ fn a_building_straight_ahead_hides_the_water_behind_it() {
 #[test]
 fn sky_above_the_horizon_and_ground_below_for_both_cameras() {
     let world = flat_world(500, LandCover::Field);
-    let forward = PanoramaConfig {
-        camera: CameraModel::Forward { fov: 1.2 },
+    let forward = camera(CameraIntrinsics {
+        model: CameraModel::Forward { fov: 1.2 },
         width: 400,
         height: 96,
         vertical_fov: 0.5,
-        ..PanoramaConfig::default()
-    };
+        ..CameraIntrinsics::default()
+    });
     for config in [PanoramaConfig::default(), forward] {
         let (r, img) = render(&world, config, Pose::new(250.0, 250.0, 1.0));
         for y in 0..img.height {
@@ -233,7 +245,7 @@ fn one_column_of_yaw_shifts_the_panorama_by_one_column() {
     let world = demo::demo_world(4, 600, false);
     let scene = Scene::new(&world).unwrap();
     let r = Renderer::new(PanoramaConfig::default()).unwrap();
-    let w = r.config().width as usize;
+    let w = r.config().camera.width as usize;
     for pose in demo::demo_viewpoints(&world, 3, 8) {
         let a = r.render(&scene, pose, 0).unwrap();
         // Column c of the turned frame looks where column c + 1 looked.
@@ -271,17 +283,22 @@ fn column_yaws_follow_fitam_core_slice_layout() {
         ..PolarConfig::default()
     };
     for (polar, width) in [(panorama, 1536u32), (forward, 1440)] {
-        let r = Renderer::new(PanoramaConfig {
-            camera: polar.camera,
+        let r = Renderer::new(camera(CameraIntrinsics {
+            model: polar.camera,
             width,
-            ..PanoramaConfig::default()
-        })
+            ..CameraIntrinsics::default()
+        }))
         .unwrap();
         let layout = SliceLayout::new(&polar, width).unwrap();
         for camera_yaw in [0.0f32, 1.3, -2.9] {
-            assert!((r.left_yaw(camera_yaw) - layout.left_yaw(camera_yaw)).abs() < 1e-6);
+            assert_eq!(r.left_yaw(camera_yaw), layout.left_yaw(camera_yaw));
             for c in 0..width {
                 let yaw = r.column_yaw(camera_yaw, c).unwrap();
+                // The one formula: bit for bit with the renderer's trigonometry, within float
+                // error of the core's (libm) one.
+                let u = c as f32 + 0.5;
+                let std_offset = polar.camera.column_offset::<StdTrig>(width, u);
+                assert_eq!(yaw, layout.left_yaw(camera_yaw) - std_offset);
                 let expected = layout.left_yaw(camera_yaw) - layout.column_offset(c);
                 assert!(
                     (yaw - expected).abs() < 2e-5,
@@ -311,7 +328,7 @@ fn check_swath_lands_in_its_slice(
 ) {
     let mut world = flat_world(300, LandCover::Grass);
     let geometry = PolarGeometry::new(polar, 1.0).unwrap();
-    let layout = SliceLayout::new(polar, config.width).unwrap();
+    let layout = SliceLayout::new(polar, config.camera.width).unwrap();
     let origin = CellIndex::new(pose.x as i32, pose.y as i32);
     let swath = geometry
         .swath(origin, layout.left_yaw(pose.yaw), slice, bin)
@@ -329,7 +346,7 @@ fn check_swath_lands_in_its_slice(
     // (0.71 m) at the bin's inner edge: that angle in this slice's columns, plus one.
     let per_column = polar.slice_width / cols.len() as f32;
     let margin = ((0.71 / polar.range_edges[bin]) / per_column).ceil() as i64 + 1;
-    let w = config.width as i64;
+    let w = config.camera.width as i64;
     for &c in &wet {
         // Distance to the slice's columns (around the seam for a panorama).
         let gap = |c: i64| {
@@ -337,7 +354,7 @@ fn check_swath_lands_in_its_slice(
                 .max(c - (cols.end as i64 - 1))
                 .max(0)
         };
-        let gap = match config.camera {
+        let gap = match config.camera.model {
             CameraModel::Panorama => gap(c as i64).min(gap(c as i64 - w)).min(gap(c as i64 + w)),
             CameraModel::Forward { .. } => gap(c as i64),
         };
@@ -366,11 +383,11 @@ fn a_polar_bin_filled_with_water_appears_in_its_slice() {
         camera: CameraModel::Forward { fov: 1.5 },
         ..PolarConfig::default()
     };
-    let config = PanoramaConfig {
-        camera: forward.camera,
+    let config = camera(CameraIntrinsics {
+        model: forward.camera,
         width: 960,
-        ..PanoramaConfig::default()
-    };
+        ..CameraIntrinsics::default()
+    });
     for (yaw, slice, bin) in [(0.3f32, 1usize, 1usize), (2.0, 6, 2)] {
         check_swath_lands_in_its_slice(&forward, config, Pose::new(150.0, 150.0, yaw), slice, bin);
     }
@@ -489,12 +506,12 @@ fn crowns_leave_the_view_under_them_open() {
     let without = world.clone();
     fill(&mut world, 120..126, 95..106, LandCover::Building, 4); // 70 m ahead, below the crowns
     let pose = Pose::new(50.0, 100.0, PI);
-    let config = PanoramaConfig {
+    let config = camera(CameraIntrinsics {
         vertical_fov: 40f32.to_radians(),
         pitch: 8f32.to_radians(),
         height: 128,
-        ..PanoramaConfig::default()
-    };
+        ..CameraIntrinsics::default()
+    });
     let (r, img) = render(&world, config, pose);
     let (_, bare) = render(&without, config, pose);
     let c = column_at(&r, pose.yaw, 0.0);
@@ -531,7 +548,7 @@ fn writes_a_demo_png() {
     let r = Renderer::new(PanoramaConfig::default()).unwrap();
     // On the road north of the village, and on a field by a forest and a lake.
     let poses = [Pose::new(527.0, 345.0, 1.2), Pose::new(300.0, 600.0, 0.0)];
-    let mut sheet = Image::new(r.config().width / 2, 0);
+    let mut sheet = Image::new(r.config().camera.width / 2, 0);
     for p in poses {
         let img = r.render(&scene, p, 0).unwrap();
         // Two halves of 180° each, rows doubled for viewing.

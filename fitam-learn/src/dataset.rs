@@ -19,13 +19,13 @@
 //! slice, range bin, cost class, weight).
 
 use std::collections::BTreeMap;
-use std::f32::consts::TAU;
 use std::path::{Path, PathBuf};
 
 use fitam_core::config::{CameraModel, FitamConfig};
 use fitam_core::label::LabelError;
 use fitam_core::label::{FrameLabelError, label_frame};
-use fitam_core::{CellIndex, ConfigError, PolarGeometry, PoseError, SwathError};
+use fitam_core::polar::SliceLayoutError;
+use fitam_core::{CellIndex, ConfigError, PolarGeometry, PoseError, SliceLayout, SwathError};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -183,6 +183,9 @@ pub enum DatasetError {
         /// Panorama width, pixels.
         width_px: u32,
     },
+    /// The panorama has fewer columns than slices.
+    #[error("dataset configuration: {0}")]
+    Layout(#[from] SliceLayoutError),
     /// `sample_density` is not finite and > 0.
     #[error("dataset configuration: sample_density must be > 0, got {0}")]
     SampleDensity(f32),
@@ -289,17 +292,14 @@ pub enum DatasetError {
 }
 
 /// Slice width in pixels for a panorama `width_px` wide: the bin width must be a whole number
-/// of columns, so that every slice image has one size.
+/// of columns, so that every slice image has one size
+/// ([`SliceLayout::whole_panorama_columns`]).
 pub fn slice_px(fitam: &FitamConfig, width_px: u32) -> Result<u32, DatasetError> {
     if fitam.polar.camera != CameraModel::Panorama {
         return Err(DatasetError::NotPanorama);
     }
-    let exact = fitam.polar.slice_width / TAU * width_px as f32;
-    let px = exact.round();
-    if px < 1.0 || (exact - px).abs() > 1e-3 {
-        return Err(DatasetError::SliceWidth { exact, width_px });
-    }
-    Ok(px as u32)
+    SliceLayout::whole_panorama_columns(fitam.polar.slice_width, width_px)
+        .map_err(|exact| DatasetError::SliceWidth { exact, width_px })
 }
 
 /// First columns of the sample slices of one panorama: `ceil(K · density)` evenly spaced from
@@ -344,6 +344,7 @@ impl Dataset {
         let b = geometry.bin_count();
         let g = fitam.classes.class_count();
         let columns = sample_columns(width, spx, geometry.slice_count(), cfg.sample_density);
+        let layout = SliceLayout::new(&fitam.polar, width)?;
 
         // Label every (frame, slice, bin); remember the dominant cover for land-cover balancing.
         let cover_filter: Option<(Vec<bool>, f32, f32)> = match &cfg.balancing {
@@ -377,9 +378,9 @@ impl Dataset {
             let robot = CellIndex::containing(frame.x, frame.y, res)
                 .map_err(|source| DatasetError::FramePosition { frame: fi, source })?;
             for &col in &columns {
-                let left = frame.left_yaw - col as f32 * TAU / width as f32;
                 // The sample slice starting at `col` is slice 0 of a frame whose left edge is
                 // that column's.
+                let left = frame.left_yaw - layout.edge_offset(col);
                 label_frame(
                     &geometry,
                     robot,

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
+use fitam_core::SliceLayout;
 
 use crate::card::{CARD_FILE, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
 use crate::image::RgbView;
@@ -240,10 +241,11 @@ impl FarFieldModel {
         Ok(p.flatten_all()?.to_vec1::<f32>()?)
     }
 
-    /// First columns of the K slices of a frame (slice i spans columns `i · w .. (i + 1) · w`).
+    /// First columns of the slices of a frame: the panorama cut into whole slices of the
+    /// model's input width `w` (slice i spans columns `i · w .. (i + 1) · w`,
+    /// [`SliceLayout::whole_slice_starts`]), the slices the dataset cut for training.
     pub fn frame_columns(&self) -> Vec<u32> {
         let w = self.card.spec.input_width as u32;
-        let k = (self.card.panorama_width / w).max(1);
-        (0..k).map(|i| i * w).collect()
+        SliceLayout::whole_slice_starts(self.card.panorama_width, w).collect()
     }
 }

@@ -160,7 +160,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
             report.seconds
         );
     }
-    let mut card = ModelCard::new(spec, fitam, panorama.width);
+    let mut card = ModelCard::new(spec, fitam, panorama.camera.width);
     card.training = Some(report);
     let mut model = FarFieldModel::new(card, weights)?;
     stage("train", &mut t);

@@ -357,7 +357,7 @@ impl Column<'_, '_> {
                 } else {
                     shade::sky(s).map(to_byte)
                 };
-                let i = 3 * (r * self.r.config.width as usize + self.c);
+                let i = 3 * (r * self.r.config.camera.width as usize + self.c);
                 self.rgb[i..i + 3].copy_from_slice(&sky);
             }
         }

@@ -64,8 +64,8 @@ impl Renderer {
             k,
             inv_k: self.col_inv_k[c],
             cov: Coverage {
-                bottom: self.config.height as usize,
-                mask: &mut words[..(self.config.height as usize).div_ceil(64)],
+                bottom: self.config.camera.height as usize,
+                mask: &mut words[..(self.config.camera.height as usize).div_ceil(64)],
                 floating: false,
             },
             rgb,

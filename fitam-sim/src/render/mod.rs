@@ -24,7 +24,8 @@
 //! to back: rows fill from the bottom (ground and objects) with a per-column y-buffer plus a
 //! bit mask for rows filled by crowns above it, so near objects, buildings and hills hide what
 //! lies behind them. Ground on a hilly world is the bilinear surface through the cell corners;
-//! the camera stands [`PanoramaConfig::camera_height`] above that surface. Past the last
+//! the camera stands its [`camera_height`](fitam_core::camera::CameraIntrinsics::camera_height)
+//! above that surface. Past the last
 //! sample the column shows hazy distant land below the horizon and sky above.
 //!
 //! Speed: 8 × 8-cell blocks whose highest point cannot reach the lowest unfilled row are
@@ -46,11 +47,14 @@
 //!
 //! # Geometry
 //! Column `c`'s centre looks along `left_yaw − offset(c)` with fitam-core's
-//! [`SliceLayout::column_offset`](fitam_core::SliceLayout::column_offset): `2π(c + ½)/W` for
-//! the panorama, `fov/2 − atan((W/2 − c − ½)/f)` for the forward camera, and
-//! `left_yaw = SliceLayout::left_yaw(pose.yaw)` (the panorama's column 0 looks along the pose
+//! [`CameraModel::column_offset`](fitam_core::camera::CameraModel::column_offset) (the formula
+//! [`SliceLayout`](fitam_core::SliceLayout) uses): `2π(c + ½)/W` for the panorama,
+//! `fov/2 − atan((W/2 − c − ½)/f)` for the forward camera, and
+//! `left_yaw = CameraModel::left_yaw(pose.yaw)` (the panorama's column 0 looks along the pose
 //! yaw, a forward camera's axis along it). Rows are evenly spaced in the tangent of elevation,
-//! row 0 at the top (see [`PanoramaConfig`]).
+//! row 0 at the top ([`CameraRows`](fitam_core::camera::CameraRows)). The renderer evaluates
+//! both with std's trigonometry ([`StdTrig`]), the core with `libm`: for a forward camera the
+//! two differ in the last bit for under 1 % of the columns.
 
 mod column;
 mod config;
@@ -67,7 +71,7 @@ pub use self::scene::{Scene, SceneError, SceneStyle};
 use core::f64::consts::TAU;
 
 use fitam_core::Pose;
-use fitam_core::config::CameraModel;
+use fitam_core::camera::{CameraModel, StdTrig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -103,7 +107,8 @@ pub enum RenderError {
 #[derive(Debug, Clone)]
 pub struct Renderer {
     config: PanoramaConfig,
-    /// Clockwise angle of each column centre from the left edge, f32, SliceLayout's formula.
+    /// Clockwise angle of each column centre from the left edge, f32: fitam-core's
+    /// `CameraModel::column_offset`, as SliceLayout's, but with std's trigonometry.
     offsets: Vec<f32>,
     /// (cos, sin) of each column's offset, for rotating by the frame's left yaw.
     offset_rot: Vec<[f64; 2]>,
@@ -148,27 +153,18 @@ impl Renderer {
     /// A renderer for `config` (validated).
     pub fn new(config: PanoramaConfig) -> Result<Self, PanoramaConfigError> {
         config.validate()?;
-        let w = config.width as usize;
-        let h = config.height as usize;
-        let wf = config.width as f32;
+        let camera = config.camera;
+        let w = camera.width as usize;
+        let h = camera.height as usize;
         let mut offsets = Vec::with_capacity(w);
         let mut col_k = Vec::with_capacity(w);
         for c in 0..w {
             let u = c as f32 + 0.5;
-            match config.camera {
-                CameraModel::Panorama => {
-                    offsets.push(core::f32::consts::TAU * u / wf);
-                    col_k.push(1.0);
-                }
-                CameraModel::Forward { fov } => {
-                    let f = (wf / 2.0) / (fov / 2.0).tan();
-                    let a = ((wf / 2.0 - u) / f).atan();
-                    offsets.push(fov / 2.0 - a);
-                    col_k.push(a.cos());
-                }
-            }
+            offsets.push(camera.column_offset::<StdTrig>(u));
+            // cos 0 = 1 for every panorama column.
+            col_k.push(camera.model.column_axis_angle::<StdTrig>(camera.width, u).cos());
         }
-        let offset_rot = match config.camera {
+        let offset_rot = match camera.model {
             // f64 offsets so that a frame rotated by exactly one column reproduces its
             // neighbour's ray directions to the last bit almost everywhere.
             CameraModel::Panorama => (0..w)
@@ -182,11 +178,9 @@ impl Renderer {
                 .map(|&o| [(o as f64).cos(), (o as f64).sin()])
                 .collect(),
         };
-        let t_centre = config.pitch.tan();
-        let dt = 2.0 * (config.vertical_fov / 2.0).tan() / h as f32;
-        let row_t: Vec<f32> = (0..h)
-            .map(|r| t_centre + (h as f32 / 2.0 - r as f32 - 0.5) * dt)
-            .collect();
+        let rows = camera.rows::<StdTrig>();
+        let dt = rows.row_dt();
+        let row_t: Vec<f32> = (0..h).map(|r| rows.slope_of_row(r as f32 + 0.5)).collect();
         let row_inv_t = row_t
             .iter()
             .map(|&t| if t != 0.0 { 1.0 / t } else { 0.0 })
@@ -232,12 +226,9 @@ impl Renderer {
 
     /// The left-edge yaw of a frame taken with camera yaw `camera_yaw` (the panorama's column 0
     /// looks along `camera_yaw`; a forward camera's left edge is half its FOV to the left), as
-    /// [`SliceLayout::left_yaw`](fitam_core::SliceLayout::left_yaw).
+    /// [`CameraModel::left_yaw`](fitam_core::camera::CameraModel::left_yaw).
     pub fn left_yaw(&self, camera_yaw: f32) -> f32 {
-        match self.config.camera {
-            CameraModel::Panorama => camera_yaw,
-            CameraModel::Forward { fov } => camera_yaw + fov / 2.0,
-        }
+        self.config.camera.left_yaw(camera_yaw)
     }
 
     /// Yaw of column `c`'s centre ray for a frame taken with camera yaw `camera_yaw` (not
@@ -285,7 +276,7 @@ impl Renderer {
                 y: pose.y,
             });
         }
-        out.resize(self.config.width, self.config.height);
+        out.resize(self.config.camera.width, self.config.camera.height);
         let ground = scene.surface(u, v);
         let frame = Frame {
             scene,
@@ -293,7 +284,7 @@ impl Renderer {
             y: pose.y,
             u,
             v,
-            eye: ground + self.config.camera_height,
+            eye: ground + self.config.camera.camera_height,
             t_limit: self.config.max_range / scene.resolution,
             inv_res: 1.0 / scene.resolution,
         };
@@ -346,7 +337,7 @@ impl Renderer {
     #[inline(always)]
     fn put(&self, rgb: &mut [u8], r: usize, c: usize, colour: [f32; 3], d: f32) {
         let f = self.haze(d);
-        let i = 3 * (r * self.config.width as usize + c);
+        let i = 3 * (r * self.config.camera.width as usize + c);
         // Four lanes (the fourth unused) so that LLVM keeps the blend in one SSE register.
         let c4 = [colour[0], colour[1], colour[2], 0.0];
         let sky = [SKY_HORIZON[0], SKY_HORIZON[1], SKY_HORIZON[2], 0.0];

@@ -1,5 +1,6 @@
 use super::march::trunk_hit;
 use super::*;
+use fitam_core::camera::CameraIntrinsics;
 use crate::world::{LandCover, World};
 
 fn flat(size: usize, class: LandCover) -> World {
@@ -14,10 +15,16 @@ fn flat(size: usize, class: LandCover) -> World {
 }
 
 fn small() -> PanoramaConfig {
-    PanoramaConfig {
-        width: 512,
-        ..PanoramaConfig::default()
-    }
+    let mut c = PanoramaConfig::default();
+    c.camera.width = 512;
+    c
+}
+
+/// `base` with its camera changed by `f`.
+fn with_camera(base: PanoramaConfig, f: impl FnOnce(&mut CameraIntrinsics)) -> PanoramaConfig {
+    let mut c = base;
+    f(&mut c.camera);
+    c
 }
 
 #[test]
@@ -25,36 +32,24 @@ fn config_rejects_each_bad_field() {
     let ok = PanoramaConfig::default();
     assert_eq!(ok.validate(), Ok(()));
     let cases: [(&str, PanoramaConfig); 11] = [
-        ("width", PanoramaConfig { width: 0, ..ok }),
-        ("height", PanoramaConfig { height: 5000, ..ok }),
+        ("width", with_camera(ok, |c| c.width = 0)),
+        ("height", with_camera(ok, |c| c.height = 5000)),
         (
             "camera.fov",
-            PanoramaConfig {
-                camera: CameraModel::Forward { fov: 3.2 },
-                ..ok
-            },
+            with_camera(ok, |c| c.model = CameraModel::Forward { fov: 3.2 }),
         ),
         (
             "vertical_fov",
-            PanoramaConfig {
-                vertical_fov: 0.0,
-                ..ok
-            },
+            with_camera(ok, |c| c.vertical_fov = 0.0),
         ),
         (
             "vertical_fov",
-            PanoramaConfig {
-                vertical_fov: f32::NAN,
-                ..ok
-            },
+            with_camera(ok, |c| c.vertical_fov = f32::NAN),
         ),
-        ("pitch", PanoramaConfig { pitch: 1.5, ..ok }),
+        ("pitch", with_camera(ok, |c| c.pitch = 1.5)),
         (
             "camera_height",
-            PanoramaConfig {
-                camera_height: -1.0,
-                ..ok
-            },
+            with_camera(ok, |c| c.camera_height = -1.0),
         ),
         (
             "max_range",
@@ -394,11 +389,10 @@ fn crowns_float_over_the_ground_around_each_tree() {
 fn images_crop_and_round_trip_through_png() {
     let world = demo::demo_world(8, 200, false);
     let scene = Scene::new(&world).unwrap();
-    let r = Renderer::new(PanoramaConfig {
-        width: 256,
-        height: 32,
-        ..small()
-    })
+    let r = Renderer::new(with_camera(small(), |c| {
+        c.width = 256;
+        c.height = 32;
+    }))
     .unwrap();
     let img = r
         .render(&scene, demo::demo_viewpoints(&world, 1, 0)[0], 0)

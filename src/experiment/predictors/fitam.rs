@@ -30,13 +30,13 @@ impl FitamFarField {
         fitam: &FitamConfig,
     ) -> anyhow::Result<Self> {
         model.card().check_against(fitam)?;
-        if panorama.width != model.card().panorama_width
-            || panorama.height as usize != model.card().spec.input_height
+        if panorama.camera.width != model.card().panorama_width
+            || panorama.camera.height as usize != model.card().spec.input_height
         {
             anyhow::bail!(
                 "panorama is {} × {} but the model was trained on {} × {}",
-                panorama.width,
-                panorama.height,
+                panorama.camera.width,
+                panorama.camera.height,
                 model.card().panorama_width,
                 model.card().spec.input_height
             );

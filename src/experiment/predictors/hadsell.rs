@@ -7,8 +7,9 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use fitam_core::CellIndex;
+use fitam_core::camera::CameraIntrinsics;
 use fitam_learn::baselines::hadsell::{
-    HadsellConfig, PanoramaCamera, PatchLayout, SpatialLabelBaseline, SpatialLabelReport,
+    HadsellConfig, PatchLayout, SpatialLabelBaseline, SpatialLabelReport,
     SpatialLabelUpdate, build_dataset, train_net,
 };
 use fitam_learn::drivelog::DriveLog;
@@ -17,21 +18,15 @@ use fitam_sim::render::{PanoramaConfig, Renderer};
 
 use crate::experiment::drive_log::render_frame;
 
-/// The panorama camera of a renderer configuration (panoramas only).
-pub fn camera_of(panorama: &PanoramaConfig) -> Result<PanoramaCamera> {
-    if panorama.camera != fitam_core::config::CameraModel::Panorama {
+/// The camera of a renderer configuration, checked to be a panorama (what the baseline reads).
+pub fn camera_of(panorama: &PanoramaConfig) -> Result<CameraIntrinsics> {
+    if panorama.camera.model != fitam_core::camera::CameraModel::Panorama {
         anyhow::bail!(
             "the Hadsell baseline reads 360° panoramas, not {:?}",
-            panorama.camera
+            panorama.camera.model
         );
     }
-    Ok(PanoramaCamera {
-        width: panorama.width,
-        height: panorama.height,
-        vertical_fov: panorama.vertical_fov,
-        pitch: panorama.pitch,
-        camera_height: panorama.camera_height,
-    })
+    Ok(panorama.camera)
 }
 
 /// Labels, balances and trains the baseline on `log` (frames rendered with `panorama`).

@@ -2,10 +2,11 @@
 
 use std::f32::consts::TAU;
 
+use fitam_core::camera::{CameraIntrinsics, CameraModel, StdTrig};
 use fitam_runtime::RgbImage;
 use fitam_runtime::model::{IMAGENET_MEAN, IMAGENET_STD};
 
-use super::{CameraError, HadsellConfig, HadsellError, InputError, PanoramaCamera};
+use super::{CameraError, HadsellConfig, HadsellError, InputError};
 
 /// One distance-normalised band around a footline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,7 +41,7 @@ pub struct PatchSite {
 /// The bands and patches of every frame of one camera.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PatchLayout {
-    pub(super) camera: PanoramaCamera,
+    pub(super) camera: CameraIntrinsics,
     pub(super) rows: usize,
     pub(super) cols: usize,
     pub(super) bands: Vec<Band>,
@@ -51,18 +52,33 @@ pub struct PatchLayout {
 }
 
 impl PatchLayout {
-    /// The layout of `cfg`'s footlines on `camera`.
-    pub fn new(camera: PanoramaCamera, cfg: &HadsellConfig) -> Result<Self, HadsellError> {
-        camera.validate()?;
+    /// The layout of `cfg`'s footlines on `camera` (a panorama), its maths evaluated with
+    /// std's trigonometry ([`StdTrig`]).
+    pub fn new(camera: CameraIntrinsics, cfg: &HadsellConfig) -> Result<Self, HadsellError> {
+        if camera.model != CameraModel::Panorama {
+            return Err(CameraError::NotPanorama(camera.model).into());
+        }
+        camera
+            .validate()
+            .map_err(|source| CameraError::Invalid { camera, source })?;
         cfg.validate()?;
         let (rows, cols) = (cfg.patch_rows, cfg.patch_cols);
         let w = camera.width as f32;
+        let vertical = camera.rows::<StdTrig>();
         let mut bands = Vec::new();
         for d in cfg.footline_ranges() {
-            let foot = -(camera.camera_height / d).atan();
+            let footline_row = vertical
+                .flat_ground_row(d)
+                .map_err(|e| HadsellError::Config {
+                    field: e.field,
+                    value: e.value.into(),
+                    expected: e.expected,
+                })?;
+            // Elevation of the footline; the band spans `band_height_m` at `d` around it.
+            let foot = vertical.flat_ground_slope(d).atan();
             let half = (cfg.band_height_m / d).atan() / 2.0;
-            let top = camera.row_of_slope((foot + half).tan());
-            let bottom = camera.row_of_slope((foot - half).tan());
+            let top = vertical.row_of_slope((foot + half).tan());
+            let bottom = vertical.row_of_slope((foot - half).tan());
             if top < 0.0 || bottom > camera.height as f32 {
                 return Err(CameraError::BandOutside {
                     range_m: d,
@@ -77,7 +93,7 @@ impl PatchLayout {
             let patches = (width - cols).div_ceil(cols).max(1);
             bands.push(Band {
                 range_m: d,
-                footline_row: camera.row_of_slope(-camera.camera_height / d),
+                footline_row,
                 top,
                 rows: band_rows,
                 width,
@@ -96,7 +112,7 @@ impl PatchLayout {
                     lo + (hi - lo) * i as f32 / (band.patches - 1) as f32
                 };
                 let column = c * w / band.width as f32;
-                let yaw_offset = TAU * column / w;
+                let yaw_offset = camera.column_offset::<StdTrig>(column);
                 sites.push(PatchSite {
                     band: b,
                     column,
@@ -125,7 +141,7 @@ impl PatchLayout {
     }
 
     /// The camera.
-    pub fn camera(&self) -> &PanoramaCamera {
+    pub fn camera(&self) -> &CameraIntrinsics {
         &self.camera
     }
 

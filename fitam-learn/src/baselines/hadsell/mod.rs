@@ -8,7 +8,7 @@
 //!
 //! - **Footlines**: `footlines` ranges log-spaced from `min_range_m` to `max_range_m`
 //!   (default 7: 25, 31.5, 39.7, 50, 63, 79.4, 100 m). The row of each comes from the
-//!   camera's own model ([`PanoramaCamera::flat_ground_row`]), not from the reference's
+//!   camera's own model ([`CameraRows::flat_ground_row`]), not from the reference's
 //!   128-px numbers.
 //! - **Distance-normalised bands**: around each footline a band spanning the apparent height
 //!   of a `band_height_m` object at that range (the reference's 10 px at 100 m in its 128-px,
@@ -34,7 +34,6 @@
 //! Only panoramas (the renderer's cylindrical camera: rows evenly spaced in the tangent of
 //! elevation) are supported.
 
-mod camera;
 mod config;
 mod labels;
 mod layout;
@@ -43,7 +42,6 @@ mod ops;
 mod train;
 mod update;
 
-pub use camera::PanoramaCamera;
 pub use config::HadsellConfig;
 pub use labels::{PatchDataset, build_dataset, dilated_obstacles, dilation_cells, label_patches};
 pub use layout::{Band, PatchLayout, PatchSite};
@@ -51,6 +49,9 @@ pub use net::SpatialLabelNet;
 pub use train::{SpatialLabelReport, train_net};
 pub use update::SpatialLabelUpdate;
 
+use fitam_core::camera::{CameraIntrinsics, CameraIntrinsicsError, CameraModel};
+#[cfg(doc)]
+use fitam_core::camera::CameraRows;
 use fitam_core::{CellIndex, ConfigError, SwathError};
 
 use crate::train::TrainError;
@@ -64,8 +65,8 @@ pub const FOOTLINE_BIN_MARGIN_M: f32 = 1.0;
 /// Why the baseline could not be set up, trained or run.
 #[derive(Debug, thiserror::Error)]
 pub enum HadsellError {
-    /// A configuration field is out of range ([`HadsellConfig::validate`],
-    /// [`PanoramaCamera::flat_ground_row`]).
+    /// A configuration field is out of range ([`HadsellConfig::validate`], a footline range
+    /// [`CameraRows::flat_ground_row`] rejects).
     #[error("hadsell configuration: {field}: {value} must be {expected}")]
     Config {
         /// The field.
@@ -124,14 +125,21 @@ pub enum HadsellError {
     Train(#[from] TrainError),
 }
 
-/// Why a camera cannot carry the baseline's layout ([`PanoramaCamera::validate`],
-/// [`PatchLayout::new`]).
+/// Why a camera cannot carry the baseline's layout ([`PatchLayout::new`]).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CameraError {
-    /// A field is zero, NaN or out of range (vertical FOV under 120°, |pitch| + FOV/2 under
-    /// 85°, height > 0).
-    #[error("camera: invalid panorama camera {0:?}")]
-    Invalid(PanoramaCamera),
+    /// A field is zero, NaN or out of range ([`CameraIntrinsics::validate`]).
+    #[error("camera: invalid panorama camera {camera:?}")]
+    Invalid {
+        /// The camera.
+        camera: CameraIntrinsics,
+        /// The field out of range.
+        #[source]
+        source: CameraIntrinsicsError,
+    },
+    /// The baseline reads 360° panoramas only.
+    #[error("camera: the baseline reads 360° panoramas, not {0:?}")]
+    NotPanorama(CameraModel),
     /// A footline's band reaches above or below the image.
     #[error(
         "camera: the band of the {range_m:.1} m footline spans rows {top:.1}…{bottom:.1}, outside the {rows}-row image"
