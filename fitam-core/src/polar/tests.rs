@@ -275,6 +275,41 @@ fn panorama_columns_partition_into_equal_slices() {
 }
 
 #[test]
+fn whole_panorama_slices_start_where_the_layout_puts_them() {
+    // The dataset's and the runtime's slice starts are the layout's slices.
+    for width in [256u32, 512, 1024, 1536, 2048, 4608] {
+        let l = SliceLayout::new(&PolarConfig::default(), width).unwrap();
+        let px = SliceLayout::whole_panorama_columns(TAU / 32.0, width).unwrap();
+        assert_eq!(px, width / 32);
+        let starts: Vec<u32, 32> = SliceLayout::whole_slice_starts(width, px).collect();
+        assert_eq!(starts.len(), 32);
+        for (i, &s) in starts.iter().enumerate() {
+            assert_eq!(
+                l.slice_columns(i).unwrap(),
+                s..s + px,
+                "width {width}, slice {i}"
+            );
+        }
+    }
+    assert_eq!(
+        SliceLayout::whole_panorama_columns(TAU / 32.0, 1000),
+        Err(31.25)
+    );
+    assert!(SliceLayout::whole_panorama_columns(TAU / 32.0, 16).is_err());
+}
+
+#[test]
+fn a_panorama_columns_left_edge_is_its_share_of_the_circle() {
+    // Bit for bit the dataset's former `col · 2π / W`.
+    for width in 256u32..=2048 {
+        let l = SliceLayout::new(&PolarConfig::default(), width).unwrap();
+        for c in 0..=width {
+            assert_eq!(l.edge_offset(c), c as f32 * TAU / width as f32);
+        }
+    }
+}
+
+#[test]
 fn forward_camera_columns_cover_the_image_monotonically() {
     let mut cfg = PolarConfig::default();
     cfg.slice_width = core::f32::consts::PI / 20.0;

@@ -162,7 +162,12 @@ impl Renderer {
             let u = c as f32 + 0.5;
             offsets.push(camera.column_offset::<StdTrig>(u));
             // cos 0 = 1 for every panorama column.
-            col_k.push(camera.model.column_axis_angle::<StdTrig>(camera.width, u).cos());
+            col_k.push(
+                camera
+                    .model
+                    .column_axis_angle::<StdTrig>(camera.width, u)
+                    .cos(),
+            );
         }
         let offset_rot = match camera.model {
             // f64 offsets so that a frame rotated by exactly one column reproduces its

@@ -1,7 +1,7 @@
 use super::march::trunk_hit;
 use super::*;
-use fitam_core::camera::CameraIntrinsics;
 use crate::world::{LandCover, World};
+use fitam_core::camera::CameraIntrinsics;
 
 fn flat(size: usize, class: LandCover) -> World {
     World {
@@ -38,19 +38,13 @@ fn config_rejects_each_bad_field() {
             "camera.fov",
             with_camera(ok, |c| c.model = CameraModel::Forward { fov: 3.2 }),
         ),
-        (
-            "vertical_fov",
-            with_camera(ok, |c| c.vertical_fov = 0.0),
-        ),
+        ("vertical_fov", with_camera(ok, |c| c.vertical_fov = 0.0)),
         (
             "vertical_fov",
             with_camera(ok, |c| c.vertical_fov = f32::NAN),
         ),
         ("pitch", with_camera(ok, |c| c.pitch = 1.5)),
-        (
-            "camera_height",
-            with_camera(ok, |c| c.camera_height = -1.0),
-        ),
+        ("camera_height", with_camera(ok, |c| c.camera_height = -1.0)),
         (
             "max_range",
             PanoramaConfig {

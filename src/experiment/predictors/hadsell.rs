@@ -9,8 +9,8 @@ use anyhow::Result;
 use fitam_core::CellIndex;
 use fitam_core::camera::CameraIntrinsics;
 use fitam_learn::baselines::hadsell::{
-    HadsellConfig, PatchLayout, SpatialLabelBaseline, SpatialLabelReport,
-    SpatialLabelUpdate, build_dataset, train_net,
+    HadsellConfig, PatchLayout, SpatialLabelBaseline, SpatialLabelReport, SpatialLabelUpdate,
+    build_dataset, train_net,
 };
 use fitam_learn::drivelog::DriveLog;
 use fitam_sim::eval::{FrameContext, MostRecentFarField, PredictError};

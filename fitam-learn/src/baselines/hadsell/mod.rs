@@ -49,9 +49,9 @@ pub use net::SpatialLabelNet;
 pub use train::{SpatialLabelReport, train_net};
 pub use update::SpatialLabelUpdate;
 
-use fitam_core::camera::{CameraIntrinsics, CameraIntrinsicsError, CameraModel};
 #[cfg(doc)]
 use fitam_core::camera::CameraRows;
+use fitam_core::camera::{CameraIntrinsics, CameraIntrinsicsError, CameraModel};
 use fitam_core::{CellIndex, ConfigError, SwathError};
 
 use crate::train::TrainError;
