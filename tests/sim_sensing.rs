@@ -1,15 +1,13 @@
 //! Local sensing: line of sight, the reference's wedge model, perfect vision.
 
 use std::collections::HashSet;
-use std::fs;
-use std::path::PathBuf;
 
 use fitam_core::CellIndex;
 use fitam_sim::sensing::{
     LOCAL_RADIUS_M, LocalSensor, OcclusionModel, line_of_sight, observe_local, perfect_vision,
 };
-use fitam_sim::world::{self, LandCover, World, WorldError};
-use fitam_sim::worldgen::{WorldConfig, generate, generate_with_report};
+use fitam_sim::world::{LandCover, World};
+use fitam_sim::worldgen::{WorldConfig, generate};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
