@@ -3,6 +3,9 @@
 use candle_core::DType;
 
 use super::ConvLayer;
+// Only what the docs link to.
+#[cfg(doc)]
+use super::{ModelSpec, Network, append_slices, load_resnet18, load_weights, save_weights};
 
 /// Why a model could not be made, loaded or run.
 #[derive(Debug, thiserror::Error)]
