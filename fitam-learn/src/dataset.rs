@@ -184,7 +184,7 @@ pub enum DatasetError {
         width_px: u32,
     },
     /// The panorama has fewer columns than slices.
-    #[error("dataset configuration: {0}")]
+    #[error("dataset configuration")]
     Layout(#[from] SliceLayoutError),
     /// `sample_density` is not finite and > 0.
     #[error("dataset configuration: sample_density must be > 0, got {0}")]
