@@ -41,3 +41,60 @@ fn default_config_round_trips_and_bad_fields_are_named() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("cannot read fitam config file"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The default configuration as JSON, with `edit` applied, checked by `fitam check-config`:
+/// (success, stderr).
+fn check_edited(name: &str, edit: impl FnOnce(&mut serde_json::Value)) -> (bool, String) {
+    let out = fitam(&["config"]);
+    let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    edit(&mut v);
+    let dir = std::env::temp_dir().join(format!("fitam-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("cfg.json");
+    std::fs::write(&path, v.to_string()).unwrap();
+    let r = fitam(&["check-config", path.to_str().unwrap()]);
+    std::fs::remove_dir_all(&dir).ok();
+    (
+        r.status.success(),
+        String::from_utf8_lossy(&r.stderr).into_owned(),
+    )
+}
+
+/// A misspelt key is an error at every level of the far-field configuration, not a default
+/// silently kept (issue 16: `"robot_max_sped"` was ignored).
+#[test]
+fn unknown_keys_are_rejected_at_every_level() {
+    let (ok, msg) = check_edited("top", |v| v["robot_max_sped"] = serde_json::json!(4.0));
+    assert!(!ok && msg.contains("robot_max_sped"), "{msg}");
+    let (ok, msg) = check_edited("nested", |v| {
+        v["fusion"]["variance_treshold"] = serde_json::json!(0.4)
+    });
+    assert!(!ok && msg.contains("variance_treshold"), "{msg}");
+    let (ok, msg) = check_edited("camera", |v| {
+        v["polar"]["camera"] = serde_json::json!({"Forward": {"fov": 1.5, "fvo": 1.0}})
+    });
+    assert!(!ok && msg.contains("fvo"), "{msg}");
+}
+
+/// A panorama's slices must cover the ring once: Δθ = 0.2 rad gives 32 slices over 6.4 rad, and
+/// the overlap would be fused twice per frame (issue 16). Δθ = π/20 divides 2π and passes.
+#[test]
+fn a_panorama_slice_width_must_divide_the_ring() {
+    let (ok, msg) = check_edited("overlap", |v| {
+        v["polar"]["slice_width"] = serde_json::json!(0.2)
+    });
+    assert!(
+        !ok && msg.contains("polar.slice_width") && msg.contains("2π / K"),
+        "{msg}"
+    );
+    let (ok, msg) = check_edited("divides", |v| {
+        v["polar"]["slice_width"] = serde_json::json!(std::f32::consts::PI / 20.0)
+    });
+    assert!(ok, "{msg}");
+    // A forward camera's last slice may be partial (the paper's setup): no such rule.
+    let (ok, msg) = check_edited("forward", |v| {
+        v["polar"]["camera"] = serde_json::json!({"Forward": {"fov": 1.5}});
+        v["polar"]["slice_width"] = serde_json::json!(0.2)
+    });
+    assert!(ok, "{msg}");
+}

@@ -438,6 +438,55 @@ fn the_node_serves_maps_through_restarts_crashes_and_bad_input() {
     assert_eq!(ipc::dead_nodes_named(&cfg.node_name), 0);
 }
 
+/// Every field of a node configuration that needs no file is checked before the model is
+/// opened, and the error names the field, not the model (issue 16: a byte_max_cost of 0 made
+/// every known cell the slowest byte, NaN made slow cells free; a bad min_variance was reported
+/// against the model path).
+#[test]
+fn node_config_is_validated_before_the_model_is_opened() {
+    use fitam_runtime::node::{NodeConfigError, NodeError, perception};
+    let bad = |edit: &dyn Fn(&mut NodeConfig)| {
+        let mut cfg = NodeConfig {
+            model: "/nonexistent/fitam-model".into(),
+            ..NodeConfig::default()
+        };
+        edit(&mut cfg);
+        match perception(&cfg) {
+            Err(NodeError::Invalid(e)) => e,
+            Err(e) => panic!("expected a configuration error, got {e}"),
+            Ok(_) => panic!("accepted"),
+        }
+    };
+    // byte_min_cost = 1 / 5 m/s = 0.2 s/m.
+    for v in [0.0, -5.0, 0.1, 0.2, f32::NAN, f32::INFINITY] {
+        let e = bad(&|c| c.byte_max_cost = v);
+        assert!(matches!(e, NodeConfigError::ByteMaxCost(_)), "{v}: {e}");
+        let line = fitam_core::ErrorChain(&e).to_string();
+        assert!(line.starts_with("byte_max_cost: "), "{line}");
+    }
+    let e = bad(&|c| c.min_variance = -1.0);
+    assert!(matches!(e, NodeConfigError::MinVariance(_)), "{e}");
+    assert!(!e.to_string().contains("fitam-model"), "{e}");
+    assert!(matches!(
+        bad(&|c| c.poll_interval_us = 0),
+        NodeConfigError::PollInterval
+    ));
+    assert!(matches!(
+        bad(&|c| c.service_prefix.clear()),
+        NodeConfigError::Empty("service_prefix")
+    ));
+    assert!(matches!(
+        bad(&|c| c.fitam.fusion.process_noise = -1.0),
+        NodeConfigError::Fitam(_)
+    ));
+    // A valid configuration gets as far as the (missing) model.
+    let cfg = NodeConfig {
+        model: "/nonexistent/fitam-model".into(),
+        ..NodeConfig::default()
+    };
+    assert!(matches!(perception(&cfg), Err(NodeError::Model { .. })));
+}
+
 #[test]
 fn a_missing_or_mismatched_model_is_an_error_at_start() {
     let out = Command::new(FITAM)

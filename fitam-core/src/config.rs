@@ -30,6 +30,7 @@ const SLICE_COUNT_TOLERANCE: f32 = 1e-4;
 
 /// What the camera sees, which fixes the slice count K.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum CameraModel {
     /// A 360° panorama; column 0 looks along the frame's left yaw, columns run clockwise.
     Panorama,
@@ -52,6 +53,7 @@ impl CameraModel {
 
 /// Polar far-field geometry: range bins and angular slices.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PolarConfig {
     /// Range-bin edges in metres, strictly increasing; B = len − 1 bins.
     pub range_edges: Vec<f32, { MAX_RANGE_BINS + 1 }>,
@@ -91,6 +93,7 @@ impl Default for PolarConfig {
 
 /// Cost classes: speed intervals and the representative speed each class stands for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CostClassConfig {
     /// Speed edges in m/s, strictly increasing, first ≥ 0; class c covers
     /// `[edges[c], edges[c+1])`. G = len − 1 classes, slowest first.
@@ -113,6 +116,7 @@ impl Default for CostClassConfig {
 
 /// Parameters of the per-cell 1-D Kalman filter and the planning view.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FusionConfig {
     /// Process noise Q added to every unfrozen cell once per update step (s²/m²).
     pub process_noise: f32,
@@ -140,6 +144,7 @@ impl Default for FusionConfig {
 
 /// Which cells of a polar bin the class fractions are taken over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum LabelDenominator {
     /// All bin cells inside the map, unknown ones included (the authors' code; default).
     AllCells,
@@ -149,6 +154,7 @@ pub enum LabelDenominator {
 
 /// What a bin is labelled when no class covers ρ_bin of it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum NoWinnerRule {
     /// Label it with the slowest class (the authors' code; default).
     SlowestClass,
@@ -158,6 +164,7 @@ pub enum NoWinnerRule {
 
 /// The self-supervised label rule (paper §IV-B, reference `reduce_speed_to_class`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LabelConfig {
     /// ρ_bin: the fastest class covering at least this fraction of the bin wins.
     pub min_class_fraction: f32,
@@ -182,6 +189,7 @@ impl Default for LabelConfig {
 
 /// Metric grid parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MapConfig {
     /// Cell edge length in metres.
     pub resolution: f32,
@@ -200,6 +208,7 @@ impl Default for MapConfig {
 
 /// The whole far-field configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FitamConfig {
     /// Range bins and slices.
     pub polar: PolarConfig,
@@ -437,6 +446,16 @@ impl PolarConfig {
             )?;
         }
         let k = self.slice_count();
+        // A panorama's K slices must cover the ring once: with a Δθ that does not divide 2π the
+        // last slice would overlap the first, and the overlap would be fused twice per frame.
+        check(
+            self.camera != CameraModel::Panorama
+                || libm::fabsf(k as f32 * self.slice_width - TAU) <= SLICE_COUNT_TOLERANCE * TAU,
+            "polar.slice_width",
+            None,
+            self.slice_width,
+            "2π / K for a panorama, so that its K slices cover the ring once",
+        )?;
         check(
             k <= MAX_SLICES,
             "polar.slice_width",

@@ -22,7 +22,9 @@ use fitam_ipc::{
 };
 
 use crate::ensemble::{FarFieldModel, ModelDirError};
-use crate::perception::{InputError, NodeStats, Perception, PerceptionConfig, PerceptionError};
+use crate::perception::{
+    InputError, NodeStats, Perception, PerceptionConfig, PerceptionError, check_byte_max_cost,
+};
 
 /// The node's configuration file (JSON; every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,6 +64,30 @@ impl Default for NodeConfig {
 }
 
 impl NodeConfig {
+    /// Checks every field that needs no file: what [`perception`] and [`run`] check first,
+    /// before the model is opened.
+    pub fn validate(&self) -> Result<(), NodeConfigError> {
+        self.fitam.validate().map_err(NodeConfigError::Fitam)?;
+        if !(self.max_pose_age_s.is_finite() && self.max_pose_age_s >= 0.0) {
+            return Err(NodeConfigError::MaxPoseAge(self.max_pose_age_s));
+        }
+        if !(self.min_variance.is_finite() && self.min_variance >= 0.0) {
+            return Err(NodeConfigError::MinVariance(self.min_variance));
+        }
+        check_byte_max_cost(self.byte_max_cost, &self.fitam)
+            .map_err(NodeConfigError::ByteMaxCost)?;
+        if self.poll_interval_us == 0 {
+            return Err(NodeConfigError::PollInterval);
+        }
+        if self.service_prefix.is_empty() {
+            return Err(NodeConfigError::Empty("service_prefix"));
+        }
+        if self.node_name.is_empty() {
+            return Err(NodeConfigError::Empty("node_name"));
+        }
+        Ok(())
+    }
+
     /// Reads a configuration file.
     pub fn load(path: &Path) -> Result<Self, NodeError> {
         let text = std::fs::read_to_string(path).map_err(|source| NodeError::ConfigRead {
@@ -73,6 +99,29 @@ impl NodeConfig {
             source,
         })
     }
+}
+
+/// Why a node configuration is invalid ([`NodeConfig::validate`]), naming its field.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeConfigError {
+    /// `fitam` (bins, classes, Kalman parameters) is invalid.
+    #[error("fitam")]
+    Fitam(#[source] fitam_core::ConfigError),
+    /// `max_pose_age_s` is NaN, infinite or negative.
+    #[error("max_pose_age_s: must be finite and ≥ 0, got {0}")]
+    MaxPoseAge(f64),
+    /// `min_variance` is NaN, infinite or negative.
+    #[error("min_variance: must be finite and ≥ 0, got {0}")]
+    MinVariance(f32),
+    /// `byte_max_cost` is not a finite cost above `byte_min_cost`.
+    #[error("byte_max_cost")]
+    ByteMaxCost(#[source] PerceptionError),
+    /// `poll_interval_us` is 0: the node would spin a core.
+    #[error("poll_interval_us: must be ≥ 1 µs")]
+    PollInterval,
+    /// `service_prefix` or `node_name` is empty.
+    #[error("{0}: must not be empty")]
+    Empty(&'static str),
 }
 
 /// Why the node could not start or had to stop.
@@ -94,9 +143,9 @@ pub enum NodeError {
         /// Cause.
         source: serde_json::Error,
     },
-    /// `max_pose_age_s` is NaN, infinite or negative.
-    #[error("node configuration max_pose_age_s: must be finite and ≥ 0, got {0}")]
-    MaxPoseAge(f64),
+    /// A configuration value is invalid; checked before the model is opened.
+    #[error("node configuration")]
+    Invalid(#[from] NodeConfigError),
     /// The model directory is missing or corrupt.
     #[error("model {path}")]
     Model {
@@ -145,6 +194,7 @@ fn model_id(dir: &Path) -> Result<u64, std::io::Error> {
 
 /// Loads the model and builds the node's state; the errors a user sees at start.
 pub fn perception(cfg: &NodeConfig) -> Result<Perception, NodeError> {
+    cfg.validate()?;
     let path = || cfg.model.clone();
     let model = FarFieldModel::load(&cfg.model).map_err(|source| NodeError::Model {
         path: path(),
@@ -154,9 +204,6 @@ pub fn perception(cfg: &NodeConfig) -> Result<Perception, NodeError> {
         path: path(),
         source,
     })?;
-    if !(cfg.max_pose_age_s.is_finite() && cfg.max_pose_age_s >= 0.0) {
-        return Err(NodeError::MaxPoseAge(cfg.max_pose_age_s));
-    }
     Perception::new(
         model,
         PerceptionConfig {

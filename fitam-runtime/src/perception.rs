@@ -76,6 +76,19 @@ pub enum FusionError {
     Grid(ConfigError),
 }
 
+/// Checks the published map's byte scale: `byte_max_cost` finite and above `byte_min_cost`.
+pub fn check_byte_max_cost(byte_max_cost: f32, fitam: &FitamConfig) -> Result<(), PerceptionError> {
+    let min = 1.0 / fitam.robot_max_speed;
+    if byte_max_cost.is_finite() && byte_max_cost > min {
+        Ok(())
+    } else {
+        Err(PerceptionError::ByteMaxCost {
+            value: byte_max_cost,
+            min,
+        })
+    }
+}
+
 /// Why a model and a configuration cannot make a perception node ([`Perception::new`]).
 #[derive(Debug, thiserror::Error)]
 pub enum PerceptionError {
@@ -88,6 +101,18 @@ pub enum PerceptionError {
     /// `min_variance` is NaN, infinite or negative.
     #[error("min_variance must be finite and ≥ 0, got {0}")]
     MinVariance(f32),
+    /// `byte_max_cost` is not a finite cost above the cheapest cell's (1 / robot max speed):
+    /// the Nav2 byte scale from `byte_min_cost` to it would be empty, inverted or NaN, and
+    /// slow cells could be published as free.
+    #[error(
+        "byte_max_cost must be finite and above byte_min_cost = 1 / robot_max_speed = {min} s/m, got {value}"
+    )]
+    ByteMaxCost {
+        /// The configured value, s/m.
+        value: f32,
+        /// `byte_min_cost`, s/m.
+        min: f32,
+    },
     /// The model cuts another number of slices than the configuration's K.
     #[error("the model cuts {model} slices from a panorama but the configuration has K = {config}")]
     SliceCount {
@@ -282,6 +307,7 @@ impl Perception {
         if !(cfg.min_variance.is_finite() && cfg.min_variance >= 0.0) {
             return Err(PerceptionError::MinVariance(cfg.min_variance));
         }
+        check_byte_max_cost(cfg.byte_max_cost, &cfg.fitam)?;
         let geometry = PolarGeometry::new(&cfg.fitam.polar, cfg.fitam.map.resolution)?;
         let columns = model.frame_columns();
         if columns.len() != geometry.slice_count() {
