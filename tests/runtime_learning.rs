@@ -482,3 +482,26 @@ fn tempdir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A cell far from the map's origin is outside the map, never an `i32` overflow (issue 16:
+/// `ObservedMap::index` subtracted unchecked, and its origin comes from `drivelog.json`).
+#[test]
+fn observed_map_index_never_overflows() {
+    let map = ObservedMap {
+        width: 4,
+        height: 4,
+        resolution: 1.0,
+        origin: CellIndex::new(1, -3),
+        cost: vec![0.5; 16],
+        cover: None,
+        cover_names: Vec::new(),
+    };
+    assert_eq!(map.index(CellIndex::new(2, -2)), Some(5));
+    assert_eq!(map.index(CellIndex::new(i32::MIN, 0)), None);
+    assert_eq!(map.index(CellIndex::new(0, i32::MAX)), None);
+    let far = ObservedMap {
+        origin: CellIndex::new(i32::MIN + 1, i32::MAX - 1),
+        ..map
+    };
+    assert_eq!(far.index(CellIndex::new(i32::MAX, 0)), None);
+}

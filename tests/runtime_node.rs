@@ -177,6 +177,15 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
         p.on_local(&h, &c),
         Err(InputError::LocalEpoch { epoch: 7, .. })
     ));
+    // An origin whose last cell overflows i32 (issue 16: `origin_cell_x + (i % w)` overflowed).
+    let (mut h, c) = local(1, 0.5);
+    h.origin_cell_x = i32::MAX - 5;
+    let rejected = p.stats().local_rejected;
+    assert!(matches!(
+        p.on_local(&h, &c),
+        Err(InputError::LocalOrigin { width: 20, .. })
+    ));
+    assert_eq!(p.stats().local_rejected, rejected + 1);
     assert_eq!(grid_digest(&p), before);
     // A frame more than 150 ms after its newest pose has no pose.
     let mut late = frame_header(3);
@@ -198,7 +207,7 @@ fn perception_rejects_bad_input_and_keeps_its_map() {
     let s = p.stats();
     assert_eq!((s.frames_fused, s.frames_rejected), (1, 4));
     assert_eq!((s.poses, s.poses_rejected), (1, 1));
-    assert_eq!((s.local_maps, s.local_rejected), (1, 2));
+    assert_eq!((s.local_maps, s.local_rejected), (1, 3));
 
     // A new epoch starts an empty map at the new pose.
     p.on_pose(&pose(5, 1000.0, 1000.0, 2)).unwrap();

@@ -67,7 +67,11 @@ pub struct ObservedMap {
 impl ObservedMap {
     /// Row-major index of `cell`, or None outside the map.
     pub fn index(&self, cell: CellIndex) -> Option<usize> {
-        let (dx, dy) = (cell.x - self.origin.x, cell.y - self.origin.y);
+        // Checked: a cell and an origin far apart (from a file) must not overflow.
+        let (dx, dy) = (
+            cell.x.checked_sub(self.origin.x)?,
+            cell.y.checked_sub(self.origin.y)?,
+        );
         (dx >= 0 && dy >= 0 && (dx as usize) < self.width && (dy as usize) < self.height)
             .then(|| dy as usize * self.width + dx as usize)
     }

@@ -224,6 +224,22 @@ pub enum InputError {
         /// The map's resolution.
         expected_resolution_m: f32,
     },
+    /// A local costmap whose last cell lies beyond the grid's `i32` cell range.
+    #[error(
+        "local costmap {seq}: origin cell ({x}, {y}) with {width} × {height} cells leaves the i32 cell range"
+    )]
+    LocalOrigin {
+        /// Sequence number.
+        seq: u64,
+        /// Origin column.
+        x: i32,
+        /// Origin row.
+        y: i32,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
     /// A negative cost in a local costmap.
     #[error("local costmap {seq}: element {index} has cost {cost} (must be NaN, ≥ 0 or +inf)")]
     LocalCost {
@@ -531,6 +547,17 @@ impl Perception {
                 seq: header.seq,
                 epoch: header.map_epoch,
                 current: self.epoch,
+            });
+        }
+        // The last cell must be representable: origin + (w − 1, h − 1) without overflow.
+        let span = |o: i32, n: usize| n == 0 || o.checked_add(n as i32 - 1).is_some();
+        if !(span(header.origin_cell_x, w) && span(header.origin_cell_y, h)) {
+            return Err(InputError::LocalOrigin {
+                seq: header.seq,
+                x: header.origin_cell_x,
+                y: header.origin_cell_y,
+                width: header.width,
+                height: header.height,
             });
         }
         let cells = &cost[..w * h];
