@@ -505,3 +505,31 @@ fn observed_map_index_never_overflows() {
     };
     assert_eq!(far.index(CellIndex::new(i32::MAX, 0)), None);
 }
+
+/// A drive log's frame files must lie inside the log: an absolute path or one through `..` is
+/// rejected before any frame is opened, naming the frame (issue 16: `/etc/passwd` was opened and
+/// failed only at image decoding).
+#[test]
+fn drive_log_frame_paths_stay_inside_the_log() {
+    let log = synthetic_log(3);
+    for (name, file) in [
+        ("absolute", "/etc/passwd"),
+        ("parent", "../outside.png"),
+        ("inner-parent", "frames/../../outside.png"),
+        ("empty", ""),
+    ] {
+        let dir = tempdir(&format!("frame-path-{name}"));
+        log.save(&dir).unwrap();
+        let meta = dir.join("drivelog.json");
+        let mut v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&meta).unwrap()).unwrap();
+        v["frames"][2]["file"] = serde_json::json!(file);
+        std::fs::write(&meta, v.to_string()).unwrap();
+        let err = DriveLog::load(&dir).unwrap_err();
+        assert!(
+            matches!(&err, fitam_learn::DriveLogError::FramePath { index: 2, .. }),
+            "{name}: {err}"
+        );
+        assert!(err.to_string().contains("frame 2"), "{err}");
+    }
+}

@@ -172,6 +172,17 @@ pub enum DriveLogError {
         /// Map columns in `drivelog.json`.
         width: usize,
     },
+    /// A frame's file name in `drivelog.json` is absolute or leaves the log's folder (`..`):
+    /// only paths inside the log are read.
+    #[error("{path}: frame {index}: file `{}` must be a relative path inside the log", file.display())]
+    FramePath {
+        /// `drivelog.json`.
+        path: PathBuf,
+        /// Frame index.
+        index: usize,
+        /// The file name as written.
+        file: PathBuf,
+    },
     /// A frame's image cannot be decoded or encoded.
     #[error("{path}: cannot {} the image", if *.writing { "write" } else { "read" })]
     FrameImage {
@@ -532,6 +543,19 @@ impl DriveLog {
             }
             Err(_) => None,
         };
+        // Every frame's path is checked before any is opened.
+        for (index, f) in meta.frames.iter().enumerate() {
+            let inside = std::path::Path::new(&f.file)
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+            if !inside || f.file.is_empty() {
+                return Err(DriveLogError::FramePath {
+                    path: dir.join("drivelog.json"),
+                    index,
+                    file: f.file.clone().into(),
+                });
+            }
+        }
         let mut frames = Vec::with_capacity(meta.frames.len());
         for f in &meta.frames {
             let path = dir.join(&f.file);
