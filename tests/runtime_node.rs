@@ -521,6 +521,25 @@ fn a_missing_or_mismatched_model_is_an_error_at_start() {
     assert!(err.contains("model") && err.contains("bin"), "{err}");
 }
 
+/// A model card whose input normalisation is not the one inference applies is rejected at
+/// load (issue 16: a card with mean 100 and std 0.001 gave the identical evaluation).
+#[test]
+fn a_card_with_another_normalisation_is_rejected() {
+    let dir = tempdir("normalisation").join("model");
+    model(&FitamConfig::default()).save(&dir).unwrap();
+    FarFieldModel::load(&dir).expect("the saved card loads");
+    let card = dir.join("model.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&card).unwrap()).unwrap();
+    v["normalization"] = serde_json::json!([[100.0, 100.0, 100.0], [0.001, 0.001, 0.001]]);
+    std::fs::write(&card, v.to_string()).unwrap();
+    let err = FarFieldModel::load(&dir).err().expect("rejected");
+    assert!(
+        matches!(err, fitam_runtime::ModelDirError::CardNormalization { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("normalization"), "{err}");
+}
+
 #[test]
 fn sim_drive_through_the_node_costs_what_the_in_process_evaluation_does() {
     let _serial = node_processes();

@@ -11,7 +11,8 @@ use fitam_core::SliceLayout;
 use crate::card::{CARD_FILE, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
 use crate::image::RgbView;
 use crate::model::{
-    BackboneKind, ModelError, ModelInputError, Network, RESNET18_PREFIX, SpecError, slices_tensor,
+    BackboneKind, IMAGENET_MEAN, IMAGENET_STD, ModelError, ModelInputError, Network,
+    RESNET18_PREFIX, SpecError, slices_tensor,
 };
 
 /// A loaded model, ready for inference (plain tensors: no autograd graph is recorded).
@@ -75,6 +76,17 @@ pub enum ModelDirError {
         bins: usize,
         /// The spec's classes G.
         classes: usize,
+    },
+    /// The card's input normalisation is not the one inference applies (ImageNet's mean and
+    /// std): a model trained on other inputs would predict silently wrong.
+    #[error(
+        "{path}: normalization is {found:?}, but inference normalises with ImageNet's [{IMAGENET_MEAN:?}, {IMAGENET_STD:?}]"
+    )]
+    CardNormalization {
+        /// The file.
+        path: PathBuf,
+        /// The card's `[mean, std]`.
+        found: [[f32; 3]; 2],
     },
     /// Weights or inference.
     #[error(transparent)]
@@ -187,6 +199,12 @@ impl FarFieldModel {
                 class_speeds: card.class_speeds.len(),
                 bins: card.spec.bins,
                 classes: card.spec.classes,
+            });
+        }
+        if card.normalization != [IMAGENET_MEAN, IMAGENET_STD] {
+            return Err(ModelDirError::CardNormalization {
+                path,
+                found: card.normalization,
             });
         }
         let device = Device::Cpu;
