@@ -104,3 +104,29 @@ fn impossible_queries_are_a_clear_error() {
         "{err}"
     );
 }
+
+/// The evaluation's settings are checked before any world is generated, naming the field
+/// (issue 16: `threads: 0` ran on every core, a negative `min_distance_m` was accepted, and
+/// `max_attempts: 0` advised lowering `min_distance_m`).
+#[test]
+fn evaluation_settings_are_checked_before_any_world() {
+    let mut cfg = tiny(1);
+    cfg.threads = 0;
+    let err = eval::prepare_worlds(&cfg).err().expect("threads 0");
+    assert!(matches!(err, eval::EvalError::NoThreads), "{err}");
+
+    let mut cfg = tiny(1);
+    cfg.queries.min_distance_m = -5.0;
+    let err = eval::prepare_worlds(&cfg).err().expect("negative distance");
+    assert!(err.to_string().contains("queries.min_distance_m"), "{err}");
+
+    let mut cfg = tiny(1);
+    cfg.queries.max_attempts = 0;
+    let err = eval::prepare_worlds(&cfg).err().expect("no draws");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("queries.max_attempts") && !msg.contains("lower min_distance_m"),
+        "{msg}"
+    );
+    assert!(tiny(1).validate().is_ok());
+}

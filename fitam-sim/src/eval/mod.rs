@@ -22,7 +22,7 @@ pub use farfield::{
 };
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use plot::PlotError;
-pub use queries::{PlannedQuery, QueryConfig, QueryError, sample_queries};
+pub use queries::{PlannedQuery, QueryConfig, QueryConfigError, QueryError, sample_queries};
 pub use trial::{
     Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
 };
@@ -71,6 +71,17 @@ impl Default for EvalConfig {
 }
 
 impl EvalConfig {
+    /// Checks what needs no world: threads, the query settings and the trial's configuration.
+    /// [`prepare_worlds`] and [`run_trials`] call it first.
+    pub fn validate(&self) -> Result<(), EvalError> {
+        if self.threads == 0 {
+            return Err(EvalError::NoThreads);
+        }
+        self.queries.validate()?;
+        TrialRunner::new(self.trial.clone())?;
+        Ok(())
+    }
+
     /// The paper's scale: 5 km worlds, queries ≥ 1 km apart, 100 per world.
     pub fn paper_scale() -> Self {
         Self {
@@ -141,6 +152,12 @@ pub enum EvalError {
     /// The trial configuration is invalid.
     #[error(transparent)]
     Setup(#[from] trial::TrialSetupError),
+    /// The query settings are invalid.
+    #[error(transparent)]
+    QueryConfig(#[from] queries::QueryConfigError),
+    /// `threads` is 0.
+    #[error("threads = 0: the evaluation needs at least one worker thread")]
+    NoThreads,
     /// The thread pool could not start.
     #[error("thread pool")]
     Threads(#[source] rayon::ThreadPoolBuildError),
@@ -164,6 +181,7 @@ pub struct TestWorld {
 
 /// Generates the test worlds and their queries (in parallel, deterministically).
 pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
+    cfg.validate()?;
     let min_cost = 1.0 / cfg.trial.fitam.robot_max_speed;
     let pool = pool(cfg.threads)?;
     pool.install(|| {
@@ -197,7 +215,7 @@ pub fn trial_seed(cfg: &EvalConfig, w: usize, q: usize) -> u64 {
 
 fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
     rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
+        .num_threads(threads)
         .build()
         .map_err(EvalError::Threads)
 }
@@ -210,6 +228,7 @@ pub fn run_trials(
     policies: &[Policy],
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
+    cfg.validate()?;
     let runner = TrialRunner::new(cfg.trial.clone())?;
     let needs_scene = policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {

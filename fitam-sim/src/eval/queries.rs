@@ -37,6 +37,46 @@ impl Default for QueryConfig {
     }
 }
 
+/// A [`QueryConfig`] field out of range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("queries.{field} = {value} is out of range, expected {expected}")]
+pub struct QueryConfigError {
+    /// The field, e.g. `"min_distance_m"`.
+    pub field: &'static str,
+    /// Its value (counts converted to `f64`).
+    pub value: f64,
+    /// What it accepts.
+    pub expected: &'static str,
+}
+
+impl QueryConfig {
+    /// Checks every field: distances finite and ≥ 0, at least one draw per query.
+    pub fn validate(&self) -> Result<(), QueryConfigError> {
+        let metres = [
+            ("min_distance_m", self.min_distance_m),
+            ("edge_margin_m", self.edge_margin_m),
+            ("clearance_m", self.clearance_m),
+        ];
+        for (field, v) in metres {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(QueryConfigError {
+                    field,
+                    value: v as f64,
+                    expected: "finite and ≥ 0 m",
+                });
+            }
+        }
+        if self.max_attempts == 0 {
+            return Err(QueryConfigError {
+                field: "max_attempts",
+                value: 0.0,
+                expected: "≥ 1 draw",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Why queries could not be drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum QueryError {
