@@ -554,6 +554,23 @@ impl FusionConfig {
             None,
             self.unknown_cost,
             "> 0 s/m",
+        )?;
+        // At σ²_th = 0 no far-field estimate could ever be confident.
+        check(
+            self.variance_threshold > 0.0,
+            "fusion.variance_threshold",
+            None,
+            self.variance_threshold,
+            "> 0",
+        )?;
+        // A never-observed cell must not count as confident. At P₀ = σ²_th (the reference's
+        // 0.4) it does not: process noise raises P above σ²_th before any map is read.
+        check(
+            self.initial_variance >= self.variance_threshold,
+            "fusion.initial_variance",
+            None,
+            self.initial_variance,
+            "≥ fusion.variance_threshold, so that never-observed cells are not confident",
         )
     }
 }
@@ -675,6 +692,36 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// Issue 16: `initial_variance` 0.3 or 0.0 (below σ²_th = 0.4) published never-observed
+    /// cells as confident, and `variance_threshold` 0 passed.
+    #[test]
+    fn rejects_variances_that_make_unobserved_cells_confident() {
+        for v in [0.3, 0.0] {
+            let mut c = FitamConfig::default();
+            c.fusion.initial_variance = v;
+            assert!(matches!(
+                c.validate(),
+                Err(ConfigError::OutOfRange {
+                    field: "fusion.initial_variance",
+                    ..
+                })
+            ));
+        }
+        let mut c = FitamConfig::default();
+        c.fusion.variance_threshold = 0.0;
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::OutOfRange {
+                field: "fusion.variance_threshold",
+                ..
+            })
+        ));
+        // The reference's P₀ = σ²_th stays valid.
+        let c = FitamConfig::default();
+        assert_eq!(c.fusion.initial_variance, c.fusion.variance_threshold);
+        assert!(c.validate().is_ok());
     }
 
     #[test]
