@@ -98,3 +98,49 @@ fn a_panorama_slice_width_must_divide_the_ring() {
     });
     assert!(ok, "{msg}");
 }
+
+/// `check-config --kind node|eval` checks the other configurations whole, and a misspelt key
+/// nested under `fitam` in a node configuration or `trial.fitam` in an evaluation one is named
+/// (issue 16: `check-config` could not check a node config, and nested keys were ignored).
+#[test]
+fn check_config_checks_node_and_eval_configs() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-kinds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (kind, print) in [("node", "node-config"), ("eval", "eval-config")] {
+        let out = fitam(&[print]);
+        assert!(out.status.success());
+        let good = dir.join(format!("{kind}.json"));
+        std::fs::write(&good, &out.stdout).unwrap();
+        let ok = fitam(&["check-config", "--kind", kind, good.to_str().unwrap()]);
+        assert!(
+            ok.status.success(),
+            "{}",
+            String::from_utf8_lossy(&ok.stderr)
+        );
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let fitam_cfg = if kind == "node" {
+            &mut v["fitam"]
+        } else {
+            &mut v["trial"]["fitam"]
+        };
+        fitam_cfg["robot_max_sped"] = serde_json::json!(4.0);
+        let bad = dir.join(format!("{kind}-bad.json"));
+        std::fs::write(&bad, v.to_string()).unwrap();
+        let err = fitam(&["check-config", "--kind", kind, bad.to_str().unwrap()]);
+        assert!(!err.status.success());
+        let msg = String::from_utf8_lossy(&err.stderr);
+        assert!(msg.contains("robot_max_sped"), "{kind}: {msg}");
+    }
+    // A node configuration's byte_max_cost below byte_min_cost, named.
+    let mut v: serde_json::Value = serde_json::from_slice(&fitam(&["node-config"]).stdout).unwrap();
+    v["byte_max_cost"] = serde_json::json!(0.1);
+    let bad = dir.join("node-bytes.json");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let err = fitam(&["check-config", "--kind", "node", bad.to_str().unwrap()]);
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(
+        !err.status.success() && msg.contains("byte_max_cost"),
+        "{msg}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -496,6 +496,24 @@ fn node_config_is_validated_before_the_model_is_opened() {
     assert!(matches!(perception(&cfg), Err(NodeError::Model { .. })));
 }
 
+/// A relative `model` in a node configuration file is relative to the file's folder, not to
+/// wherever `fitam run` was started (issue 16).
+#[test]
+fn a_relative_model_path_resolves_against_the_config_folder() {
+    let dir = tempdir("relative-model");
+    let path = dir.join("node.json");
+    std::fs::write(&path, r#"{ "model": "models/demo" }"#).unwrap();
+    assert_eq!(
+        NodeConfig::load(&path).unwrap().model,
+        dir.join("models/demo")
+    );
+    std::fs::write(&path, r#"{ "model": "/srv/fitam/model" }"#).unwrap();
+    assert_eq!(
+        NodeConfig::load(&path).unwrap().model,
+        PathBuf::from("/srv/fitam/model")
+    );
+}
+
 #[test]
 fn a_missing_or_mismatched_model_is_an_error_at_start() {
     let out = Command::new(FITAM)

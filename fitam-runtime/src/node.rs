@@ -88,16 +88,23 @@ impl NodeConfig {
         Ok(())
     }
 
-    /// Reads a configuration file.
+    /// Reads a configuration file. A relative `model` path is taken relative to the file's
+    /// folder, as a user who keeps the two side by side expects, not to the current directory.
     pub fn load(path: &Path) -> Result<Self, NodeError> {
         let text = std::fs::read_to_string(path).map_err(|source| NodeError::ConfigRead {
             path: path.into(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|source| NodeError::ConfigParse {
-            path: path.into(),
-            source,
-        })
+        let mut cfg: Self =
+            serde_json::from_str(&text).map_err(|source| NodeError::ConfigParse {
+                path: path.into(),
+                source,
+            })?;
+        if cfg.model.is_relative() {
+            let dir = path.parent().unwrap_or(Path::new(""));
+            cfg.model = dir.join(&cfg.model);
+        }
+        Ok(cfg)
     }
 }
 

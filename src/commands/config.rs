@@ -26,25 +26,66 @@ pub fn config() -> Result<()> {
     Ok(())
 }
 
+/// Which configuration a file holds.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ConfigKind {
+    /// The far-field configuration (`fitam config`).
+    Fitam,
+    /// A node configuration (`fitam node-config`); its model is not opened.
+    Node,
+    /// An evaluation configuration (`fitam eval-config`).
+    Eval,
+}
+
 #[derive(clap::Args)]
 pub struct CheckConfigArgs {
     /// The configuration file.
     pub path: PathBuf,
+    /// What it configures.
+    #[arg(long, value_enum, default_value = "fitam")]
+    pub kind: ConfigKind,
 }
 
-/// `fitam check-config`.
+/// `fitam check-config`: validates a file whole, naming the bad field, without opening any
+/// file it names.
 pub fn check_config(args: CheckConfigArgs) -> Result<()> {
-    let CheckConfigArgs { path } = args;
-
-    let cfg = load_config(&path)?;
+    let CheckConfigArgs { path, kind } = args;
+    let fitam = match kind {
+        ConfigKind::Fitam => load_config(&path)?,
+        ConfigKind::Node => {
+            let cfg = fitam_runtime::node::NodeConfig::load(&path)?;
+            cfg.validate()
+                .with_context(|| format!("invalid node config in {}", path.display()))?;
+            println!(
+                "{}: valid node configuration — services under `{}`, model {} (not opened)",
+                path.display(),
+                cfg.service_prefix,
+                cfg.model.display()
+            );
+            cfg.fitam
+        }
+        ConfigKind::Eval => {
+            let cfg: fitam_sim::eval::EvalConfig = read_json(&path, "evaluation config")?;
+            cfg.validate()
+                .with_context(|| format!("invalid evaluation config in {}", path.display()))?;
+            println!(
+                "{}: valid evaluation configuration — {} worlds × {} queries on {} threads",
+                path.display(),
+                cfg.worlds,
+                cfg.queries.count,
+                cfg.threads
+            );
+            cfg.trial.fitam
+        }
+    };
     println!(
         "{}: valid — {} range bins to {} m, {} slices of {:.4} rad, {} cost classes",
         path.display(),
-        cfg.polar.range_bin_count(),
-        cfg.polar.max_range(),
-        cfg.polar.slice_count(),
-        cfg.polar.slice_width,
-        cfg.classes.class_count()
+        fitam.polar.range_bin_count(),
+        fitam.polar.max_range(),
+        fitam.polar.slice_count(),
+        fitam.polar.slice_width,
+        fitam.classes.class_count()
     );
     Ok(())
 }

@@ -403,7 +403,13 @@ impl NodeProcess {
             std::process::id(),
             cfg.service_prefix.replace('/', "_")
         ));
-        std::fs::write(&path, serde_json::to_string_pretty(cfg)?)?;
+        // The file lives elsewhere: give it the model's absolute path (relative ones resolve
+        // against the file's folder).
+        let cfg = fitam_runtime::node::NodeConfig {
+            model: std::path::absolute(&cfg.model)?,
+            ..cfg.clone()
+        };
+        std::fs::write(&path, serde_json::to_string_pretty(&cfg)?)?;
         let exe = std::env::current_exe()?;
         let child = std::process::Command::new(exe)
             .arg("run")
