@@ -42,7 +42,16 @@ fn tiny_demo_runs_every_stage() {
     assert!(result.hadsell.history.len() <= 2);
     let m = &result.model.card().metrics;
     assert_eq!(m.auc_per_bin.len(), 3);
-    assert!(m.confidence_in_distribution.unwrap() > 1.0 / 3.0 - 1e-6);
+    // The held-out scores are consistent: every scored sample is in its bin's confusion matrix.
+    assert!(m.samples_per_bin.iter().sum::<usize>() > 0, "{m:?}");
+    for (k, confusion) in m.confusion_per_bin.iter().enumerate() {
+        let n: usize = confusion.iter().flatten().sum();
+        assert_eq!(n, m.samples_per_bin[k], "bin {k}");
+    }
+    // A mean max p̄ is ≥ 1/3 for any three-class model (issue 16: the old check could not
+    // fail); a trained ensemble is not uniform, so it is strictly above.
+    let c = m.confidence_in_distribution.unwrap();
+    assert!(c > 1.0 / 3.0 + 1e-3 && c <= 1.0, "confidence {c}");
     for f in [
         "dataset/dataset.json",
         "dataset/samples.csv",
