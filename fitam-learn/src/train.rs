@@ -636,3 +636,103 @@ fn head_init(spec: &ModelSpec, seed: u64, device: &Device) -> Result<Vec<Tensor>
     let n = all.len();
     Ok(all.into_iter().skip(n - 2).map(|(_, t)| t).collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 2 bins: bin 0 has 40 samples (class 2 only once), bin 1 has 30.
+    fn samples() -> Vec<Sample> {
+        let mut v = Vec::new();
+        for i in 0..40u32 {
+            let label = if i == 7 { 2 } else { (i % 2) as u8 };
+            v.push(Sample {
+                frame: i,
+                column: 0,
+                bin: 0,
+                label,
+                weight: 1.0,
+            });
+        }
+        for i in 0..30u32 {
+            v.push(Sample {
+                frame: 100 + i,
+                column: 0,
+                bin: 1,
+                label: (i % 3) as u8,
+                weight: 1.0,
+            });
+        }
+        v
+    }
+
+    /// The reference's per-member bootstrap subsets and class weights (paper §IV-C): each
+    /// member trains on round(ρ · n) of its bin's samples, seeded per member; γ_c = N / (G · n_c)
+    /// from the member's own subset, and γ = 0 for a class the subset lacks.
+    #[test]
+    fn bootstrap_subsets_and_class_weights_follow_the_rule() {
+        let s = samples();
+        let cfg = TrainConfig {
+            members: 5,
+            ..TrainConfig::default()
+        };
+        let ds = Labelled {
+            samples: &s,
+            bins: 2,
+            classes: 3,
+        };
+        let plan = make_plan(&ds, &cfg);
+        let m = cfg.members;
+        let mut missing = 0;
+        for (bin, n) in [(0usize, 40usize), (1, 30)] {
+            let n_train = (n as f32 * cfg.bootstrap_fraction).round() as usize;
+            let mut subsets = Vec::new();
+            for member in 0..m {
+                let inbag: Vec<usize> = (0..s.len())
+                    .filter(|&i| s[i].bin as usize == bin && plan.inbag[i * m + member])
+                    .collect();
+                assert_eq!(inbag.len(), n_train, "bin {bin} member {member}");
+                // Only the bin's own samples are in its members' subsets.
+                assert!(
+                    (0..s.len())
+                        .filter(|&i| plan.inbag[i * m + member])
+                        .all(|i| s[i].bin as usize != bin || inbag.contains(&i))
+                );
+                let mut counts = [0usize; 3];
+                for &i in &inbag {
+                    counts[s[i].label as usize] += 1;
+                }
+                for c in 0..3 {
+                    let want = if counts[c] == 0 {
+                        missing += 1;
+                        0.0
+                    } else {
+                        n_train as f32 / (3.0 * counts[c] as f32)
+                    };
+                    assert_eq!(
+                        plan.gamma[bin][member][c], want,
+                        "bin {bin} member {member} class {c}"
+                    );
+                }
+                subsets.push(inbag);
+            }
+            // Seeded per member: the subsets differ.
+            assert!(subsets.windows(2).any(|w| w[0] != w[1]), "bin {bin}");
+        }
+        // Class 2 of bin 0 is a single sample: out of some 80 % subsets, so γ = 0 there.
+        assert!(missing > 0);
+        assert_eq!(make_plan(&ds, &cfg).inbag, plan.inbag, "the plan repeats");
+
+        // Without class weighting every present class weighs 1.
+        let flat = make_plan(
+            &ds,
+            &TrainConfig {
+                class_weighting: ClassWeighting::None,
+                ..cfg.clone()
+            },
+        );
+        for row in flat.gamma.iter().flatten() {
+            assert!(row.iter().all(|&g| g == 0.0 || g == 1.0), "{row:?}");
+        }
+    }
+}
