@@ -130,3 +130,58 @@ fn evaluation_settings_are_checked_before_any_world() {
     );
     assert!(tiny(1).validate().is_ok());
 }
+
+/// The sense–plan–act loop's three rules (issue 16: untested): a replan drives at most
+/// `movement_per_replan_m`, never onto a cell it has not observed, and a trial stops at
+/// `max_iterations`.
+#[test]
+fn the_loop_caps_travel_stops_at_unobserved_cells_and_limits_iterations() {
+    use fitam_sim::eval::{TrialFailure, TrialRunner};
+    let cfg = tiny(1);
+    let worlds = eval::prepare_worlds(&cfg).unwrap();
+    let tw = &worlds[0];
+    // A diagonal step is √2 m: a replan may stop up to one step short of its cap.
+    let step = std::f64::consts::SQRT_2;
+
+    // The iteration limit: 3 replans on a ≥ 150 m query cannot reach the goal.
+    let limited = TrialRunner::new(fitam_sim::eval::TrialConfig {
+        max_iterations: 3,
+        ..cfg.trial.clone()
+    })
+    .unwrap();
+    let q = tw.queries[0].query;
+    let o = limited.run(&tw.world, q, &Policy::NoFarField, 1);
+    assert_eq!(o.failure, Some(TrialFailure::IterationLimit));
+    assert!(!o.reached_goal && o.iterations == 3, "{o:?}");
+    assert!(o.distance_m <= 3.0 * 20.0, "{}", o.distance_m);
+
+    for pq in &tw.queries {
+        // The 20 m cap, on the default loop: never more than 20 m per replan.
+        let runner = TrialRunner::new(cfg.trial.clone()).unwrap();
+        let o = runner.run(&tw.world, pq.query, &Policy::PerfectVision, 1);
+        assert!(o.reached_goal, "{o:?}");
+        assert!(
+            o.distance_m <= o.iterations as f64 * 20.0,
+            "{} m in {} replans",
+            o.distance_m,
+            o.iterations
+        );
+        // Without the cap, No FF still stops at the first cell it has not observed: within
+        // its 25 m sensing radius of where the replan started, so one replan drives at most
+        // about the radius (a path can bend inside the disk: allow twice that).
+        let uncapped = TrialRunner::new(fitam_sim::eval::TrialConfig {
+            movement_per_replan_m: 10_000.0,
+            ..cfg.trial.clone()
+        })
+        .unwrap();
+        let o = uncapped.run(&tw.world, pq.query, &Policy::NoFarField, 1);
+        assert!(o.reached_goal, "{o:?}");
+        let per_replan = o.distance_m / o.iterations as f64;
+        assert!(
+            o.iterations > 1 && per_replan <= 2.0 * 25.0 + step,
+            "{} m in {} replans",
+            o.distance_m,
+            o.iterations
+        );
+    }
+}
