@@ -144,3 +144,32 @@ fn check_config_checks_node_and_eval_configs() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// An invalid world in an evaluation config is reported before any world is generated, naming
+/// the file and the field, once (issue 16: world-config errors came only after generation had
+/// started, did not name the file, and repeated themselves).
+#[test]
+fn eval_reports_a_bad_world_config_before_generating_naming_the_file() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut v: serde_json::Value = serde_json::from_slice(&fitam(&["eval-config"]).stdout).unwrap();
+    v["world"]["land"]["woodland_fraction"] = serde_json::json!(7.0);
+    let bad = dir.join("eval-bad.json");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let out = fitam(&[
+        "eval",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{msg}");
+    assert!(
+        msg.contains("eval-bad.json") && msg.contains("woodland_fraction"),
+        "{msg}"
+    );
+    assert_eq!(msg.matches("woodland_fraction").count(), 1, "{msg}");
+    assert!(!msg.contains("generating"), "no world was generated: {msg}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -109,8 +109,8 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         out,
     } = args;
 
-    let mut cfg = match (config, paper_scale) {
-        (Some(path), _) => read_json(&path, "evaluation config")?,
+    let mut cfg = match (&config, paper_scale) {
+        (Some(path), _) => read_json(path, "evaluation config")?,
         (None, true) => EvalConfig::paper_scale(),
         (None, false) => EvalConfig::default(),
     };
@@ -123,6 +123,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     if let Some(t) = threads {
         cfg.threads = t;
     }
+    // Everything that needs no world is checked before the first is generated, naming the file.
+    cfg.validate().with_context(|| match &config {
+        Some(path) => format!("invalid evaluation config in {}", path.display()),
+        None => "invalid evaluation settings".into(),
+    })?;
     run_eval(cfg, model.as_deref(), &out)?;
     Ok(())
 }

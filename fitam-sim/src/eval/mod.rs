@@ -78,6 +78,7 @@ impl EvalConfig {
             return Err(EvalError::NoThreads);
         }
         self.queries.validate()?;
+        self.world.validate().map_err(EvalError::WorldConfig)?;
         TrialRunner::new(self.trial.clone())?;
         Ok(())
     }
@@ -155,6 +156,9 @@ pub enum EvalError {
     /// The query settings are invalid.
     #[error(transparent)]
     QueryConfig(#[from] queries::QueryConfigError),
+    /// The test worlds' generator settings are invalid.
+    #[error("world")]
+    WorldConfig(#[source] crate::world::WorldError),
     /// `threads` is 0.
     #[error("threads = 0: the evaluation needs at least one worker thread")]
     NoThreads,
