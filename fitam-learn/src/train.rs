@@ -702,12 +702,12 @@ mod tests {
                 for &i in &inbag {
                     counts[s[i].label as usize] += 1;
                 }
-                for c in 0..3 {
-                    let want = if counts[c] == 0 {
+                for (c, &count) in counts.iter().enumerate() {
+                    let want = if count == 0 {
                         missing += 1;
                         0.0
                     } else {
-                        n_train as f32 / (3.0 * counts[c] as f32)
+                        n_train as f32 / (3.0 * count as f32)
                     };
                     assert_eq!(
                         plan.gamma[bin][member][c], want,
