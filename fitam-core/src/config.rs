@@ -371,6 +371,20 @@ impl FitamConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.map.validate()?;
         self.polar.validate(self.map.resolution)?;
+        // A panorama's K slices must cover the ring once: with a Δθ that does not divide 2π the
+        // last slice overlaps the first and the overlap is fused twice per frame. The geometry
+        // itself handles overlapping slices (`PolarGeometry` accepts them); a configuration of
+        // the far field must not ask for them.
+        let k = self.polar.slice_count();
+        check(
+            self.polar.camera != CameraModel::Panorama
+                || libm::fabsf(k as f32 * self.polar.slice_width - TAU)
+                    <= SLICE_COUNT_TOLERANCE * TAU,
+            "polar.slice_width",
+            None,
+            self.polar.slice_width,
+            "2π / K for a panorama, so that its K slices cover the ring once",
+        )?;
         finite("robot_max_speed", None, self.robot_max_speed)?;
         check(
             self.robot_max_speed > 0.0,
@@ -446,16 +460,6 @@ impl PolarConfig {
             )?;
         }
         let k = self.slice_count();
-        // A panorama's K slices must cover the ring once: with a Δθ that does not divide 2π the
-        // last slice would overlap the first, and the overlap would be fused twice per frame.
-        check(
-            self.camera != CameraModel::Panorama
-                || libm::fabsf(k as f32 * self.slice_width - TAU) <= SLICE_COUNT_TOLERANCE * TAU,
-            "polar.slice_width",
-            None,
-            self.slice_width,
-            "2π / K for a panorama, so that its K slices cover the ring once",
-        )?;
         check(
             k <= MAX_SLICES,
             "polar.slice_width",
