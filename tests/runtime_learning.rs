@@ -533,3 +533,79 @@ fn drive_log_frame_paths_stay_inside_the_log() {
         assert!(err.to_string().contains("frame 2"), "{err}");
     }
 }
+
+/// Early stopping (issue 16: untested): training stops `patience` epochs after the best
+/// validation loss, and the weights it returns are that epoch's, bit for bit the weights of a
+/// run that ends there. The plain-SGD path trains too.
+#[test]
+fn early_stopping_restores_the_best_epoch_and_sgd_trains() {
+    use fitam_runtime::OptimizerConfig;
+    let log = synthetic_log(8);
+    let fitam = FitamConfig::default();
+    let ds = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::CostClass {
+                max_imbalance_ratio: 1.0,
+            },
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap();
+    let cfg = TrainConfig {
+        members: 2,
+        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
+        batch_size: 64,
+        max_epochs: 10,
+        patience: 1,
+        // A large step, so that the validation loss turns and stops the run early.
+        optimizer: OptimizerConfig::AdamW {
+            lr: 0.05,
+            weight_decay: 0.0,
+        },
+        ..TrainConfig::default()
+    };
+    let (_, weights, report) = train(&ds, &log, &cfg, false).unwrap();
+    let losses: Vec<f64> = report.history.iter().map(|e| e.val_loss).collect();
+    let best = report.best_epoch;
+    // The best epoch is the first with the lowest validation loss.
+    let argmin = (0..losses.len()).fold(0, |b, i| if losses[i] < losses[b] { i } else { b });
+    assert_eq!(best, argmin + 1, "{losses:?}");
+    assert_eq!(report.best_val_loss, losses[argmin]);
+    // It stopped exactly `patience` epochs after the best, or ran to the limit.
+    assert!(
+        losses.len() == cfg.max_epochs || losses.len() == best + cfg.patience,
+        "best {best}, ran {} epochs: {losses:?}",
+        losses.len()
+    );
+    // The returned weights are the best epoch's: a run that ends there gives the same bits.
+    let (_, at_best, _) = train(
+        &ds,
+        &log,
+        &TrainConfig {
+            max_epochs: best,
+            patience: usize::MAX / 2,
+            ..cfg.clone()
+        },
+        false,
+    )
+    .unwrap();
+    for (a, b) in weights.iter().zip(&at_best) {
+        let d = (a - b).unwrap().abs().unwrap().max_all().unwrap();
+        assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0, "restored weights");
+    }
+
+    let sgd = TrainConfig {
+        max_epochs: 4,
+        patience: 4,
+        optimizer: OptimizerConfig::Sgd { lr: 0.05 },
+        ..cfg
+    };
+    let (_, _, r) = train(&ds, &log, &sgd, false).unwrap();
+    assert!(
+        r.best_val_loss < r.history[0].val_loss,
+        "SGD does not learn: {:?}",
+        r.history.iter().map(|e| e.val_loss).collect::<Vec<_>>()
+    );
+}
