@@ -173,3 +173,38 @@ fn eval_reports_a_bad_world_config_before_generating_naming_the_file() {
     assert!(!msg.contains("generating"), "no world was generated: {msg}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `render` and the renderer agree on where a world ends (issue 16: the command said
+/// `0..W` while the renderer takes `−res/2..(W − ½)·res`, the cells' edges).
+#[test]
+fn render_states_the_bounds_it_applies() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-render-{}", std::process::id()));
+    let world = dir.join("world");
+    let w = fitam(&[
+        "world",
+        "--size",
+        "100",
+        "--seed",
+        "1",
+        "--out",
+        world.to_str().unwrap(),
+    ]);
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    let render = |x: &str| {
+        fitam(&[
+            "render",
+            world.to_str().unwrap(),
+            &format!("--x={x}"),
+            "--y",
+            "50",
+            "--out",
+            dir.join("p.png").to_str().unwrap(),
+        ])
+    };
+    // Inside the first cell, west of x = 0: the world's edge is at −0.5 m.
+    assert!(render("-0.25").status.success());
+    let out = render("99.75");
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && msg.contains("-0.5..99.5"), "{msg}");
+    std::fs::remove_dir_all(&dir).ok();
+}

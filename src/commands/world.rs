@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use fitam_core::Pose;
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
 use fitam_sim::world;
@@ -77,13 +77,7 @@ pub fn render(args: RenderArgs) -> Result<()> {
     } = args;
 
     let w = world::load(&dir)?;
-    let (wx, wy) = (
-        w.width as f32 * w.resolution,
-        w.height as f32 * w.resolution,
-    );
-    if !(0.0..wx).contains(&x) || !(0.0..wy).contains(&y) {
-        bail!("camera ({x}, {y}) m lies outside the world (0..{wx} × 0..{wy} m)");
-    }
+    // The renderer checks the camera against the world, and says its bounds.
     let scene = Scene::new(&w)?;
     let renderer = Renderer::new(PanoramaConfig::default())?;
     let img = renderer.render(&scene, Pose::new(x, y, yaw), 0)?;

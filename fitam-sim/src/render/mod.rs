@@ -92,12 +92,18 @@ pub enum RenderError {
         yaw: f32,
     },
     /// The camera stands outside the world's cells.
-    #[error("camera position ({x}, {y}) m lies outside the world")]
+    #[error(
+        "camera position ({x}, {y}) m lies outside the world ({}..{} × {}..{} m)",
+        bounds[0], bounds[1], bounds[2], bounds[3]
+    )]
     OutsideWorld {
         /// East, m.
         x: f32,
         /// North, m.
         y: f32,
+        /// The world's extent, `[x_min, x_max, y_min, y_max]` in metres (cells are centred on
+        /// multiples of the resolution, so it starts half a cell below 0; the ends are open).
+        bounds: [f32; 4],
     },
 }
 
@@ -276,9 +282,16 @@ impl Renderer {
         let u = pose.x / scene.resolution + 0.5;
         let v = pose.y / scene.resolution + 0.5;
         if !(u >= 0.0 && v >= 0.0 && u < scene.width as f32 && v < scene.height as f32) {
+            let r = scene.resolution;
             return Err(RenderError::OutsideWorld {
                 x: pose.x,
                 y: pose.y,
+                bounds: [
+                    -0.5 * r,
+                    (scene.width as f32 - 0.5) * r,
+                    -0.5 * r,
+                    (scene.height as f32 - 0.5) * r,
+                ],
             });
         }
         out.resize(self.config.camera.width, self.config.camera.height);
