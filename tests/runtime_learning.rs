@@ -277,13 +277,12 @@ fn weight_files_are_checked_against_the_card() {
     assert!(err.contains("w.safetensors"), "{err}");
 }
 
-#[test]
-fn training_learns_the_colour_rule_deterministically() {
-    let log = synthetic_log(12);
-    let fitam = FitamConfig::default();
+/// The synthetic log of `frames` frames and its dataset, classes balanced 1 : 1.
+fn colour_dataset(frames: usize) -> (DriveLog, Dataset) {
+    let log = synthetic_log(frames);
     let ds = Dataset::build(
         &log,
-        &fitam,
+        &FitamConfig::default(),
         &DatasetConfig {
             balancing: Balancing::CostClass {
                 max_imbalance_ratio: 1.0,
@@ -292,6 +291,13 @@ fn training_learns_the_colour_rule_deterministically() {
         },
     )
     .unwrap();
+    (log, ds)
+}
+
+#[test]
+fn training_learns_the_colour_rule_deterministically() {
+    let (log, ds) = colour_dataset(12);
+    let fitam = FitamConfig::default();
     let cfg = TrainConfig {
         members: 3,
         layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
@@ -540,19 +546,7 @@ fn drive_log_frame_paths_stay_inside_the_log() {
 #[test]
 fn early_stopping_restores_the_best_epoch_and_sgd_trains() {
     use fitam_runtime::OptimizerConfig;
-    let log = synthetic_log(8);
-    let fitam = FitamConfig::default();
-    let ds = Dataset::build(
-        &log,
-        &fitam,
-        &DatasetConfig {
-            balancing: Balancing::CostClass {
-                max_imbalance_ratio: 1.0,
-            },
-            ..DatasetConfig::default()
-        },
-    )
-    .unwrap();
+    let (log, ds) = colour_dataset(8);
     let cfg = TrainConfig {
         members: 2,
         layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],

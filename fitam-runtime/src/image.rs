@@ -31,15 +31,12 @@ pub struct RgbImage {
 impl RgbImage {
     /// Wraps `data`, checking its length.
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self, ImageError> {
-        let expected = width as usize * height as usize * 3;
-        if data.len() != expected {
-            return Err(ImageError::Size {
-                len: data.len(),
-                width,
-                height,
-                expected,
-            });
+        RgbView {
+            width,
+            height,
+            data: &data,
         }
+        .check()?;
         Ok(Self {
             width,
             height,
@@ -58,6 +55,24 @@ pub struct RgbView<'a> {
     pub height: u32,
     /// At least `width · height · 3` bytes, row-major; the model reads the first that many.
     pub data: &'a [u8],
+}
+
+impl RgbView<'_> {
+    /// Checks that the pixels are exactly `width · height · 3` bytes: the one size rule of an
+    /// image, for every reader.
+    pub fn check(&self) -> Result<(), ImageError> {
+        let expected = self.width as usize * self.height as usize * 3;
+        if self.data.len() == expected {
+            Ok(())
+        } else {
+            Err(ImageError::Size {
+                len: self.data.len(),
+                width: self.width,
+                height: self.height,
+                expected,
+            })
+        }
+    }
 }
 
 impl<'a> From<&'a RgbImage> for RgbView<'a> {

@@ -19,17 +19,18 @@ extern "C" fn request_stop(_: libc::c_int) {
 }
 
 /// `fitam bridge`: the SocketCAN sender on the iceoryx2 map and pose.
-fn run_bridge(interface: &str, prefix: &str) -> Result<()> {
+pub fn bridge(args: BridgeArgs) -> Result<()> {
+    let BridgeArgs { interface, prefix } = args;
     use firmware_bridge::clock::MonotonicClock;
     use firmware_bridge::iceoryx::{IceoryxMapSource, IceoryxPoseSource};
     use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
     use firmware_bridge::socketcan_bus::SocketCanBus;
     let clock = MonotonicClock::new();
-    let maps = IceoryxMapSource::connect(prefix, clock)?;
-    let poses = IceoryxPoseSource::connect(prefix, clock)?;
+    let maps = IceoryxMapSource::connect(&prefix, clock)?;
+    let poses = IceoryxPoseSource::connect(&prefix, clock)?;
     let mut sender = SpeedLimitSender::new(
         SenderConfig::default(),
-        SocketCanBus::new(interface),
+        SocketCanBus::new(&interface),
         maps,
         poses,
         clock,
@@ -57,12 +58,13 @@ fn run_bridge(interface: &str, prefix: &str) -> Result<()> {
 }
 
 /// `fitam watch`: one line per fused map received.
-fn run_watch(prefix: &str, count: u64) -> Result<()> {
+pub fn watch(args: WatchArgs) -> Result<()> {
+    let WatchArgs { prefix, count } = args;
     use fitam_ipc::{FusedMapMsg, Topic};
     use iceoryx2::node::NodeWaitFailure;
     fitam_ipc::quiet_logging();
     let (node, _) = fitam_ipc::create_node("fitam_watch")?;
-    let maps = fitam_ipc::subscriber::<FusedMapMsg>(&node, prefix, Topic::FusedMap)?;
+    let maps = fitam_ipc::subscriber::<FusedMapMsg>(&node, &prefix, Topic::FusedMap)?;
     let mut seen = 0;
     while count == 0 || seen < count {
         match node.wait(std::time::Duration::from_millis(1)) {
@@ -243,13 +245,6 @@ pub struct BridgeArgs {
     pub prefix: String,
 }
 
-/// `fitam bridge`.
-pub fn bridge(args: BridgeArgs) -> Result<()> {
-    let BridgeArgs { interface, prefix } = args;
-    run_bridge(&interface, &prefix)?;
-    Ok(())
-}
-
 #[derive(clap::Args)]
 pub struct WatchArgs {
     /// Service prefix.
@@ -258,11 +253,4 @@ pub struct WatchArgs {
     /// Stop after this many maps (0: run until interrupted).
     #[arg(long, default_value_t = 0)]
     pub count: u64,
-}
-
-/// `fitam watch`.
-pub fn watch(args: WatchArgs) -> Result<()> {
-    let WatchArgs { prefix, count } = args;
-    run_watch(&prefix, count)?;
-    Ok(())
 }

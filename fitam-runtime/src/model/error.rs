@@ -202,17 +202,8 @@ pub enum ModelInputError {
         width: usize,
     },
     /// An image's pixel buffer is not `width · height · 3` bytes.
-    #[error("input: image data has {len} bytes, {width} × {height} RGB needs {expected}")]
-    ImageData {
-        /// Bytes given.
-        len: usize,
-        /// Columns.
-        width: usize,
-        /// Rows.
-        height: usize,
-        /// Bytes needed.
-        expected: usize,
-    },
+    #[error("input: {0}")]
+    ImageData(crate::image::ImageError),
     /// A slice reaches past the image's right edge.
     #[error("input: slice at column {column}, {width} px wide, leaves the {image_width}-px image")]
     SliceOutside {

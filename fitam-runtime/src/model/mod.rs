@@ -415,16 +415,8 @@ pub fn append_slices<'a>(
     out: &mut Vec<f32>,
 ) -> Result<(), ModelError> {
     let image = image.into();
+    image.check().map_err(ModelInputError::ImageData)?;
     let (w, h) = (image.width as usize, image.height as usize);
-    if image.data.len() != w * h * 3 {
-        return Err(ModelInputError::ImageData {
-            len: image.data.len(),
-            width: w,
-            height: h,
-            expected: w * h * 3,
-        }
-        .into());
-    }
     let scale: [f32; 3] = core::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
     let shift: [f32; 3] = core::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
     for &col in columns {

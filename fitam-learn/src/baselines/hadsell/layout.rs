@@ -200,15 +200,9 @@ impl PatchLayout {
             }
             .into());
         }
-        if image.data.len() != w * h * 3 {
-            return Err(InputError::ImageData {
-                len: image.data.len(),
-                width: w,
-                height: h,
-                expected: w * h * 3,
-            }
-            .into());
-        }
+        fitam_runtime::RgbView::from(image)
+            .check()
+            .map_err(InputError::ImageData)?;
         let s = self.sites.get(site).ok_or(InputError::NoSuchPatch {
             site,
             sites: self.sites.len(),

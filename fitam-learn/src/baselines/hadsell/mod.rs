@@ -175,17 +175,8 @@ pub enum InputError {
         camera_height: u32,
     },
     /// The image's pixel buffer is not `width · height · 3` bytes.
-    #[error("input: image data has {len} bytes, {width} × {height} RGB needs {expected}")]
-    ImageData {
-        /// Bytes given.
-        len: usize,
-        /// Columns.
-        width: usize,
-        /// Rows.
-        height: usize,
-        /// Bytes needed.
-        expected: usize,
-    },
+    #[error("input: {0}")]
+    ImageData(fitam_runtime::ImageError),
     /// The patch index is not one of the layout's sites.
     #[error("input: patch {site} of {sites}")]
     NoSuchPatch {
