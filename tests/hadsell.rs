@@ -538,6 +538,7 @@ fn bad_input_gives_typed_errors() {
             image: img,
         }],
         map,
+        camera: None,
     };
     assert!(matches!(
         build_dataset(&log, &l, &HadsellConfig::default()),

@@ -67,6 +67,7 @@ fn synthetic_log_of_height(frames: usize, ih: u32) -> DriveLog {
             cover: Some(cover),
             cover_names: vec!["field".into(), "forest".into()],
         },
+        camera: None,
     }
 }
 
@@ -538,6 +539,48 @@ fn drive_log_frame_paths_stay_inside_the_log() {
         );
         assert!(err.to_string().contains("frame 2"), "{err}");
     }
+}
+
+/// A log's camera intrinsics are kept on disk; intrinsics of another size than the frames are
+/// rejected on save, and on load before any frame is opened.
+#[test]
+fn drive_log_keeps_its_camera_intrinsics_and_checks_their_size() {
+    use fitam_core::camera::CameraIntrinsics;
+    let mut log = synthetic_log(2);
+    let (w, h) = (log.frames[0].image.width, log.frames[0].image.height);
+    let camera = CameraIntrinsics {
+        model: fitam_core::config::CameraModel::Forward { fov: 1.5 },
+        width: w,
+        height: h,
+        ..CameraIntrinsics::default()
+    };
+    log.camera = Some(camera);
+    let dir = tempdir("drivelog-camera");
+    log.save(&dir).unwrap();
+    assert_eq!(DriveLog::load(&dir).unwrap(), log);
+
+    let mut wrong = log.clone();
+    wrong.camera = Some(CameraIntrinsics {
+        width: w + 2,
+        ..camera
+    });
+    let err = wrong.save(tempdir("drivelog-camera-wrong")).unwrap_err();
+    assert!(
+        matches!(err, fitam_learn::DriveLogError::CameraSize { index: 0, .. }),
+        "{err}"
+    );
+
+    let meta = dir.join("drivelog.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta).unwrap()).unwrap();
+    v["camera"]["intrinsics"]["width"] = serde_json::json!(w + 2);
+    // The frames are removed: the error must come before any of them is opened.
+    std::fs::remove_dir_all(dir.join("frames")).unwrap();
+    std::fs::write(&meta, v.to_string()).unwrap();
+    let err = DriveLog::load(&dir).unwrap_err();
+    assert!(
+        matches!(err, fitam_learn::DriveLogError::CameraMeta { .. }),
+        "{err}"
+    );
 }
 
 /// Early stopping (issue 16: untested): training stops `patience` epochs after the best

@@ -9,9 +9,11 @@
 //! # On disk
 //! A directory with
 //! - `drivelog.json`: `{ "format": "fitam-drivelog-1", "map": { "width", "height",
-//!   "resolution", "origin": [x, y] }, "cover_names": [..], "camera": { "width", "height" },
-//!   "frames": [ { "file", "x", "y", "left_yaw", "time_s" } ] }` — `origin` is the cell index
-//!   of the map's first cell (row-major, y north), `left_yaw` the yaw of the frame's column 0;
+//!   "resolution", "origin": [x, y] }, "cover_names": [..], "camera": { "width", "height",
+//!   "intrinsics"? }, "frames": [ { "file", "x", "y", "left_yaw", "time_s" } ] }` — `origin` is
+//!   the cell index of the map's first cell (row-major, y north), `left_yaw` the yaw of the
+//!   frame's column 0, `intrinsics` (optional: logs of earlier versions have none) the core's
+//!   [`CameraIntrinsics`] of every frame;
 //! - `map.safetensors`: `cost` (f32 \[height, width\], s/m, +inf impassable, NaN never
 //!   observed) and optionally `cover` (u8 \[height, width\], index into `cover_names`, 255
 //!   unknown);
@@ -21,6 +23,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use fitam_core::CellIndex;
+use fitam_core::camera::{CameraIntrinsics, CameraIntrinsicsError};
 use fitam_core::label::{CellObservation, LocalCostmap};
 pub use fitam_runtime::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -101,6 +104,9 @@ pub struct DriveLog {
     pub frames: Vec<LoggedFrame>,
     /// What the robot observed locally over the whole drive.
     pub map: ObservedMap,
+    /// The camera every frame was taken with, where the recorder knows it (its size is the
+    /// frames' size). Training checks it against the far-field configuration's camera.
+    pub camera: Option<CameraIntrinsics>,
 }
 
 /// Why a drive log could not be read ([`DriveLog::load`]), written ([`DriveLog::save`]) or
@@ -279,6 +285,41 @@ pub enum DriveLogError {
         /// Left yaw, radians.
         left_yaw: f32,
     },
+    /// The log's camera intrinsics are invalid.
+    #[error("invalid drive log: camera intrinsics")]
+    CameraIntrinsics(#[source] CameraIntrinsicsError),
+    /// The log's camera intrinsics give another image size than the frames have.
+    #[error(
+        "invalid drive log: frame {index}: image {width} × {height} differs from the camera intrinsics' {camera_width} × {camera_height}"
+    )]
+    CameraSize {
+        /// Frame index.
+        index: usize,
+        /// Its columns.
+        width: u32,
+        /// Its rows.
+        height: u32,
+        /// The intrinsics' columns.
+        camera_width: u32,
+        /// The intrinsics' rows.
+        camera_height: u32,
+    },
+    /// `drivelog.json`'s camera size differs from its intrinsics' size.
+    #[error(
+        "{path}: camera is {width} × {height} but its intrinsics are {camera_width} × {camera_height}"
+    )]
+    CameraMeta {
+        /// The file.
+        path: PathBuf,
+        /// `camera.width`.
+        width: u32,
+        /// `camera.height`.
+        height: u32,
+        /// `camera.intrinsics.width`.
+        camera_width: u32,
+        /// `camera.intrinsics.height`.
+        camera_height: u32,
+    },
     /// A frame's image is not frame 0's size, or its pixel buffer does not match its size.
     #[error(
         "invalid drive log: frame {index}: image {width} × {height} ({len} bytes) differs from frame 0's {first_width} × {first_height}"
@@ -311,6 +352,8 @@ struct MapMeta {
 struct CameraMeta {
     width: u32,
     height: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    intrinsics: Option<CameraIntrinsics>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -374,6 +417,9 @@ impl DriveLog {
                 });
             }
         }
+        if let Some(camera) = &self.camera {
+            camera.validate().map_err(DriveLogError::CameraIntrinsics)?;
+        }
         let Some(first) = self.frames.first() else {
             return Ok(());
         };
@@ -396,6 +442,17 @@ impl DriveLog {
                     len: f.image.data.len(),
                     first_width: first.image.width,
                     first_height: first.image.height,
+                });
+            }
+            if let Some(camera) = &self.camera
+                && (f.image.width, f.image.height) != (camera.width, camera.height)
+            {
+                return Err(DriveLogError::CameraSize {
+                    index: i,
+                    width: f.image.width,
+                    height: f.image.height,
+                    camera_width: camera.width,
+                    camera_height: camera.height,
                 });
             }
         }
@@ -449,6 +506,7 @@ impl DriveLog {
             camera: CameraMeta {
                 width: w,
                 height: h,
+                intrinsics: self.camera,
             },
             frames: metas,
         };
@@ -499,6 +557,19 @@ impl DriveLog {
                 path,
                 found: meta.format,
             });
+        }
+        // The camera is checked before any frame is opened.
+        if let Some(camera) = &meta.camera.intrinsics {
+            camera.validate().map_err(DriveLogError::CameraIntrinsics)?;
+            if (camera.width, camera.height) != (meta.camera.width, meta.camera.height) {
+                return Err(DriveLogError::CameraMeta {
+                    path,
+                    width: meta.camera.width,
+                    height: meta.camera.height,
+                    camera_width: camera.width,
+                    camera_height: camera.height,
+                });
+            }
         }
         let path = dir.join("map.safetensors");
         let bytes = std::fs::read(&path).map_err(io(&path))?;
@@ -597,6 +668,7 @@ impl DriveLog {
                 cover,
                 cover_names: meta.cover_names,
             },
+            camera: meta.camera.intrinsics,
         };
         log.validate()?;
         Ok(log)

@@ -148,7 +148,7 @@ pub fn collect(args: CollectArgs) -> Result<()> {
         &cfg.explore,
     )?;
     let (frames, metres) = (exploration.frames.len(), exploration.distance_m);
-    let log = drive_log(&world, exploration);
+    let log = drive_log(&world, exploration, renderer.config().camera);
     log.save(&out)?;
     println!(
         "{frames} panoramas over {metres:.0} m ({:.1} % of the world observed) in {:.1} s; drive log in {}",

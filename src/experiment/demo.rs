@@ -127,7 +127,7 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
             exploration.waypoints_tried
         );
     }
-    let log = drive_log(&world, exploration);
+    let log = drive_log(&world, exploration, renderer.config().camera);
     drop(scene);
     stage("explore", &mut t);
 

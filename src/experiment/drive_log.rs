@@ -1,6 +1,7 @@
 //! The simulated robot's exploration as a drive log: exactly what a robot's recorder writes,
 //! so training reads the simulator's drives and a real robot's alike.
 
+use fitam_core::camera::CameraIntrinsics;
 use fitam_core::{CellIndex, Pose};
 use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap};
 use fitam_runtime::RgbImage;
@@ -9,8 +10,9 @@ use fitam_sim::explore::Exploration;
 use fitam_sim::render::{Image, Renderer};
 use fitam_sim::world::{LandCover, World};
 
-/// The drive log of an exploration of `world`.
-pub fn drive_log(world: &World, exploration: Exploration) -> DriveLog {
+/// The drive log of an exploration of `world`, its frames taken with `camera` (the renderer's
+/// intrinsics).
+pub fn drive_log(world: &World, exploration: Exploration, camera: CameraIntrinsics) -> DriveLog {
     let frames = exploration
         .frames
         .into_iter()
@@ -36,6 +38,7 @@ pub fn drive_log(world: &World, exploration: Exploration) -> DriveLog {
                 .map(|c| c.name().to_string())
                 .collect(),
         },
+        camera: Some(camera),
     }
 }
 
