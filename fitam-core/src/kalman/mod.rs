@@ -3,7 +3,8 @@
 //! Each cell holds a mean cost x (s/m) and variance P. Local (ground-truth) observations set
 //! x = cost, P = 0 and **freeze** the cell: nothing changes it again until it leaves the window.
 //! A far-field measurement (z, R) of a polar bin updates every unfrozen cell of its swath with
-//! K = P/(P+R) (0 when P + R = 0), x ← x + K(z − x), P ← (1 − K)P; a +inf mean stays +inf.
+//! K = P/(P+R) (0 when P + R = 0), x ← x + K(z − x), P ← KR (= (1 − K)P = PR/(P + R), in the
+//! form that keeps its precision when R ≪ P); a +inf mean stays +inf.
 //! After each step's measurements, [`KalmanGrid::process_noise_step`] adds Q to every unfrozen
 //! cell, observed or not (the authors' rule).
 //!

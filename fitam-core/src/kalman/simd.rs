@@ -103,7 +103,6 @@ pub(super) unsafe fn update_sse2(c: &Cells) -> (usize, usize) {
         let stepv = _mm_set1_epi32(c.step as i32);
         let qv = _mm_set1_ps(c.q);
         let zero = _mm_setzero_ps();
-        let one = _mm_set1_ps(1.0);
         let lane = _mm_set_epi32(3, 2, 1, 0);
         // Frozen lanes counted per lane (each mask lane is −1 when counted).
         let mut count = _mm_setzero_si128();
@@ -121,7 +120,7 @@ pub(super) unsafe fn update_sse2(c: &Cells) -> (usize, usize) {
             let s = _mm_add_ps(p, r);
             let k = _mm_and_ps(_mm_div_ps(p, s), _mm_cmpgt_ps(s, zero));
             let xn = _mm_add_ps(x, _mm_mul_ps(k, _mm_sub_ps(z, x)));
-            let vn = _mm_mul_ps(_mm_sub_ps(one, k), p);
+            let vn = _mm_mul_ps(k, r);
             let xo = _mm_or_ps(_mm_and_ps(keep, x), _mm_andnot_ps(keep, xn));
             let vo = _mm_or_ps(_mm_and_ps(keep, v), _mm_andnot_ps(keep, vn));
             let to = _mm_or_si128(_mm_and_si128(keepi, t), _mm_andnot_si128(keepi, stepv));
@@ -164,7 +163,6 @@ pub(super) unsafe fn update_avx2(c: &Cells) -> (usize, usize) {
         let stepv = _mm256_set1_epi32(c.step as i32);
         let qv = _mm256_set1_ps(c.q);
         let zero = _mm256_setzero_ps();
-        let one = _mm256_set1_ps(1.0);
         let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let mut count = _mm256_setzero_si256();
         // The filter on eight cells: the new mean and variance.
@@ -176,7 +174,7 @@ pub(super) unsafe fn update_avx2(c: &Cells) -> (usize, usize) {
             let s = _mm256_add_ps(p, r);
             let k = _mm256_and_ps(_mm256_div_ps(p, s), _mm256_cmp_ps::<_CMP_GT_OQ>(s, zero));
             let xn = _mm256_add_ps(x, _mm256_mul_ps(k, _mm256_sub_ps(z, x)));
-            (xn, _mm256_mul_ps(_mm256_sub_ps(one, k), p))
+            (xn, _mm256_mul_ps(k, r))
         };
         let mut group = |i: usize, outside: __m256i| {
             let x = _mm256_loadu_ps(c.mean.add(i));

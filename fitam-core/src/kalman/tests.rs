@@ -3,7 +3,7 @@
 
 use core::mem::MaybeUninit;
 
-use super::update::{Kernel, kalman_update_zr_with};
+use super::update::{Kernel, kalman_update, kalman_update_zr_with};
 use super::*;
 use crate::config::{FusionConfig, PolarConfig};
 use crate::polar::PolarGeometry;
@@ -46,7 +46,7 @@ fn kalman_formula_and_process_noise() {
     let k = p0 / (p0 + 0.141);
     let e = g.estimate(cell).unwrap();
     assert!((e.mean - (1.0 + k * (0.2 - 1.0))).abs() < 1e-6);
-    assert!((e.variance - (1.0 - k) * p0).abs() < 1e-6);
+    assert!((e.variance - p0 * 0.141 / (p0 + 0.141)).abs() < 1e-6);
     assert_eq!(g.planning_cost(cell), Some(e.mean));
     // A cell far from the swath keeps the prior and is hidden (0.402 > σ²_th).
     assert_eq!(g.planning_cost(CellIndex::new(-30, -20)), Some(1.0));
@@ -249,6 +249,50 @@ fn simd_kernels_equal_scalar() {
     if !simd::has_avx2() {
         extern crate std;
         std::eprintln!("note: no AVX2 here; Kernel::Avx2 ran the SSE2 loop");
+    }
+}
+
+/// The variance update keeps its precision when R ≪ P (issue 16): within 2 ulp of PR/(P + R)
+/// in f64 for R/P down to 10⁻⁶, in every kernel and in the one-measurement loop. The textbook
+/// (1 − K)P is off by up to 8 % there.
+#[test]
+fn variance_update_is_precise_when_r_is_much_smaller_than_p() {
+    const N: usize = 40;
+    let p = 0.9f32;
+    let r: [f32; N] = core::array::from_fn(|i| p * 10f32.powf(-6.0 + 6.0 * i as f32 / N as f32));
+    let exact = |r: f32| f64::from(p) * f64::from(r) / (f64::from(p) + f64::from(r));
+    let close = |v: f32, r: f32| ((f64::from(v) - exact(r)) / exact(r)).abs() < 2.4e-7;
+    let kernels = if cfg!(target_arch = "x86_64") {
+        &[Kernel::Scalar, Kernel::Sse2, Kernel::Avx2][..]
+    } else {
+        &[Kernel::Scalar][..]
+    };
+    for &kernel in kernels {
+        let (mut mean, mut variance, mut stamp) = ([1.0f32; N], [p; N], [5u32; N]);
+        kalman_update_zr_with(
+            kernel,
+            &mut mean,
+            &mut variance,
+            &mut stamp,
+            0..N,
+            &[0.5; N],
+            &r,
+            0.01,
+            5,
+        );
+        for i in 0..N {
+            assert!(
+                close(variance[i], r[i]),
+                "{kernel:?} R/P {}: {}",
+                r[i] / p,
+                variance[i]
+            );
+        }
+    }
+    for &ri in &r {
+        let (mut mean, mut variance, mut stamp) = ([1.0f32; 3], [p; 3], [5u32; 3]);
+        kalman_update(&mut mean, &mut variance, &mut stamp, 0.5, ri, 0.01, 5);
+        assert!(close(variance[0], ri), "R/P {}: {}", ri / p, variance[0]);
     }
 }
 

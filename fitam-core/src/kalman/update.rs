@@ -27,10 +27,12 @@ pub(super) fn kalman_update(
         let p = v + q * (step.wrapping_sub(t) as i32) as f32;
         let s = p + r;
         let k = if s > 0.0 { p / s } else { 0.0 };
+        // P' = KR = PR/(P + R): (1 − K)P, the textbook form, cancels when R ≪ P (K ≈ 1) and
+        // loses up to 8 % of the variance in f32 at R = 10⁻⁶ P; KR is exact to two roundings.
         // Unfrozen means are always finite (the initial mean and every z are), so the
         // reference's "+inf stays +inf" only concerns frozen cells, which keep everything.
         mean[i] = if is_frozen { x } else { x + k * (z - x) };
-        variance[i] = if is_frozen { v } else { (1.0 - k) * p };
+        variance[i] = if is_frozen { v } else { k * r };
         stamp[i] = if is_frozen { t } else { step };
         frozen += is_frozen as usize;
     }
@@ -120,7 +122,7 @@ pub(super) fn kalman_update_zr_with(
         let s = p + r[i];
         let k = if s > 0.0 { p / s } else { 0.0 };
         mean[i] = if is_frozen { x } else { x + k * (z[i] - x) };
-        variance[i] = if is_frozen { v } else { (1.0 - k) * p };
+        variance[i] = if is_frozen { v } else { k * r[i] };
         stamp[i] = if is_frozen { t } else { step };
         frozen += is_frozen as usize;
     }
