@@ -2,6 +2,7 @@
 #![deny(missing_docs)]
 
 pub mod card;
+pub mod dinov2;
 pub mod ensemble;
 pub mod image;
 pub mod model;
