@@ -98,6 +98,9 @@ pub enum TrainError {
     /// Model or candle error.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The frozen DINOv2 backbone could not be loaded.
+    #[error(transparent)]
+    Dinov2(#[from] fitam_runtime::dinov2::Dinov2Error),
 }
 
 impl From<SpecError> for TrainError {
@@ -483,7 +486,7 @@ impl Opt {
 }
 
 /// A frozen feature extractor: the paper's real-robot path (DINOv2 features, cached), here a
-/// torchvision ResNet-18 or the patchify backbone of a model trained before.
+/// torchvision ResNet-18, a DINOv2 ViT or the patchify backbone of a model trained before.
 pub enum FrozenBackbone {
     /// The convolutions of a patchify model.
     Patchify {
@@ -498,6 +501,13 @@ pub enum FrozenBackbone {
         net: fitam_runtime::resnet::ResNet18,
         /// Its tensors, named for saving.
         tensors: Vec<(String, Tensor)>,
+    },
+    /// A DINOv2 ViT (see [`fitam_runtime::dinov2`]); its weights stay in their file.
+    Dinov2 {
+        /// The network.
+        net: fitam_runtime::dinov2::Dinov2,
+        /// The weights file and its hash, for the model card.
+        record: fitam_runtime::dinov2::Dinov2Backbone,
     },
 }
 
@@ -521,10 +531,24 @@ impl FrozenBackbone {
         Ok(FrozenBackbone::ResNet18 { net, tensors })
     }
 
+    /// A DINOv2 ViT from a safetensors file in the Hugging Face `Dinov2Model` layout (`heads`:
+    /// see [`fitam_runtime::dinov2::Dinov2Config::infer`]).
+    pub fn dinov2(
+        path: &std::path::Path,
+        heads: Option<usize>,
+        feature: fitam_runtime::dinov2::Dinov2Feature,
+    ) -> Result<Self, TrainError> {
+        let (record, net) = fitam_runtime::dinov2::Dinov2Backbone::load(path, heads, feature)?;
+        Ok(FrozenBackbone::Dinov2 { net, record })
+    }
+
     fn kind(&self) -> BackboneKind {
         match self {
             FrozenBackbone::Patchify { .. } => BackboneKind::Patchify,
             FrozenBackbone::ResNet18 { .. } => BackboneKind::ResNet18,
+            FrozenBackbone::Dinov2 { net, .. } => BackboneKind::Dinov2 {
+                features: net.feature_dim(),
+            },
         }
     }
 }
@@ -545,7 +569,7 @@ pub fn train_frozen(
     let samples_per_bin = check_inputs(ds, log, cfg)?;
     let layers = match &backbone {
         FrozenBackbone::Patchify { layers, .. } => layers.clone(),
-        FrozenBackbone::ResNet18 { .. } => Vec::new(),
+        FrozenBackbone::ResNet18 { .. } | FrozenBackbone::Dinov2 { .. } => Vec::new(),
     };
     let spec = spec_of(ds, cfg, layers, backbone.kind())?;
     let device = Device::Cpu;
@@ -563,6 +587,9 @@ pub fn train_frozen(
             }
             FrozenBackbone::ResNet18 { net, .. } => {
                 Network::with_resnet(&spec, &head_init(&spec, 0, &device)?, net)?.features(&x)?
+            }
+            FrozenBackbone::Dinov2 { net, .. } => {
+                Network::with_dinov2(&spec, &head_init(&spec, 0, &device)?, net)?.features(&x)?
             }
         };
         chunks.push(f.detach());
@@ -595,6 +622,9 @@ pub fn train_frozen(
         }
         FrozenBackbone::ResNet18 { net, tensors } => {
             fitam_runtime::FarFieldModel::with_resnet(card, weights, net, tensors)?
+        }
+        FrozenBackbone::Dinov2 { net, record } => {
+            fitam_runtime::FarFieldModel::with_dinov2(card, weights, net, record)?
         }
     };
     Ok((model, report))

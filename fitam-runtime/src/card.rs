@@ -59,6 +59,9 @@ pub struct ModelCard {
     pub training: Option<TrainReport>,
     /// Held-out scores.
     pub metrics: ModelMetrics,
+    /// The frozen DINOv2 backbone's weights file, hash and configuration (DINOv2 models only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dinov2: Option<crate::dinov2::Dinov2Backbone>,
 }
 
 impl ModelCard {
@@ -68,6 +71,8 @@ impl ModelCard {
             format: CARD_FORMAT.into(),
             backbone: if spec.backbone == BackboneKind::ResNet18 {
                 "frozen torchvision ResNet-18 without fc (512 features)".into()
+            } else if let BackboneKind::Dinov2 { features } = spec.backbone {
+                format!("frozen DINOv2 ViT (Hugging Face Dinov2Model layout, {features} features)")
             } else {
                 format!(
                     "patchify cnn: {}, ReLU after each; mean over columns",
@@ -87,6 +92,7 @@ impl ModelCard {
             normalization: [IMAGENET_MEAN, IMAGENET_STD],
             training: None,
             metrics: ModelMetrics::default(),
+            dinov2: None,
         }
     }
 

@@ -747,6 +747,12 @@ impl Dinov2Backbone {
     /// `base` is the model directory, for a relative `weights`.
     pub fn rebuild(&self, base: &Path) -> Result<Dinov2, Dinov2Error> {
         let path = base.join(&self.weights);
+        self.config
+            .validate()
+            .map_err(|source| Dinov2Error::Config {
+                path: path.clone(),
+                source,
+            })?;
         let found = sha256_file(&path)?;
         if found != self.sha256 {
             return Err(Dinov2Error::Hash {

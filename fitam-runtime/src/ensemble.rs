@@ -21,6 +21,8 @@ pub struct FarFieldModel {
     tensors: Vec<Tensor>,
     /// A frozen ResNet-18 backbone and its named tensors (None for the patchify backbone).
     resnet: Option<(crate::resnet::ResNet18, Vec<(String, Tensor)>)>,
+    /// A frozen DINOv2 backbone (its weights stay in the file the card names).
+    dinov2: Option<crate::dinov2::Dinov2>,
     device: Device,
 }
 
@@ -91,6 +93,21 @@ pub enum ModelDirError {
     /// Weights or inference.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A DINOv2 model's card does not name its backbone's weights.
+    #[error("{path}: a DINOv2 model's card needs its `dinov2` record (weights file, SHA-256)")]
+    Dinov2Record {
+        /// The card.
+        path: PathBuf,
+    },
+    /// The DINOv2 backbone the card names cannot be rebuilt (missing file, other hash).
+    #[error("{path}: cannot rebuild the DINOv2 backbone")]
+    Dinov2 {
+        /// The card.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: crate::dinov2::Dinov2Error,
+    },
 }
 
 impl FarFieldModel {
@@ -101,6 +118,7 @@ impl FarFieldModel {
             card,
             tensors,
             resnet: None,
+            dinov2: None,
             device: Device::Cpu,
         })
     }
@@ -117,14 +135,35 @@ impl FarFieldModel {
             card,
             tensors: heads,
             resnet: Some((resnet, resnet_tensors)),
+            dinov2: None,
+            device: Device::Cpu,
+        })
+    }
+
+    /// Wraps trained heads on a frozen DINOv2 backbone; `record` (weights file, hash) goes into
+    /// the card, so that [`FarFieldModel::load`] can rebuild the backbone.
+    pub fn with_dinov2(
+        mut card: ModelCard,
+        heads: Vec<Tensor>,
+        dinov2: crate::dinov2::Dinov2,
+        record: crate::dinov2::Dinov2Backbone,
+    ) -> Result<Self, ModelError> {
+        Network::with_dinov2(&card.spec, &heads, &dinov2)?;
+        card.dinov2 = Some(record);
+        Ok(Self {
+            card,
+            tensors: heads,
+            resnet: None,
+            dinov2: Some(dinov2),
             device: Device::Cpu,
         })
     }
 
     fn network(&self) -> Result<Network<'_>, ModelError> {
-        match &self.resnet {
-            Some((net, _)) => Network::with_resnet(&self.card.spec, &self.tensors, net),
-            None => Network::new(&self.card.spec, &self.tensors),
+        match (&self.resnet, &self.dinov2) {
+            (Some((net, _)), _) => Network::with_resnet(&self.card.spec, &self.tensors, net),
+            (None, Some(net)) => Network::with_dinov2(&self.card.spec, &self.tensors, net),
+            (None, None) => Network::new(&self.card.spec, &self.tensors),
         }
     }
 
@@ -210,8 +249,24 @@ impl FarFieldModel {
         let device = Device::Cpu;
         let weights = dir.join(WEIGHTS_FILE);
         let tensors = crate::model::load_weights(&card.spec, &weights, &device)?;
+        let dinov2 = match card.spec.backbone {
+            BackboneKind::Dinov2 { .. } => {
+                let record = card
+                    .dinov2
+                    .as_ref()
+                    .ok_or_else(|| ModelDirError::Dinov2Record { path: path.clone() })?;
+                let net = record
+                    .rebuild(dir)
+                    .map_err(|source| ModelDirError::Dinov2 {
+                        path: path.clone(),
+                        source,
+                    })?;
+                Some(net)
+            }
+            _ => None,
+        };
         let resnet = match card.spec.backbone {
-            BackboneKind::Patchify => None,
+            BackboneKind::Patchify | BackboneKind::Dinov2 { .. } => None,
             BackboneKind::ResNet18 => Some(crate::model::load_resnet18(
                 &weights,
                 RESNET18_PREFIX,
@@ -222,6 +277,7 @@ impl FarFieldModel {
             card,
             tensors,
             resnet,
+            dinov2,
             device,
         })
     }

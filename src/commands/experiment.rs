@@ -167,11 +167,43 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Train heads only on a frozen torchvision ResNet-18 from this safetensors file.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "backbone")]
     pub resnet18: Option<PathBuf>,
+    /// Train heads only on this frozen backbone, read from `--weights` (`dinov2`: a Hugging
+    /// Face `Dinov2Model` safetensors file, e.g. facebook/dinov2-small's model.safetensors;
+    /// the model card records its path and SHA-256 instead of copying it).
+    #[arg(long, value_enum, requires = "weights")]
+    pub backbone: Option<BackboneArg>,
+    /// The frozen backbone's weights file.
+    #[arg(long, requires = "backbone")]
+    pub weights: Option<PathBuf>,
+    /// DINOv2 feature: the CLS token, or CLS ⊕ mean patch token.
+    #[arg(long, value_enum, default_value_t = Dinov2FeatureArg::Cls)]
+    pub dinov2_feature: Dinov2FeatureArg,
+    /// DINOv2 attention heads (default: hidden size / 64, as every released DINOv2).
+    #[arg(long)]
+    pub dinov2_heads: Option<usize>,
     /// Output folder (model/ and dataset/).
     #[arg(long, default_value = "out/train")]
     pub out: PathBuf,
+}
+
+/// `fitam train --backbone`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum BackboneArg {
+    /// A torchvision ResNet-18 state dict (as `--resnet18`).
+    Resnet18,
+    /// A DINOv2 ViT (S/14, B/14, with or without registers) in the Hugging Face layout.
+    Dinov2,
+}
+
+/// `fitam train --dinov2-feature`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Dinov2FeatureArg {
+    /// The CLS token after the final LayerNorm.
+    Cls,
+    /// CLS ⊕ the mean patch token.
+    ClsMean,
 }
 
 /// `fitam train`.
@@ -180,8 +212,17 @@ pub fn train(args: TrainArgs) -> Result<()> {
         log,
         config,
         resnet18,
+        backbone,
+        weights,
+        dinov2_feature,
+        dinov2_heads,
         out,
     } = args;
+    let (resnet18, dinov2) = match (backbone, weights) {
+        (Some(BackboneArg::Resnet18), Some(w)) => (Some(w), None),
+        (Some(BackboneArg::Dinov2), Some(w)) => (resnet18, Some(w)),
+        _ => (resnet18, None),
+    };
 
     let cfg: DemoConfig = match config {
         Some(path) => read_json(&path, "demo config")?,
@@ -195,14 +236,23 @@ pub fn train(args: TrainArgs) -> Result<()> {
     dataset.save(out.join("dataset"))?;
     let width = log.frames[0].image.width;
     let card = |spec| ModelCard::new(spec, fitam, width);
-    let model = match resnet18 {
-        None => {
+    let model = match (resnet18, dinov2) {
+        (_, Some(path)) => {
+            let feature = match dinov2_feature {
+                Dinov2FeatureArg::Cls => fitam_runtime::dinov2::Dinov2Feature::Cls,
+                Dinov2FeatureArg::ClsMean => fitam_runtime::dinov2::Dinov2Feature::ClsMean,
+            };
+            let backbone = FrozenBackbone::dinov2(&path, dinov2_heads, feature)
+                .with_context(|| format!("cannot load DINOv2 from {}", path.display()))?;
+            train_frozen(&dataset, &log, &cfg.train, backbone, card, true)?.0
+        }
+        (None, None) => {
             let (spec, weights, report) = fitam_learn::train(&dataset, &log, &cfg.train, true)?;
             let mut c = card(spec);
             c.training = Some(report);
             FarFieldModel::new(c, weights)?
         }
-        Some(path) => {
+        (Some(path), None) => {
             let backbone = FrozenBackbone::resnet18(&path, "")?;
             train_frozen(&dataset, &log, &cfg.train, backbone, card, true)?.0
         }

@@ -26,6 +26,15 @@ pub enum ModelError {
     /// candle failed.
     #[error("candle")]
     Candle(#[from] candle_core::Error),
+    /// The DINOv2 backbone.
+    #[error(transparent)]
+    Dinov2(Box<crate::dinov2::Dinov2Error>),
+}
+
+impl From<crate::dinov2::Dinov2Error> for ModelError {
+    fn from(e: crate::dinov2::Dinov2Error) -> Self {
+        ModelError::Dinov2(Box::new(e))
+    }
 }
 
 impl From<WeightsError> for ModelError {
@@ -73,6 +82,18 @@ pub enum SpecError {
         /// Product of the layers' kernels.
         stride: usize,
     },
+    /// A DINOv2 spec's input is smaller than a patch or its feature length is 0.
+    #[error(
+        "model spec: DINOv2 needs inputs of at least 14 × 14 px and features > 0, got {height} × {width}, {features}"
+    )]
+    Dinov2Input {
+        /// Slice height.
+        height: usize,
+        /// Slice width.
+        width: usize,
+        /// Feature length.
+        features: usize,
+    },
 }
 
 /// Why tensors do not fit a spec ([`Network::new`], [`Network::with_resnet`],
@@ -106,6 +127,15 @@ pub enum TensorsError {
     /// [`save_weights`] was given tensors whose count or shapes differ from the spec's.
     #[error("model spec: the tensors do not match the spec's names and shapes")]
     Mismatch,
+    /// A DINOv2 spec was given to [`Network::new`].
+    #[error("model spec: a DINOv2 model needs its backbone: use Network::with_dinov2")]
+    NeedsDinov2,
+    /// [`Network::with_dinov2`] was given another spec, heads, or a backbone of another
+    /// feature length.
+    #[error(
+        "model spec: with_dinov2 takes a DINOv2 spec of the backbone's feature length and its two head tensors"
+    )]
+    NotDinov2Heads,
 }
 
 /// Why a weights file could not be read or written, or does not match the spec

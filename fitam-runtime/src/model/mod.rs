@@ -68,6 +68,12 @@ pub enum BackboneKind {
     /// average pooling), loaded from a safetensors state dict; its tensors are stored under
     /// `backbone.resnet18.` with torchvision's names.
     ResNet18,
+    /// A frozen DINOv2 ViT ([`crate::dinov2`]) whose weights file the model card names
+    /// ([`crate::ModelCard::dinov2`]); the model's own weights file holds only the heads.
+    Dinov2 {
+        /// Feature length F (D for the CLS token, 2 · D for CLS ⊕ mean patch token).
+        features: usize,
+    },
 }
 
 /// Prefix of a ResNet-18 backbone's tensors in a model's weights file.
@@ -109,6 +115,16 @@ impl ModelSpec {
             }
             return Ok(());
         }
+        if let BackboneKind::Dinov2 { features } = self.backbone {
+            if self.input_height < 14 || self.input_width < 14 || features == 0 {
+                return Err(SpecError::Dinov2Input {
+                    height: self.input_height,
+                    width: self.input_width,
+                    features,
+                });
+            }
+            return Ok(());
+        }
         if self.layers.is_empty() || self.layers.iter().any(|l| l.kernel == 0 || l.channels == 0) {
             return Err(SpecError::Layers {
                 layers: self.layers.clone(),
@@ -145,6 +161,9 @@ impl ModelSpec {
         if self.backbone == BackboneKind::ResNet18 {
             return 512;
         }
+        if let BackboneKind::Dinov2 { features } = self.backbone {
+            return features;
+        }
         self.layers.last().map_or(0, |l| l.channels) * self.output_hw().0
     }
 
@@ -154,7 +173,7 @@ impl ModelSpec {
         let mut c_in = 3;
         let layers: &[ConvLayer] = match self.backbone {
             BackboneKind::Patchify => &self.layers,
-            BackboneKind::ResNet18 => &[],
+            BackboneKind::ResNet18 | BackboneKind::Dinov2 { .. } => &[],
         };
         for (i, l) in layers.iter().enumerate() {
             let (c, k) = (l.channels, l.kernel);
@@ -241,6 +260,7 @@ pub struct Network<'a> {
     spec: &'a ModelSpec,
     tensors: &'a [Tensor],
     resnet: Option<&'a crate::resnet::ResNet18>,
+    dinov2: Option<&'a crate::dinov2::Dinov2>,
 }
 
 /// Checks each tensor's shape against `shapes` (name, dims), in order.
@@ -272,10 +292,14 @@ impl<'a> Network<'a> {
         if spec.backbone == BackboneKind::ResNet18 {
             return Err(TensorsError::NeedsResNet.into());
         }
+        if matches!(spec.backbone, BackboneKind::Dinov2 { .. }) {
+            return Err(TensorsError::NeedsDinov2.into());
+        }
         Ok(Self {
             spec,
             tensors,
             resnet: None,
+            dinov2: None,
         })
     }
 
@@ -294,6 +318,30 @@ impl<'a> Network<'a> {
             spec,
             tensors: heads,
             resnet: Some(resnet),
+            dinov2: None,
+        })
+    }
+
+    /// A DINOv2 network: `heads` are the two head tensors, `dinov2` the frozen backbone, whose
+    /// feature length must be the spec's.
+    pub fn with_dinov2(
+        spec: &'a ModelSpec,
+        heads: &'a [Tensor],
+        dinov2: &'a crate::dinov2::Dinov2,
+    ) -> Result<Self, ModelError> {
+        let fits = spec.backbone
+            == BackboneKind::Dinov2 {
+                features: dinov2.feature_dim(),
+            };
+        if !fits || heads.len() != 2 {
+            return Err(TensorsError::NotDinov2Heads.into());
+        }
+        check_shapes(&spec.tensor_shapes(), heads)?;
+        Ok(Self {
+            spec,
+            tensors: heads,
+            resnet: None,
+            dinov2: Some(dinov2),
         })
     }
 
@@ -309,6 +357,9 @@ impl<'a> Network<'a> {
                 width: w,
             }
             .into());
+        }
+        if let Some(net) = self.dinov2 {
+            return Ok(net.forward_nhwc(x)?);
         }
         if let Some(resnet) = self.resnet {
             let nchw = x.permute((0, 3, 1, 2))?.contiguous()?;
