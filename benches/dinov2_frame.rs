@@ -55,7 +55,9 @@ fn frame(c: &mut Criterion) {
             let image = RgbImage::new(
                 K * w,
                 h,
-                (0..K * w * h * 3).map(|i| ((i * 131) % 251) as u8).collect(),
+                (0..K * w * h * 3)
+                    .map(|i| ((i * 131) % 251) as u8)
+                    .collect(),
             )
             .unwrap();
             let columns: Vec<u32> = (0..K).map(|k| k * w).collect();

@@ -163,10 +163,11 @@ fn dinov2_heads_train_save_load_and_refuse_another_backbone() {
     assert!(
         matches!(
             &err,
-            ModelDirError::Dinov2 {
-                source: Dinov2Error::Hash { expected, found, .. },
-                ..
-            } if expected == &record.sha256 && found != expected
+            ModelDirError::Dinov2 { source, .. } if matches!(
+                &**source,
+                Dinov2Error::Hash { expected, found, .. }
+                    if expected == &record.sha256 && found != expected
+            )
         ),
         "{err:?}"
     );

@@ -100,7 +100,13 @@ pub enum TrainError {
     Model(#[from] ModelError),
     /// The frozen DINOv2 backbone could not be loaded.
     #[error(transparent)]
-    Dinov2(#[from] fitam_runtime::dinov2::Dinov2Error),
+    Dinov2(Box<fitam_runtime::dinov2::Dinov2Error>),
+}
+
+impl From<fitam_runtime::dinov2::Dinov2Error> for TrainError {
+    fn from(e: fitam_runtime::dinov2::Dinov2Error) -> Self {
+        TrainError::Dinov2(Box::new(e))
+    }
 }
 
 impl From<SpecError> for TrainError {

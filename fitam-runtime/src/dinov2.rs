@@ -112,7 +112,8 @@ impl Dinov2Config {
         if self.num_hidden_layers == 0 {
             return Err(bad("num_hidden_layers", 0));
         }
-        if self.num_attention_heads == 0 || !self.hidden_size.is_multiple_of(self.num_attention_heads)
+        if self.num_attention_heads == 0
+            || !self.hidden_size.is_multiple_of(self.num_attention_heads)
         {
             return Err(bad("num_attention_heads", self.num_attention_heads));
         }
@@ -137,12 +138,18 @@ impl Dinov2Config {
         let mut out: Vec<(String, Vec<usize>)> = vec![
             ("embeddings.cls_token".into(), vec![1, 1, d]),
             ("embeddings.mask_token".into(), vec![1, d]),
-            ("embeddings.position_embeddings".into(), vec![1, g * g + 1, d]),
+            (
+                "embeddings.position_embeddings".into(),
+                vec![1, g * g + 1, d],
+            ),
             (
                 "embeddings.patch_embeddings.projection.weight".into(),
                 vec![d, 3, p, p],
             ),
-            ("embeddings.patch_embeddings.projection.bias".into(), vec![d]),
+            (
+                "embeddings.patch_embeddings.projection.bias".into(),
+                vec![d],
+            ),
         ];
         if self.num_register_tokens > 0 {
             out.push((
@@ -216,7 +223,7 @@ impl Dinov2Config {
             num_hidden_layers: layers,
             num_attention_heads: heads.unwrap_or(d / DINOV2_HEAD_DIM),
             patch_size: p,
-            mlp_ratio: if d == 0 { 0 } else { h / d },
+            mlp_ratio: h.checked_div(d).unwrap_or(0),
             image_size: side * p,
             num_register_tokens: registers,
             layer_norm_eps: 1e-6,

@@ -106,7 +106,7 @@ pub enum ModelDirError {
         path: PathBuf,
         /// Cause.
         #[source]
-        source: crate::dinov2::Dinov2Error,
+        source: Box<crate::dinov2::Dinov2Error>,
     },
 }
 
@@ -259,7 +259,7 @@ impl FarFieldModel {
                     .rebuild(dir)
                     .map_err(|source| ModelDirError::Dinov2 {
                         path: path.clone(),
-                        source,
+                        source: Box::new(source),
                     })?;
                 Some(net)
             }

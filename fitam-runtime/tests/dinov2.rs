@@ -45,8 +45,8 @@ fn matches_transformers_on_the_fixture() {
     for (name, m) in models {
         let dir = fixture().join(name);
         let heads = m["config"]["num_attention_heads"].as_u64().unwrap() as usize;
-        let cases = candle_core::safetensors::load(dir.join("cases.safetensors"), &Device::Cpu)
-            .unwrap();
+        let cases =
+            candle_core::safetensors::load(dir.join("cases.safetensors"), &Device::Cpu).unwrap();
         for feature in [Dinov2Feature::Cls, Dinov2Feature::ClsMean] {
             let net = Dinov2::load(&dir.join("model.safetensors"), Some(heads), feature).unwrap();
             let c = net.config();
@@ -69,7 +69,13 @@ fn matches_transformers_on_the_fixture() {
                 let expected = &cases[&format!("{key}.{k}")];
                 let got = net.forward(x).unwrap();
                 let diff = max_abs_diff(&got, expected);
-                let scale = expected.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                let scale = expected
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
                 println!(
                     "{name} {key} input {:?}: max |Δ| = {diff:.2e} (max |y| = {})",
                     x.dims(),
