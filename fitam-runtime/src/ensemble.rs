@@ -273,6 +273,10 @@ impl FarFieldModel {
                 &device,
             )?),
         };
+        if let Some(net) = &dinov2 {
+            // The card's feature length must be the rebuilt backbone's.
+            Network::with_dinov2(&card.spec, &tensors, net)?;
+        }
         Ok(Self {
             card,
             tensors,
