@@ -204,3 +204,34 @@ fn refuses_files_not_in_the_layout() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A bf16 file reads as the f32 file of the same (bf16-rounded) values.
+#[test]
+fn reads_bf16_weights_as_f32() {
+    let dir = std::env::temp_dir().join(format!("fitam-dinov2-bf16-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let src = fixture().join("small/model.safetensors");
+    let base = candle_core::safetensors::load(&src, &Device::Cpu).unwrap();
+    let bf16: HashMap<String, Tensor> = base
+        .iter()
+        .map(|(k, t)| (k.clone(), t.to_dtype(DType::BF16).unwrap()))
+        .collect();
+    let rounded: HashMap<String, Tensor> = bf16
+        .iter()
+        .map(|(k, t)| (k.clone(), t.to_dtype(DType::F32).unwrap()))
+        .collect();
+    let (pb, pf) = (dir.join("bf16.safetensors"), dir.join("f32.safetensors"));
+    candle_core::safetensors::save(&bf16, &pb).unwrap();
+    candle_core::safetensors::save(&rounded, &pf).unwrap();
+    let x = Tensor::ones((2, 3, 42, 28), DType::F32, &Device::Cpu).unwrap();
+    let yb = Dinov2::load(&pb, Some(4), Dinov2Feature::ClsMean)
+        .unwrap()
+        .forward(&x)
+        .unwrap();
+    let yf = Dinov2::load(&pf, Some(4), Dinov2Feature::ClsMean)
+        .unwrap()
+        .forward(&x)
+        .unwrap();
+    assert_eq!(max_abs_diff(&yb, &yf), 0.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
