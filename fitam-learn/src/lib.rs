@@ -9,5 +9,5 @@ pub mod train;
 
 pub use dataset::{Balancing, Dataset, DatasetConfig, DatasetError, Sample};
 pub use drivelog::{DriveLog, DriveLogError, LoggedFrame, ObservedMap};
-pub use metrics::weighted_auc;
+pub use metrics::{bootstrap_auc_interval, confusion, weighted_auc};
 pub use train::{FrozenBackbone, TrainError, train, train_frozen};

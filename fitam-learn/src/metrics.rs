@@ -1,4 +1,5 @@
-//! Scores of a trained model on held-out data: the paper's Table IV metric.
+//! Scores of a trained model on held-out data: the paper's Table IV metric, confusion counts and
+//! a bootstrap interval of the metric over frames.
 
 /// Class-weighted one-vs-rest ROC AUC (scikit-learn's `average="weighted"`): the AUC of each
 /// class present with both positives and negatives, weighted by its support. `probs` holds
@@ -19,6 +20,71 @@ pub fn weighted_auc(probs: &[f32], labels: &[u8], classes: usize) -> Option<f64>
         weight += pos;
     }
     (weight > 0 && labels.iter().any(|&l| labels[0] != l)).then(|| total / weight as f64)
+}
+
+/// Confusion counts `[true class][predicted class]`, the prediction being the argmax of each
+/// sample's `classes` probabilities (the first of equal maxima).
+pub fn confusion(probs: &[f32], labels: &[u8], classes: usize) -> Vec<Vec<usize>> {
+    let mut m = vec![vec![0usize; classes]; classes];
+    for (d, &l) in probs.chunks_exact(classes).zip(labels) {
+        let pred = (0..classes).fold(0, |best, c| if d[c] > d[best] { c } else { best });
+        if let Some(row) = m.get_mut(l as usize) {
+            row[pred] += 1;
+        }
+    }
+    m
+}
+
+/// Percentile interval of [`weighted_auc`] over `reps` bootstrap resamples of whole groups
+/// (e.g. frames: neighbouring slices of one frame are not independent), drawn with
+/// replacement by a ChaCha8 generator seeded with `seed`; `level` is the coverage, e.g. 0.95.
+/// `groups[i]` is sample i's group id. None when fewer than two groups occur or too few
+/// resamples have two classes.
+pub fn bootstrap_auc_interval(
+    probs: &[f32],
+    labels: &[u8],
+    groups: &[u32],
+    classes: usize,
+    reps: usize,
+    level: f64,
+    seed: u64,
+) -> Option<[f64; 2]> {
+    use rand::{Rng, SeedableRng};
+    let mut ids: Vec<u32> = groups.to_vec();
+    ids.sort_unstable();
+    ids.dedup();
+    if ids.len() < 2 || reps == 0 {
+        return None;
+    }
+    // Samples of each group, by position in `ids`.
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); ids.len()];
+    for (i, g) in groups.iter().enumerate() {
+        let k = ids.binary_search(g).expect("every group is in ids");
+        members[k].push(i);
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut aucs = Vec::with_capacity(reps);
+    let (mut p, mut l) = (Vec::new(), Vec::new());
+    for _ in 0..reps {
+        p.clear();
+        l.clear();
+        for _ in 0..ids.len() {
+            for &i in &members[rng.random_range(0..ids.len())] {
+                p.extend_from_slice(&probs[i * classes..(i + 1) * classes]);
+                l.push(labels[i]);
+            }
+        }
+        if let Some(a) = weighted_auc(&p, &l, classes) {
+            aucs.push(a);
+        }
+    }
+    if aucs.len() < reps.div_ceil(2) {
+        return None;
+    }
+    aucs.sort_by(f64::total_cmp);
+    let q = |f: f64| aucs[((f * (aucs.len() - 1) as f64).round() as usize).min(aucs.len() - 1)];
+    let tail = (1.0 - level.clamp(0.0, 1.0)) / 2.0;
+    Some([q(tail), q(1.0 - tail)])
 }
 
 /// Mann–Whitney AUC with ties counted as one half.
@@ -69,5 +135,45 @@ mod tests {
         let probs = [0.9, 0.1, 0.8, 0.2, 0.7, 0.3, 0.1, 0.9];
         assert_eq!(weighted_auc(&probs, &labels, 2), Some(1.0));
         assert_eq!(weighted_auc(&[0.5, 0.5], &[1], 2), None);
+    }
+
+    #[test]
+    fn confusion_counts_argmax_per_true_class() {
+        let probs = [0.9, 0.1, 0.2, 0.8, 0.6, 0.4, 0.3, 0.7];
+        let labels = [0u8, 0, 1, 1];
+        assert_eq!(confusion(&probs, &labels, 2), vec![vec![1, 1], vec![1, 1]]);
+    }
+
+    #[test]
+    fn bootstrap_interval_brackets_the_auc_and_narrows_with_data() {
+        use rand::{Rng, SeedableRng};
+        // Noisy scores: class 1 scores higher on average. Groups of 4 samples.
+        let sample = |n: usize, seed: u64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut probs = Vec::new();
+            let mut labels = Vec::new();
+            for i in 0..n {
+                let l = (i % 2) as u8;
+                let p1: f32 = (0.35 + 0.3 * l as f32 + rng.random_range(-0.3..0.3)).clamp(0.0, 1.0);
+                probs.extend_from_slice(&[1.0 - p1, p1]);
+                labels.push(l);
+            }
+            let groups: Vec<u32> = (0..n as u32).map(|i| i / 4).collect();
+            (probs, labels, groups)
+        };
+        let (p, l, g) = sample(400, 1);
+        let auc = weighted_auc(&p, &l, 2).unwrap();
+        let [lo, hi] = bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7).unwrap();
+        assert!(lo < auc && auc < hi && lo > 0.5 && hi <= 1.0, "{lo} {auc} {hi}");
+        // Seeded: the same interval again.
+        assert_eq!(
+            bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7),
+            Some([lo, hi])
+        );
+        let (p, l, g) = sample(40, 1);
+        let [lo_small, hi_small] = bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7).unwrap();
+        assert!(hi_small - lo_small > hi - lo);
+        // One group only: no interval.
+        assert_eq!(bootstrap_auc_interval(&p, &l, &vec![0; 40], 2, 50, 0.95, 7), None);
     }
 }

@@ -3,7 +3,7 @@
 
 use super::march::{MaxMin, imax, imin};
 use super::scene::{BLOCK, CellStyle};
-use super::shade::{self, DISTANT_LAND};
+use super::shade;
 use super::{Frame, Renderer, to_byte};
 
 /// Rows of one image column already filled: all rows from `bottom` down, plus (when
@@ -76,7 +76,8 @@ impl Column<'_, '_> {
 
     #[inline(always)]
     pub(super) fn put(&mut self, r: usize, colour: [f32; 3], d: f32) {
-        self.r.put(self.rgb, r, self.c, colour, d);
+        self.r
+            .put(self.rgb, r, self.c, colour, d, self.f.scene.sky_horizon);
     }
 
     /// Ground pixel of `cell` for row `r` hitting the ground at distance `d`.
@@ -300,7 +301,7 @@ impl Column<'_, '_> {
         if (w_first..w_last + 1).all(|w| free_in(&self.cov, w) == 0) {
             return;
         }
-        let base = shade::crown_colour(tint);
+        let base = f.scene.crown_colour(tint);
         let h = top - under;
         let inv_h = 1.0 / h.max(0.5);
         let along = if face < 2 {
@@ -350,12 +351,13 @@ impl Column<'_, '_> {
             let s = self.slope(r);
             if num < 0.0 && s < 0.0 {
                 let d = self.hit(r, num).max(d_end);
-                self.put(r, DISTANT_LAND, d);
+                self.put(r, self.f.scene.distant_land, d);
             } else {
-                let sky = if self.k == 1.0 {
+                let scene = self.f.scene;
+                let sky = if self.k == 1.0 && scene.original_sky {
                     self.r.sky_rows[r]
                 } else {
-                    shade::sky(s).map(to_byte)
+                    shade::sky_between(s, scene.sky_horizon, scene.sky_zenith).map(to_byte)
                 };
                 let i = 3 * (r * self.r.config.camera.width as usize + self.c);
                 self.rgb[i..i + 3].copy_from_slice(&sky);

@@ -43,7 +43,9 @@
 //! through the terrain normal, object faces by their orientation, trunks by their round
 //! normal; everything is hazed towards the horizon sky colour with distance. All of it is a
 //! pure function of world, [`SceneStyle`], pose, configuration and (only with `jitter > 0`)
-//! the frame seed.
+//! the frame seed. A [`Season`] shifts the palette ([`SceneStyle::palette`]: colour gains per
+//! cover, seeded snow on open ground, crown foliage, sky and haze) without touching geometry;
+//! summer is the original palette, byte for byte.
 //!
 //! # Geometry
 //! Column `c`'s centre looks along `left_yaw − offset(c)` with fitam-core's
@@ -62,11 +64,13 @@ pub mod demo;
 mod image;
 mod march;
 mod scene;
+mod season;
 mod shade;
 
 pub use self::config::{PanoramaConfig, PanoramaConfigError};
 pub use self::image::Image;
 pub use self::scene::{Scene, SceneError, SceneStyle};
+pub use self::season::{CoverShift, Palette, PaletteError, Season, UnknownSeason};
 
 use core::f64::consts::TAU;
 
@@ -76,7 +80,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use self::march::{fmax, fmin};
-use self::shade::SKY_HORIZON;
 
 /// Why a frame could not be rendered.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -353,12 +356,12 @@ impl Renderer {
     }
 
     #[inline(always)]
-    fn put(&self, rgb: &mut [u8], r: usize, c: usize, colour: [f32; 3], d: f32) {
+    fn put(&self, rgb: &mut [u8], r: usize, c: usize, colour: [f32; 3], d: f32, haze: [f32; 3]) {
         let f = self.haze(d);
         let i = 3 * (r * self.config.camera.width as usize + c);
         // Four lanes (the fourth unused) so that LLVM keeps the blend in one SSE register.
         let c4 = [colour[0], colour[1], colour[2], 0.0];
-        let sky = [SKY_HORIZON[0], SKY_HORIZON[1], SKY_HORIZON[2], 0.0];
+        let sky = [haze[0], haze[1], haze[2], 0.0];
         let mut out = [0u8; 4];
         for k in 0..4 {
             out[k] = to_byte(c4[k] + (sky[k] - c4[k]) * f);

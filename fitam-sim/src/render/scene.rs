@@ -1,11 +1,12 @@
 //! A world prepared for rendering: one packed style record per cell, terrain corner heights and
 //! the lighting of object faces. Built once per world, shared by every frame.
 
+use super::season::{Palette, PaletteError};
 use super::shade::{self, CENTRE, EDGE_E, EDGE_N, EDGE_S, EDGE_W, ROW_DIR_SHIFT};
 use crate::world::{LandCover, World};
 use rayon::prelude::*;
 
-/// Scene-wide appearance: the sun, tree crowns and the texture seed.
+/// Scene-wide appearance: the sun, tree crowns, the texture seed and the season's palette.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneStyle {
     /// Direction towards the sun, radians, yaw convention (0 along +x, counter-clockwise).
@@ -19,6 +20,9 @@ pub struct SceneStyle {
     /// Seed of the procedural textures (the same world with another seed looks slightly
     /// different: field parcels, building colours, mottling).
     pub texture_seed: u64,
+    /// Colours of the season (see [`Season`](super::Season)); the default is summer, the
+    /// original palette. The snow patches are seeded by `texture_seed`.
+    pub palette: Palette,
 }
 
 impl Default for SceneStyle {
@@ -28,6 +32,7 @@ impl Default for SceneStyle {
             sun_elevation: 0.7,
             tree_crowns: true,
             texture_seed: 0,
+            palette: Palette::summer(),
         }
     }
 }
@@ -72,6 +77,9 @@ pub enum SceneError {
         /// Azimuth, radians.
         azimuth: f32,
     },
+    /// A palette field is out of range.
+    #[error("scene style")]
+    Palette(#[from] PaletteError),
 }
 
 /// The underside and colour of the crown slab over a cell: the slab spans `base` to the cell's
@@ -166,6 +174,13 @@ pub struct Scene {
     pub(crate) block_flat: Vec<f32>,
     pub(crate) block_cols: usize,
     pub(crate) salt: u32,
+    /// The palette's crown foliage (dark, light), sky and distant land.
+    pub(crate) foliage: [[f32; 3]; 2],
+    pub(crate) sky_horizon: [f32; 3],
+    pub(crate) sky_zenith: [f32; 3],
+    pub(crate) distant_land: [f32; 3],
+    /// The sky is the original one, so the renderer's precomputed sky rows hold.
+    pub(crate) original_sky: bool,
 }
 
 /// Edge of the coarse blocks that let rays skip terrain that cannot show, cells.
@@ -234,6 +249,9 @@ impl Scene {
                 azimuth: style.sun_azimuth,
             });
         }
+        style.palette.validate()?;
+        let palette = style.palette;
+        let recolour = !palette.keeps_cells();
         let res = world.resolution;
         let salt = (style.texture_seed ^ (style.texture_seed >> 32)) as u32 ^ 0x5eed_f17a;
 
@@ -276,6 +294,9 @@ impl Scene {
                     0
                 };
                 let mut colour = shade::cell_colour(id, px, py, salt);
+                if recolour {
+                    colour = palette.recolour(id, colour, px, py, salt);
+                }
                 match class {
                     LandCover::Road => {
                         let other = |dx: isize, dy: isize| {
@@ -452,7 +473,18 @@ impl Scene {
             block_flat,
             block_cols,
             salt,
+            foliage: palette.foliage,
+            sky_horizon: palette.sky_horizon,
+            sky_zenith: palette.sky_zenith,
+            distant_land: palette.distant_land,
+            original_sky: palette.keeps_sky(),
         })
+    }
+
+    /// Foliage colour of a crown with the given tint, in this scene's palette.
+    #[inline(always)]
+    pub(crate) fn crown_colour(&self, tint: u8) -> [f32; 3] {
+        shade::mix(self.foliage[0], self.foliage[1], tint as f32 * (1.0 / 255.0))
     }
 
     /// Storage index of cell (x, y) in `cells`, `solids` and `tints`, which are kept in

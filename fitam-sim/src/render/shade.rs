@@ -104,8 +104,14 @@ pub(crate) fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
 /// Sky colour at slope `s` (tangent of the elevation angle) above the horizon.
 #[inline(always)]
 pub(crate) fn sky(s: f32) -> [f32; 3] {
+    sky_between(s, SKY_HORIZON, SKY_ZENITH)
+}
+
+/// Sky colour at slope `s` above the horizon between the given horizon and zenith colours.
+#[inline(always)]
+pub(crate) fn sky_between(s: f32, horizon: [f32; 3], zenith: [f32; 3]) -> [f32; 3] {
     let t = (s * 4.0).clamp(0.0, 1.0);
-    mix(SKY_HORIZON, SKY_ZENITH, t * (2.0 - t))
+    mix(horizon, zenith, t * (2.0 - t))
 }
 
 /// `floor(v)` as an integer for texture lattices, in three instructions: adding 1.5 · 2²³
@@ -325,16 +331,6 @@ pub(crate) fn side_pixel(
             scale(base, light * (0.8 + 0.4 * grain))
         }
     }
-}
-
-/// Foliage colour of a crown with the given tint.
-#[inline(always)]
-pub(crate) fn crown_colour(tint: u8) -> [f32; 3] {
-    mix(
-        [0.13, 0.29, 0.10],
-        [0.27, 0.38, 0.13],
-        tint as f32 * (1.0 / 255.0),
-    )
 }
 
 /// Pixel on the underside of a crown at world point (x, y): shadowed foliage.

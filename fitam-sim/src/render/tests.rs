@@ -477,3 +477,175 @@ fn tiny_and_odd_sized_worlds_render() {
         }
     }
 }
+
+/// A 240 × 240 world of strips running north: grass, road, water, forest floor, field; one
+/// tree of 8 m on the grass.
+fn season_world() -> World {
+    let n = 240;
+    let mut w = flat(n, LandCover::Grass);
+    for y in 0..n {
+        for x in 0..n {
+            w.cover[y * n + x] = match x {
+                0..100 => LandCover::Grass,
+                100..120 => LandCover::Road,
+                120..150 => LandCover::Water,
+                150..200 => LandCover::Forest,
+                _ => LandCover::Field,
+            };
+        }
+    }
+    let i = 120 * n + 70;
+    w.cover[i] = LandCover::Tree;
+    w.object_height[i] = 8;
+    w
+}
+
+/// Mean colour and share of near-white ("snow") cells of class `class` in `scene`.
+fn cover_stats(scene: &Scene, world: &World, class: LandCover) -> ([f64; 3], f64) {
+    let (mut sum, mut white, mut n) = ([0.0f64; 3], 0usize, 0usize);
+    for y in 0..world.height {
+        for x in 0..world.width {
+            if world.cover[y * world.width + x] != class {
+                continue;
+            }
+            let c = scene.cells[scene.tile_index(x, y)].rgb;
+            for k in 0..3 {
+                sum[k] += c[k] as f64 / 255.0;
+            }
+            white += (c.iter().all(|&v| v > 200)) as usize;
+            n += 1;
+        }
+    }
+    (sum.map(|s| s / n as f64), white as f64 / n as f64)
+}
+
+#[test]
+fn summer_is_the_original_palette_byte_for_byte() {
+    let world = season_world();
+    let r = Renderer::new(PanoramaConfig::default()).unwrap();
+    let default = Scene::new(&world).unwrap();
+    let summer = Scene::with_style(&world, &Season::Summer.style()).unwrap();
+    assert_eq!(Season::Summer.style(), SceneStyle::default());
+    assert_eq!(default.cells, summer.cells);
+    for (x, yaw) in [(60.0, 0.0), (110.0, 1.3), (170.0, -2.0)] {
+        let pose = Pose::new(x, 120.0, yaw);
+        let a = r.render(&default, pose, 0).unwrap();
+        assert_eq!(a.rgb, r.render(&summer, pose, 0).unwrap().rgb);
+        // A palette equal to summer but built field by field also keeps every byte.
+        let copy = Palette {
+            covers: [CoverShift {
+                gain: [1.0; 3],
+                snow: 0.0,
+            }; 13],
+            ..Season::Fall.palette()
+        };
+        let copy = Palette {
+            foliage: Palette::summer().foliage,
+            sky_horizon: Palette::summer().sky_horizon,
+            sky_zenith: Palette::summer().sky_zenith,
+            distant_land: Palette::summer().distant_land,
+            ..copy
+        };
+        let style = SceneStyle {
+            palette: copy,
+            ..SceneStyle::default()
+        };
+        let same = Scene::with_style(&world, &style).unwrap();
+        assert_eq!(a.rgb, r.render(&same, pose, 0).unwrap().rgb);
+    }
+}
+
+#[test]
+fn fall_and_winter_change_the_intended_covers() {
+    let world = season_world();
+    let scene = |s: Season| Scene::with_style(&world, &s.style()).unwrap();
+    let (summer, fall, winter) = (
+        scene(Season::Summer),
+        scene(Season::Fall),
+        scene(Season::Winter),
+    );
+    // Geometry is the season's business nowhere.
+    assert_eq!(summer.solids, winter.solids);
+    assert_eq!(summer.solids, fall.solids);
+    let stats = |s: &Scene, c| cover_stats(s, &world, c);
+    // Fall: grass turns from green (g > r) to dry (r ≥ g); water and road keep their colour.
+    let (g_summer, _) = stats(&summer, LandCover::Grass);
+    let (g_fall, _) = stats(&fall, LandCover::Grass);
+    assert!(g_summer[1] > g_summer[0] * 1.3, "{g_summer:?}");
+    assert!(g_fall[0] >= g_fall[1], "{g_fall:?}");
+    for c in [LandCover::Water, LandCover::Road] {
+        assert_eq!(stats(&summer, c), stats(&fall, c), "{c:?}");
+    }
+    // Winter: snow on most of the grass and field, less on the road and forest floor, none on
+    // water; the snow share follows the palette's coverage order.
+    let share = |c| stats(&winter, c).1;
+    let (grass, field, road, forest, water) = (
+        share(LandCover::Grass),
+        share(LandCover::Field),
+        share(LandCover::Road),
+        share(LandCover::Forest),
+        share(LandCover::Water),
+    );
+    assert!(grass > 0.6 && field > 0.6, "grass {grass}, field {field}");
+    assert!(road < grass && forest < grass && road > 0.0, "road {road}, forest {forest}");
+    assert_eq!(water, 0.0);
+    assert_eq!(stats(&summer, LandCover::Grass).1, 0.0);
+    assert_eq!(
+        stats(&summer, LandCover::Water),
+        stats(&winter, LandCover::Water)
+    );
+    // Snow is seeded by the texture seed: another seed, other patches, about as much snow.
+    let other = Scene::with_style(
+        &world,
+        &SceneStyle {
+            texture_seed: 9,
+            ..Season::Winter.style()
+        },
+    )
+    .unwrap();
+    let other_grass = cover_stats(&other, &world, LandCover::Grass).1;
+    assert!((other_grass - grass).abs() < 0.15, "{other_grass} vs {grass}");
+    assert_ne!(other.cells, winter.cells);
+
+    // Rendered: the tree 20 m ahead shows green foliage in summer, orange/yellow in fall, dark
+    // bare grey-brown in winter; the sky is whiter in winter.
+    let r = Renderer::new(PanoramaConfig::default()).unwrap();
+    let pose = Pose::new(50.0, 120.0, 0.0);
+    let px = |s: &Scene, c: u32, y: u32| r.render(s, pose, 0).unwrap().pixel(c, y);
+    let (ps, pf, pw) = (px(&summer, 0, 0), px(&fall, 0, 0), px(&winter, 0, 0));
+    assert!(!is_sky(ps) && ps[1] > ps[0], "summer crown {ps:?}");
+    assert!(pf[0] > pf[1] && pf[1] > pf[2], "fall crown {pf:?}");
+    let lum = |p: [u8; 3]| p.iter().map(|&v| v as u32).sum::<u32>();
+    assert!(
+        lum(pw) < lum(ps) && (pw[0] as i32 - pw[1] as i32).abs() < 25,
+        "winter crown {pw:?}"
+    );
+    let (ss, sw) = (px(&summer, 512, 0), px(&winter, 512, 0));
+    assert!(is_sky(ss) && sw[0] > ss[0] + 10, "sky {ss:?} vs {sw:?}");
+}
+
+#[test]
+fn palettes_are_validated_and_seasons_parse() {
+    for s in Season::ALL {
+        assert_eq!(s.palette().validate(), Ok(()));
+        assert_eq!(s.name().parse::<Season>(), Ok(s));
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(json, format!("\"{}\"", s.name()));
+        assert_eq!(serde_json::from_str::<Season>(&json).unwrap(), s);
+    }
+    assert!("spring".parse::<Season>().is_err());
+    let mut p = Season::Winter.palette();
+    p.covers[LandCover::Tree as usize].snow = 0.5;
+    let style = SceneStyle {
+        palette: p,
+        ..SceneStyle::default()
+    };
+    let err = Scene::with_style(&flat(4, LandCover::Grass), &style).unwrap_err();
+    assert!(matches!(&err, SceneError::Palette(e) if e.field == "covers[9].snow"), "{err:?}");
+    let mut p = Season::Fall.palette();
+    p.sky_horizon[1] = 1.5;
+    assert_eq!(p.validate().unwrap_err().field, "sky_horizon[1]");
+    p = Season::Fall.palette();
+    p.snow_patch_m = f32::NAN;
+    assert_eq!(p.validate().unwrap_err().field, "snow_patch_m");
+}
