@@ -37,9 +37,12 @@ enum Command {
     Collect(experiment::CollectArgs),
     /// Build the dataset from a drive log and train the ensemble (the demo's steps 2–3).
     Train(experiment::TrainArgs),
-    /// Score a trained model on the held-out evaluation worlds: per-bin ROC AUC, confusion,
-    /// confidence in and out of distribution.
+    /// Score a trained model on the held-out evaluation worlds, or on a drive log (`--log`):
+    /// per-bin ROC AUC, confusion, confidence in and out of distribution.
     Score(experiment::ScoreArgs),
+    /// Table IV: train on a summer drive, score on held-out summer, fall and winter drives, for
+    /// the jointly trained backbone and frozen ones.
+    Seasons(experiment::SeasonsArgs),
     /// Run the simulated evaluation (No FF, GT FF, Perfect Vision) and write its reports.
     Eval(eval::EvalArgs),
     /// Print the default evaluation configuration as JSON (a starting point for --config).
@@ -75,6 +78,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Collect(args) => experiment::collect(args),
         Command::Train(args) => experiment::train(args),
         Command::Score(args) => experiment::score(args),
+        Command::Seasons(args) => experiment::seasons(args),
         Command::Eval(args) => eval::eval(args),
         Command::EvalConfig => eval::eval_config(),
         Command::World(args) => world::world(args),

@@ -164,7 +164,10 @@ mod tests {
         let (p, l, g) = sample(400, 1);
         let auc = weighted_auc(&p, &l, 2).unwrap();
         let [lo, hi] = bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7).unwrap();
-        assert!(lo < auc && auc < hi && lo > 0.5 && hi <= 1.0, "{lo} {auc} {hi}");
+        assert!(
+            lo < auc && auc < hi && lo > 0.5 && hi <= 1.0,
+            "{lo} {auc} {hi}"
+        );
         // Seeded: the same interval again.
         assert_eq!(
             bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7),
@@ -174,6 +177,9 @@ mod tests {
         let [lo_small, hi_small] = bootstrap_auc_interval(&p, &l, &g, 2, 200, 0.95, 7).unwrap();
         assert!(hi_small - lo_small > hi - lo);
         // One group only: no interval.
-        assert_eq!(bootstrap_auc_interval(&p, &l, &vec![0; 40], 2, 50, 0.95, 7), None);
+        assert_eq!(
+            bootstrap_auc_interval(&p, &l, &vec![0; 40], 2, 50, 0.95, 7),
+            None
+        );
     }
 }

@@ -1,5 +1,5 @@
 //! The experiment's commands: the end-to-end demo and its steps (collect a drive log, train,
-//! score a model on held-out worlds).
+//! score a model on held-out worlds or a drive log), and the seasons comparison (Table IV).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -7,11 +7,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use fitam::experiment::demo::{self, DemoConfig};
 use fitam::experiment::drive_log::drive_log;
-use fitam::experiment::scoring::heldout_metrics;
+use fitam::experiment::scoring::{LogScoreConfig, heldout_metrics_styled, score_log};
+use fitam::experiment::seasons::{self, Backbone, SeasonsConfig};
 use fitam_learn::{Dataset, DriveLog, FrozenBackbone, train_frozen};
 use fitam_runtime::{FarFieldModel, ModelCard};
 use fitam_sim::eval::{self, EvalConfig};
-use fitam_sim::render::{PanoramaConfig, Renderer, Scene};
+use fitam_sim::render::{PanoramaConfig, Renderer, Scene, Season};
 use fitam_sim::worldgen::generate;
 
 use super::config::read_json;
@@ -116,6 +117,10 @@ pub struct CollectArgs {
     /// Override the drive time, seconds.
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Render the drive's frames in this season (summer, fall, winter); the route and the
+    /// hindsight map do not depend on it.
+    #[arg(long, default_value_t = Season::Summer)]
+    pub season: Season,
     /// Output folder (drivelog.json, map.safetensors, frames/).
     #[arg(long, default_value = "out/drivelog")]
     pub out: PathBuf,
@@ -126,6 +131,7 @@ pub fn collect(args: CollectArgs) -> Result<()> {
     let CollectArgs {
         config,
         seconds,
+        season,
         out,
     } = args;
 
@@ -138,7 +144,7 @@ pub fn collect(args: CollectArgs) -> Result<()> {
     }
     let t = Instant::now();
     let world = generate(&cfg.train_world)?;
-    let scene = Scene::new(&world)?;
+    let scene = Scene::with_style(&world, &season.style())?;
     let renderer = Renderer::new(PanoramaConfig::default())?;
     let exploration = fitam_sim::explore::explore(
         &world,
@@ -224,28 +230,171 @@ pub fn train(args: TrainArgs) -> Result<()> {
 pub struct ScoreArgs {
     /// Model folder (model.safetensors + model.json, as `fitam demo` writes).
     pub model: PathBuf,
-    /// Panoramas per world.
+    /// Score on this drive log (imported or from `fitam collect`), labelled from its own
+    /// hindsight map, instead of the held-out evaluation worlds.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Demo config (JSON) whose `eval.trial.fitam` labels the log (default: the embedded one).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Held-out worlds: panoramas per world.
     #[arg(long, default_value_t = 20)]
     pub poses: usize,
+    /// Held-out worlds: render them in this season (summer, fall, winter).
+    #[arg(long, default_value_t = Season::Summer)]
+    pub season: Season,
+    /// Drive log: bootstrap resamples of its frames for the AUC interval (0: none).
+    #[arg(long, default_value_t = LogScoreConfig::default().bootstrap)]
+    pub bootstrap: usize,
+    /// Drive log: skip the out-of-distribution confidence (two more passes of the model).
+    #[arg(long)]
+    pub no_ood: bool,
+    /// Also write the scores as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 /// `fitam score`.
 pub fn score(args: ScoreArgs) -> Result<()> {
-    let ScoreArgs { model, poses } = args;
+    let ScoreArgs {
+        model,
+        log,
+        config,
+        poses,
+        season,
+        bootstrap,
+        no_ood,
+        json,
+    } = args;
 
+    let cfg: DemoConfig = match config {
+        Some(path) => read_json(&path, "demo config")?,
+        None => DemoConfig::default(),
+    };
+    let score_cfg = LogScoreConfig {
+        bootstrap,
+        ood: !no_ood,
+        ..LogScoreConfig::default()
+    };
+    score_cfg.validate()?;
     let m = FarFieldModel::load(&model)
         .with_context(|| format!("cannot load the model in {}", model.display()))?;
-    let cfg = EvalConfig::default();
-    let worlds = eval::prepare_worlds(&cfg)?;
-    let refs: Vec<_> = worlds.iter().map(|w| &w.world).collect();
-    let metrics = heldout_metrics(
-        &m,
-        &refs,
-        PanoramaConfig::default(),
-        &cfg.trial.fitam,
-        poses,
-        cfg.seed ^ 0xa0c,
-    )?;
-    println!("{}", serde_json::to_string_pretty(&metrics)?);
+    let text = match log {
+        Some(dir) => {
+            let log = DriveLog::load(&dir)
+                .with_context(|| format!("cannot read the drive log in {}", dir.display()))?;
+            let s = score_log(&m, &log, &cfg.eval.trial.fitam, &score_cfg)
+                .with_context(|| format!("scoring the drive log in {}", dir.display()))?;
+            if let Some(path) = &json {
+                write_json(path, &s)?;
+            }
+            s.text()
+        }
+        None => {
+            let eval_cfg = EvalConfig::default();
+            let worlds = eval::prepare_worlds(&eval_cfg)?;
+            let refs: Vec<_> = worlds.iter().map(|w| &w.world).collect();
+            let metrics = heldout_metrics_styled(
+                &m,
+                &refs,
+                PanoramaConfig::default(),
+                &eval_cfg.trial.fitam,
+                poses,
+                eval_cfg.seed ^ 0xa0c,
+                &season.style(),
+            )?;
+            if let Some(path) = &json {
+                write_json(path, &metrics)?;
+            }
+            serde_json::to_string_pretty(&metrics)?
+        }
+    };
+    println!("{text}");
+    Ok(())
+}
+
+fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[derive(clap::Args)]
+pub struct SeasonsArgs {
+    /// Seasons config (JSON, see `fitam seasons --print-config`); default: the embedded one.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the configuration that would run, as JSON, and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// Override the training drive time, seconds.
+    #[arg(long)]
+    pub explore_seconds: Option<f64>,
+    /// Override each held-out drive's time, seconds.
+    #[arg(long)]
+    pub heldout_seconds: Option<f64>,
+    /// Override the number of held-out worlds.
+    #[arg(long)]
+    pub worlds: Option<usize>,
+    /// Override the training epoch limit.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Add a frozen ResNet-18 from this torchvision state dict (safetensors).
+    #[arg(long)]
+    pub resnet18_weights: Option<PathBuf>,
+    /// Add a frozen DINOv2 from this Hugging Face `model.safetensors` (needs the runtime's
+    /// DINOv2 backbone; this build refuses it).
+    #[arg(long)]
+    pub dinov2_weights: Option<PathBuf>,
+    /// Leave out the random-weight ResNet-18 control.
+    #[arg(long)]
+    pub no_random_resnet18: bool,
+    /// Output folder (seasons-config.json, table.md, results.json, models/).
+    #[arg(long, default_value = "out/seasons")]
+    pub out: PathBuf,
+}
+
+/// `fitam seasons`.
+pub fn seasons(args: SeasonsArgs) -> Result<()> {
+    let mut cfg: SeasonsConfig = match &args.config {
+        Some(path) => read_json(path, "seasons config")?,
+        None => SeasonsConfig::default(),
+    };
+    if let Some(s) = args.explore_seconds {
+        cfg.demo.explore.duration_s = s;
+    }
+    if let Some(s) = args.heldout_seconds {
+        cfg.heldout_explore.duration_s = s;
+    }
+    if let Some(w) = args.worlds {
+        cfg.heldout_worlds = w;
+    }
+    if let Some(e) = args.epochs {
+        cfg.demo.train.max_epochs = e;
+    }
+    if args.no_random_resnet18 {
+        cfg.backbones
+            .retain(|b| !matches!(b, Backbone::RandomResNet18 { .. }));
+    }
+    if let Some(weights) = args.resnet18_weights {
+        cfg.backbones.push(Backbone::ResNet18 {
+            weights,
+            prefix: String::new(),
+        });
+    }
+    if let Some(weights) = args.dinov2_weights {
+        cfg.backbones.push(Backbone::Dinov2 { weights });
+    }
+    if args.print_config {
+        println!("{}", serde_json::to_string_pretty(&cfg)?);
+        return Ok(());
+    }
+    let t = Instant::now();
+    let result = seasons::run(&cfg, Some(&args.out), true)?;
+    println!("{}", result.table);
+    println!(
+        "done in {:.1} min; table, results and models in {}",
+        t.elapsed().as_secs_f64() / 60.0,
+        args.out.display()
+    );
     Ok(())
 }

@@ -61,6 +61,9 @@ pub struct RenderArgs {
     /// Yaw of the panorama's column 0, radians.
     #[arg(long, default_value_t = 0.0)]
     pub yaw: f32,
+    /// Season of the palette (summer, fall, winter).
+    #[arg(long, default_value_t = fitam_sim::render::Season::Summer)]
+    pub season: fitam_sim::render::Season,
     /// Output PNG.
     #[arg(long, default_value = "out/panorama.png")]
     pub out: PathBuf,
@@ -73,12 +76,13 @@ pub fn render(args: RenderArgs) -> Result<()> {
         x,
         y,
         yaw,
+        season,
         out,
     } = args;
 
     let w = world::load(&dir)?;
     // The renderer checks the camera against the world, and says its bounds.
-    let scene = Scene::new(&w)?;
+    let scene = Scene::with_style(&w, &season.style())?;
     let renderer = Renderer::new(PanoramaConfig::default())?;
     let img = renderer.render(&scene, Pose::new(x, y, yaw), 0)?;
     if let Some(parent) = out.parent() {

@@ -484,7 +484,11 @@ impl Scene {
     /// Foliage colour of a crown with the given tint, in this scene's palette.
     #[inline(always)]
     pub(crate) fn crown_colour(&self, tint: u8) -> [f32; 3] {
-        shade::mix(self.foliage[0], self.foliage[1], tint as f32 * (1.0 / 255.0))
+        shade::mix(
+            self.foliage[0],
+            self.foliage[1],
+            tint as f32 * (1.0 / 255.0),
+        )
     }
 
     /// Storage index of cell (x, y) in `cells`, `solids` and `tints`, which are kept in

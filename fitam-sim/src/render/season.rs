@@ -221,7 +221,12 @@ impl Palette {
         };
         let colour = |name: &str, c: [f32; 3]| {
             for (k, v) in c.into_iter().enumerate() {
-                check((0.0..=1.0).contains(&v), &|| format!("{name}[{k}]"), v, "in [0, 1]")?;
+                check(
+                    (0.0..=1.0).contains(&v),
+                    &|| format!("{name}[{k}]"),
+                    v,
+                    "in [0, 1]",
+                )?;
             }
             Ok(())
         };

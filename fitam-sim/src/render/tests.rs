@@ -587,7 +587,10 @@ fn fall_and_winter_change_the_intended_covers() {
         share(LandCover::Water),
     );
     assert!(grass > 0.6 && field > 0.6, "grass {grass}, field {field}");
-    assert!(road < grass && forest < grass && road > 0.0, "road {road}, forest {forest}");
+    assert!(
+        road < grass && forest < grass && road > 0.0,
+        "road {road}, forest {forest}"
+    );
     assert_eq!(water, 0.0);
     assert_eq!(stats(&summer, LandCover::Grass).1, 0.0);
     assert_eq!(
@@ -604,7 +607,10 @@ fn fall_and_winter_change_the_intended_covers() {
     )
     .unwrap();
     let other_grass = cover_stats(&other, &world, LandCover::Grass).1;
-    assert!((other_grass - grass).abs() < 0.15, "{other_grass} vs {grass}");
+    assert!(
+        (other_grass - grass).abs() < 0.15,
+        "{other_grass} vs {grass}"
+    );
     assert_ne!(other.cells, winter.cells);
 
     // Rendered: the tree 20 m ahead shows green foliage in summer, orange/yellow in fall, dark
@@ -641,7 +647,10 @@ fn palettes_are_validated_and_seasons_parse() {
         ..SceneStyle::default()
     };
     let err = Scene::with_style(&flat(4, LandCover::Grass), &style).unwrap_err();
-    assert!(matches!(&err, SceneError::Palette(e) if e.field == "covers[9].snow"), "{err:?}");
+    assert!(
+        matches!(&err, SceneError::Palette(e) if e.field == "covers[9].snow"),
+        "{err:?}"
+    );
     let mut p = Season::Fall.palette();
     p.sky_horizon[1] = 1.5;
     assert_eq!(p.validate().unwrap_err().field, "sky_horizon[1]");
