@@ -18,6 +18,10 @@ use rand::seq::SliceRandom;
 /// model learns the label from colour (as in the learning tests); frame i looks
 /// `yaw0 + 0.37 i` to the left.
 fn synthetic_log(frames: usize, yaw0: f32) -> DriveLog {
+    synthetic_log_of_height(frames, yaw0, 16)
+}
+
+fn synthetic_log_of_height(frames: usize, yaw0: f32, ih: u32) -> DriveLog {
     let (w, h) = (300usize, 300usize);
     let mut cost = vec![0.0f32; w * h];
     let mut cover = vec![0u8; w * h];
@@ -28,7 +32,7 @@ fn synthetic_log(frames: usize, yaw0: f32) -> DriveLog {
             cover[y * w + x] = east as u8;
         }
     }
-    let (iw, ih) = (1024u32, 16u32);
+    let iw = 1024u32;
     let frames = (0..frames)
         .map(|i| {
             let left_yaw = yaw0 + i as f32 * 0.37;
@@ -283,13 +287,20 @@ fn random_resnet18_is_seeded_and_torchvision_shaped() {
         _ => unreachable!("a ResNet-18"),
     };
     let (a, b, c) = (tensors(1), tensors(1), tensors(2));
-    // torchvision's resnet18 state dict without fc: 20 convolutions/downsamples and 20 batch
-    // norms of 5 tensors each (weight, bias, running mean, var, num_batches_tracked in
-    // torchvision; candle reads 4): the names are what the loader reads.
-    assert!(a.iter().any(|(n, _)| n == "layer4.1.conv2.weight"));
+    // torchvision's resnet18 state dict without fc (20 convolutions, 20 batch norms), under
+    // the prefix the loader gives a model's backbone tensors.
+    let p = fitam_runtime::model::RESNET18_PREFIX;
     assert!(
         a.iter()
-            .any(|(n, _)| n == "layer2.0.downsample.1.running_var")
+            .any(|(n, _)| *n == format!("{p}.layer4.1.conv2.weight"))
+    );
+    assert!(
+        a.iter()
+            .any(|(n, _)| *n == format!("{p}.layer2.0.downsample.1.running_var"))
+    );
+    assert_eq!(
+        a.iter().filter(|(n, _)| n.ends_with("running_var")).count(),
+        20
     );
     let params: usize = a.iter().map(|(_, t)| t.elem_count()).sum();
     assert!((11_100_000..11_200_000).contains(&params), "{params}");
@@ -297,7 +308,67 @@ fn random_resnet18_is_seeded_and_torchvision_shaped() {
         let t = &v.iter().find(|(n, _)| n == name).unwrap().1;
         t.flatten_all().unwrap().to_vec1().unwrap()
     };
-    assert_eq!(flat(&a, "conv1.weight"), flat(&b, "conv1.weight"));
-    assert_ne!(flat(&a, "conv1.weight"), flat(&c, "conv1.weight"));
-    assert!(flat(&a, "bn1.running_var").iter().all(|&v| v == 1.0));
+    let conv1 = format!("{p}.conv1.weight");
+    assert_eq!(flat(&a, &conv1), flat(&b, &conv1));
+    assert_ne!(flat(&a, &conv1), flat(&c, &conv1));
+    assert!(
+        flat(&a, &format!("{p}.bn1.running_var"))
+            .iter()
+            .all(|&v| v == 1.0)
+    );
+}
+
+#[test]
+fn a_model_on_the_random_resnet18_saves_loads_and_scores() {
+    let fitam = FitamConfig::default();
+    // Few samples: the ResNet's features of each are computed once, and that is the cost.
+    let log = synthetic_log_of_height(2, 0.0, 32);
+    let ds = Dataset::build(
+        &log,
+        &fitam,
+        &DatasetConfig {
+            balancing: Balancing::None,
+            sample_density: 0.25,
+            ..DatasetConfig::default()
+        },
+    )
+    .unwrap();
+    let cfg = TrainConfig {
+        max_epochs: 2,
+        ..tiny_train()
+    };
+    let (model, _) = fitam_learn::train_frozen(
+        &ds,
+        &log,
+        &cfg,
+        seasons::random_resnet18(18).unwrap(),
+        |spec| ModelCard::new(spec, &fitam, 1024),
+        false,
+    )
+    .unwrap();
+    let dir = tempdir("random-resnet");
+    model.save(&dir).unwrap();
+    let back = FarFieldModel::load(&dir).unwrap();
+    let cols = back.frame_columns();
+    assert_eq!(
+        back.predict(&log.frames[1].image, &cols, None).unwrap(),
+        model.predict(&log.frames[1].image, &cols, None).unwrap()
+    );
+    let s = score_log(
+        &back,
+        &log,
+        &fitam,
+        &LogScoreConfig {
+            bootstrap: 0,
+            ood: false,
+            ..LogScoreConfig::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        s.bins
+            .iter()
+            .all(|b| b.auc_interval.is_none() && b.samples == 2 * 32)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

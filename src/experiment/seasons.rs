@@ -109,7 +109,7 @@ pub struct SeasonsConfig {
 }
 
 impl Default for SeasonsConfig {
-    /// A half-hour training drive, two held-out worlds explored for 10 min of drive time each,
+    /// A half-hour training drive, two held-out worlds explored for 5 min of drive time each,
     /// the jointly trained backbone and the random frozen ResNet-18, 200 bootstrap resamples.
     fn default() -> Self {
         let mut demo = DemoConfig::default();
@@ -120,7 +120,7 @@ impl Default for SeasonsConfig {
             seasons: Season::ALL.to_vec(),
             heldout_worlds: 2,
             heldout_explore: ExploreConfig {
-                duration_s: 600.0,
+                duration_s: 300.0,
                 seed: 77,
                 ..ExploreConfig::default()
             },
@@ -256,6 +256,12 @@ pub fn random_resnet18(seed: u64) -> Result<FrozenBackbone> {
         DType::F32,
         &dev,
     ))?;
+    // Named as the loader names them, so that the trained model saves and loads.
+    let prefix = fitam_runtime::model::RESNET18_PREFIX;
+    let tensors = tensors
+        .into_iter()
+        .map(|(k, t)| (format!("{prefix}.{k}"), t))
+        .collect();
     Ok(FrozenBackbone::ResNet18 { net, tensors })
 }
 
