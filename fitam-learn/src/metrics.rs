@@ -178,7 +178,7 @@ mod tests {
         assert!(hi_small - lo_small > hi - lo);
         // One group only: no interval.
         assert_eq!(
-            bootstrap_auc_interval(&p, &l, &vec![0; 40], 2, 50, 0.95, 7),
+            bootstrap_auc_interval(&p, &l, &[0; 40], 2, 50, 0.95, 7),
             None
         );
     }
