@@ -3,8 +3,9 @@
 //! then explore held-out worlds (the evaluation's test seeds, never the training world's), and
 //! each held-out drive is rendered again, frame for frame at the same poses, in every season:
 //! the same route and the same hindsight map, only the appearance changes. Every model is
-//! scored on every season's held-out logs with [`score_log`](super::scoring::score_log)'s rule (class-weighted ROC AUC per
-//! range bin with a bootstrap interval over frames).
+//! scored on every season's held-out logs by the rule of
+//! [`score_log`](super::scoring::score_log) (class-weighted ROC AUC per range bin with a
+//! bootstrap interval over frames).
 //!
 //! Backbones: the jointly trained default; a frozen ResNet-18 with seeded random weights (the
 //! control where pretrained weights cannot be downloaded); a frozen ResNet-18 from a

@@ -107,8 +107,12 @@ impl CoverShift {
     };
 }
 
-/// A season's appearance as data (see the [module docs](self)). Colours are display RGB in
-/// [0, 1].
+/// A season's appearance as data: per land-cover colour gains, a snow cover on open ground
+/// whose coverage depends on the cover class (patches seeded by the scene's texture seed), the
+/// foliage of tree crowns, and the sky, haze and distant-land colours. Only appearance: geometry,
+/// occlusion and costs stay the world's. [`Palette::summer`] is the renderer's original palette
+/// (every gain 1, no snow), so a summer scene renders byte for byte as before. Colours are
+/// display RGB in [0, 1].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Palette {
