@@ -125,10 +125,9 @@ fn frame_to_map(c: &mut Criterion) {
                 seq,
                 stamp_ns: seq,
                 left_yaw_rad: (seq % 64) as f32 * 0.1,
-                width: 1024,
-                height: 64,
-                channels: 3,
-            };
+                ..FrameHeader::default()
+            }
+            .with_camera(&fitam_core::CameraIntrinsics::default());
             node.on_frame(&h, &pixels).unwrap();
             black_box(node.write_map(&mut map, seq))
         })

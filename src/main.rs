@@ -32,7 +32,7 @@ enum Command {
     /// the models, dataset, results and plots.
     Demo(experiment::DemoArgs),
     /// Print the default demo configuration as JSON (a starting point for `demo --config`).
-    DemoConfig,
+    DemoConfig(experiment::DemoConfigArgs),
     /// Let a No-FF robot explore a generated world and write its drive log (the demo's step 1).
     Collect(experiment::CollectArgs),
     /// Build the dataset from a drive log and train the ensemble (the demo's steps 2–3).
@@ -71,7 +71,7 @@ enum Command {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo(args) => experiment::demo(args),
-        Command::DemoConfig => experiment::demo_config(),
+        Command::DemoConfig(args) => experiment::demo_config(args),
         Command::Collect(args) => experiment::collect(args),
         Command::Train(args) => experiment::train(args),
         Command::Score(args) => experiment::score(args),

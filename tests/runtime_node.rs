@@ -86,10 +86,13 @@ fn frame_header(seq: u64) -> FrameHeader {
         seq,
         stamp_ns: seq * 100_000_000,
         left_yaw_rad: 0.1 * seq as f32,
+        ..FrameHeader::default()
+    }
+    .with_camera(&fitam_core::CameraIntrinsics {
         width: PANORAMA_W,
         height: PANORAMA_H,
-        channels: 3,
-    }
+        ..fitam_core::CameraIntrinsics::default()
+    })
 }
 
 /// A deterministic striped panorama.

@@ -7,6 +7,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
+use fitam_core::camera::{CameraIntrinsics, CameraIntrinsicsError, CameraModel};
 use fitam_core::message::FusedMap;
 
 /// The iceoryx2 this crate was built with, for clients of its services.
@@ -40,7 +41,13 @@ pub struct PoseMsg {
     pub map_epoch: u32,
 }
 
-/// Header of a camera frame.
+/// [`FrameHeader::camera_model`] of a 360° panorama.
+pub const CAMERA_PANORAMA: u32 = 0;
+/// [`FrameHeader::camera_model`] of a forward pinhole camera.
+pub const CAMERA_FORWARD: u32 = 1;
+
+/// Header of a camera frame: when, where it looks, its size and its intrinsics (56 bytes, no
+/// implicit padding).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 pub struct FrameHeader {
@@ -48,8 +55,9 @@ pub struct FrameHeader {
     pub seq: u64,
     /// Capture time, ns.
     pub stamp_ns: u64,
-    /// World-frame yaw of the panorama's left edge at capture, radians (camera extrinsics and
-    /// the robot heading; slices run clockwise from it).
+    /// World-frame yaw of the frame's left edge at capture, radians (camera extrinsics and
+    /// the robot heading; slices run clockwise from it). A forward camera's left edge is half
+    /// its horizontal FOV counter-clockwise of its axis.
     pub left_yaw_rad: f32,
     /// Pixels per row.
     pub width: u32,
@@ -57,6 +65,76 @@ pub struct FrameHeader {
     pub height: u32,
     /// Bytes per pixel (3: RGB).
     pub channels: u32,
+    /// [`CAMERA_PANORAMA`] or [`CAMERA_FORWARD`].
+    pub camera_model: u32,
+    /// Horizontal field of view, radians (2π for a panorama; in (0, π) for a forward camera).
+    pub horizontal_fov_rad: f32,
+    /// Vertical field of view, radians (rows evenly spaced in the tangent of elevation).
+    pub vertical_fov_rad: f32,
+    /// Elevation of the image's vertical centre, radians (negative: below the horizon).
+    pub pitch_rad: f32,
+    /// Camera height above the ground under it, metres.
+    pub camera_height_m: f32,
+    /// Zero: explicit padding to the 8-byte alignment.
+    pub reserved: u32,
+}
+
+/// Why a frame header's intrinsics are not a camera ([`FrameHeader::camera`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum FrameCameraError {
+    /// `camera_model` is neither [`CAMERA_PANORAMA`] nor [`CAMERA_FORWARD`].
+    #[error("camera_model {0} is neither 0 (panorama) nor 1 (forward)")]
+    UnknownModel(u32),
+    /// A panorama's `horizontal_fov_rad` is not 2π.
+    #[error("a panorama's horizontal_fov_rad must be 2π, got {0}")]
+    PanoramaFov(f32),
+    /// An intrinsic is out of range.
+    #[error(transparent)]
+    Intrinsics(#[from] CameraIntrinsicsError),
+}
+
+impl FrameHeader {
+    /// Fills width, height, channels (3) and the intrinsics from `camera`.
+    pub fn with_camera(mut self, camera: &CameraIntrinsics) -> Self {
+        self.width = camera.width;
+        self.height = camera.height;
+        self.channels = 3;
+        self.camera_model = match camera.model {
+            CameraModel::Panorama => CAMERA_PANORAMA,
+            CameraModel::Forward { .. } => CAMERA_FORWARD,
+        };
+        self.horizontal_fov_rad = camera.model.fov();
+        self.vertical_fov_rad = camera.vertical_fov;
+        self.pitch_rad = camera.pitch;
+        self.camera_height_m = camera.camera_height;
+        self
+    }
+
+    /// The camera the header describes, validated ([`CameraIntrinsics::validate`]).
+    pub fn camera(&self) -> Result<CameraIntrinsics, FrameCameraError> {
+        let model = match self.camera_model {
+            CAMERA_PANORAMA => {
+                if (self.horizontal_fov_rad - core::f32::consts::TAU).abs() > 1e-5 {
+                    return Err(FrameCameraError::PanoramaFov(self.horizontal_fov_rad));
+                }
+                CameraModel::Panorama
+            }
+            CAMERA_FORWARD => CameraModel::Forward {
+                fov: self.horizontal_fov_rad,
+            },
+            other => return Err(FrameCameraError::UnknownModel(other)),
+        };
+        let camera = CameraIntrinsics {
+            model,
+            width: self.width,
+            height: self.height,
+            vertical_fov: self.vertical_fov_rad,
+            pitch: self.pitch_rad,
+            camera_height: self.camera_height_m,
+        };
+        camera.validate()?;
+        Ok(camera)
+    }
 }
 
 /// A camera frame: row-major RGB, the first `width · height · channels` bytes of `data`.
@@ -312,6 +390,36 @@ pub fn quiet_logging() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_frame_header_carries_the_intrinsics_without_padding() {
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 56);
+        assert_eq!(std::mem::offset_of!(FrameHeader, camera_model), 32);
+        assert_eq!(std::mem::offset_of!(FrameHeader, reserved), 52);
+        let forward = CameraIntrinsics {
+            model: CameraModel::Forward { fov: 1.5 },
+            width: 416,
+            ..CameraIntrinsics::default()
+        };
+        for camera in [CameraIntrinsics::default(), forward] {
+            let h = FrameHeader::default().with_camera(&camera);
+            assert_eq!((h.width, h.height, h.channels), (camera.width, camera.height, 3));
+            assert_eq!(h.camera(), Ok(camera));
+        }
+        let bad = FrameHeader {
+            camera_model: 7,
+            ..FrameHeader::default().with_camera(&forward)
+        };
+        assert_eq!(bad.camera(), Err(FrameCameraError::UnknownModel(7)));
+        let no_fov = FrameHeader {
+            vertical_fov_rad: 0.0,
+            ..FrameHeader::default().with_camera(&forward)
+        };
+        assert!(matches!(
+            no_fov.camera(),
+            Err(FrameCameraError::Intrinsics(e)) if e.field == "vertical_fov"
+        ));
+    }
 
     #[test]
     fn service_names_are_the_contract() {

@@ -31,6 +31,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use fitam_runtime::slices::{SliceCutError, forward_crop_px, forward_crop_start};
+
 use crate::drivelog::{COVER_UNKNOWN, DriveLog, DriveLogError};
 
 /// Which balancing group a labelled sample (with its dominant cover) belongs to.
@@ -168,11 +170,23 @@ pub enum DatasetError {
     /// The FITAM configuration is invalid, or its polar geometry cannot be built.
     #[error(transparent)]
     Fitam(#[from] ConfigError),
-    /// The camera is not a panorama (the only model the dataset builder and the model read).
-    #[error(
-        "dataset configuration: only panorama cameras are supported by the dataset builder and the model"
-    )]
-    NotPanorama,
+    /// The drive log's camera is not the far-field configuration's `polar.camera`.
+    #[error("drive log: the camera is {log:?} but polar.camera is {config:?}")]
+    CameraMismatch {
+        /// The log's camera model.
+        log: CameraModel,
+        /// The configuration's.
+        config: CameraModel,
+    },
+    /// A forward camera's slices cannot be cut from frames of this width.
+    #[error("dataset configuration: forward camera slices of {width_px}-px frames")]
+    ForwardSlices {
+        /// Frame width, pixels.
+        width_px: u32,
+        /// Cause.
+        #[source]
+        source: SliceCutError,
+    },
     /// A bin width is not a whole number of panorama columns.
     #[error(
         "dataset configuration: polar.slice_width spans {exact:.3} columns of a {width_px}-px panorama; it must be a whole number"
@@ -291,15 +305,55 @@ pub enum DatasetError {
     },
 }
 
-/// Slice width in pixels for a panorama `width_px` wide: the bin width must be a whole number
-/// of columns, so that every slice image has one size
-/// ([`SliceLayout::whole_panorama_columns`]).
+/// Slice width in pixels for frames `width_px` wide. A panorama's bin width must be a whole
+/// number of columns, so that every slice image has one size
+/// ([`SliceLayout::whole_panorama_columns`]); a forward camera's slices are crops as wide as
+/// its narrowest slice ([`forward_crop_px`], why in [`fitam_runtime::slices`]).
 pub fn slice_px(fitam: &FitamConfig, width_px: u32) -> Result<u32, DatasetError> {
-    if fitam.polar.camera != CameraModel::Panorama {
-        return Err(DatasetError::NotPanorama);
+    match fitam.polar.camera {
+        CameraModel::Panorama => {
+            SliceLayout::whole_panorama_columns(fitam.polar.slice_width, width_px)
+                .map_err(|exact| DatasetError::SliceWidth { exact, width_px })
+        }
+        camera => forward_crop_px(camera, fitam.polar.slice_width, width_px)
+            .map_err(|source| DatasetError::ForwardSlices { width_px, source }),
     }
-    SliceLayout::whole_panorama_columns(fitam.polar.slice_width, width_px)
-        .map_err(|exact| DatasetError::SliceWidth { exact, width_px })
+}
+
+/// The sample slices of one frame: (first column, clockwise angle of the slice's left edge
+/// from the frame's left edge). A panorama's start at [`sample_columns`], their angle the
+/// column's left edge in the core's [`SliceLayout`]; a forward camera's are `ceil(K · density)`
+/// wedges of Δθ evenly spaced from 0 to `fov − Δθ` (density 1: its K slices), each the crop
+/// centred on its wedge ([`forward_crop_start`]).
+pub fn sample_slices(
+    fitam: &FitamConfig,
+    width_px: u32,
+    slice_px: u32,
+    density: f32,
+) -> Result<Vec<(u32, f32)>, DatasetError> {
+    let layout = SliceLayout::new(&fitam.polar, width_px)?;
+    let k = layout.slice_count();
+    let dt = fitam.polar.slice_width;
+    Ok(match fitam.polar.camera {
+        CameraModel::Panorama => sample_columns(width_px, slice_px, k, density)
+            .into_iter()
+            .map(|c| (c, layout.edge_offset(c)))
+            .collect(),
+        CameraModel::Forward { fov } => {
+            let n = ((k as f32 * density).ceil() as usize).max(1);
+            let span = (fov - dt).max(0.0);
+            (0..n)
+                .map(|j| {
+                    let a = if n == 1 {
+                        0.0
+                    } else {
+                        span * j as f32 / (n - 1) as f32
+                    };
+                    (forward_crop_start(fov, width_px, slice_px, dt, a), a)
+                })
+                .collect()
+        }
+    })
 }
 
 /// First columns of the sample slices of one panorama: `ceil(K · density)` evenly spaced from
@@ -332,6 +386,21 @@ impl Dataset {
         }
         let first = log.frames.first().ok_or(DatasetError::NoFrames)?;
         let (width, height) = (first.image.width, first.image.height);
+        if let Some(camera) = &log.camera {
+            let same = match (camera.model, fitam.polar.camera) {
+                (CameraModel::Panorama, CameraModel::Panorama) => true,
+                (CameraModel::Forward { fov: a }, CameraModel::Forward { fov: b }) => {
+                    (a - b).abs() <= 1e-5
+                }
+                _ => false,
+            };
+            if !same {
+                return Err(DatasetError::CameraMismatch {
+                    log: camera.model,
+                    config: fitam.polar.camera,
+                });
+            }
+        }
         let spx = slice_px(fitam, width)?;
         let res = log.map.resolution;
         if (res - fitam.map.resolution).abs() > 1e-6 {
@@ -343,8 +412,7 @@ impl Dataset {
         let geometry = PolarGeometry::new(&fitam.polar, res)?;
         let b = geometry.bin_count();
         let g = fitam.classes.class_count();
-        let columns = sample_columns(width, spx, geometry.slice_count(), cfg.sample_density);
-        let layout = SliceLayout::new(&fitam.polar, width)?;
+        let slices = sample_slices(fitam, width, spx, cfg.sample_density)?;
 
         // Label every (frame, slice, bin); remember the dominant cover for land-cover balancing.
         let cover_filter: Option<(Vec<bool>, f32, f32)> = match &cfg.balancing {
@@ -377,10 +445,10 @@ impl Dataset {
         for (fi, frame) in log.frames.iter().enumerate() {
             let robot = CellIndex::containing(frame.x, frame.y, res)
                 .map_err(|source| DatasetError::FramePosition { frame: fi, source })?;
-            for &col in &columns {
-                // The sample slice starting at `col` is slice 0 of a frame whose left edge is
-                // that column's.
-                let left = frame.left_yaw - layout.edge_offset(col);
+            for &(col, offset) in &slices {
+                // The sample slice is slice 0 of a frame whose left edge is `offset`
+                // clockwise of this frame's.
+                let left = frame.left_yaw - offset;
                 label_frame(
                     &geometry,
                     robot,

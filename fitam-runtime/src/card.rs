@@ -3,7 +3,8 @@
 //! backbone, and how it was trained and scored. The card's training record is part of its
 //! schema, so its types live here, beside the card, and the learning crate fills them in.
 
-use fitam_core::config::FitamConfig;
+use fitam_core::camera::CameraIntrinsics;
+use fitam_core::config::{CameraModel, FitamConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::model::{BackboneKind, ConvLayer, IMAGENET_MEAN, IMAGENET_STD, ModelSpec};
@@ -51,8 +52,17 @@ pub struct ModelCard {
     pub speed_edges: Vec<f32>,
     /// Representative class speeds, m/s.
     pub class_speeds: Vec<f32>,
-    /// Width of the panoramas the slices are cut from, pixels.
+    /// Width of the frames the slices are cut from, pixels (a panorama's or a forward
+    /// camera's).
     pub panorama_width: u32,
+    /// The camera the frames come from (cards written before cameras were recorded read as a
+    /// panorama): a forward camera's slices are crops ([`crate::slices`]).
+    #[serde(default = "panorama")]
+    pub camera: CameraModel,
+    /// The camera's full intrinsics, when the training drive log recorded them: frames of
+    /// another camera are refused ([`ModelCard::check_camera`]).
+    #[serde(default)]
+    pub intrinsics: Option<CameraIntrinsics>,
     /// Input normalisation: channel means and stds of RGB in \[0, 1\].
     pub normalization: [[f32; 3]; 2],
     /// Training record.
@@ -61,8 +71,13 @@ pub struct ModelCard {
     pub metrics: ModelMetrics,
 }
 
+fn panorama() -> CameraModel {
+    CameraModel::Panorama
+}
+
 impl ModelCard {
-    /// A card for a model trained under `fitam`.
+    /// A card for a model trained under `fitam` (its camera: `fitam.polar.camera`; the
+    /// intrinsics are for the caller to record from the drive log).
     pub fn new(spec: ModelSpec, fitam: &FitamConfig, panorama_width: u32) -> Self {
         Self {
             format: CARD_FORMAT.into(),
@@ -84,6 +99,8 @@ impl ModelCard {
             speed_edges: fitam.classes.speed_edges.to_vec(),
             class_speeds: fitam.classes.speeds.to_vec(),
             panorama_width,
+            camera: fitam.polar.camera,
+            intrinsics: None,
             normalization: [IMAGENET_MEAN, IMAGENET_STD],
             training: None,
             metrics: ModelMetrics::default(),
@@ -107,6 +124,12 @@ impl ModelCard {
                 config: fitam.polar.slice_width,
             });
         }
+        if !same_model(self.camera, fitam.polar.camera) {
+            return Err(CardMismatch::Camera {
+                model: self.camera,
+                config: fitam.polar.camera,
+            });
+        }
         if !close(&self.speed_edges, &fitam.classes.speed_edges)
             || !close(&self.class_speeds, &fitam.classes.speeds)
         {
@@ -119,6 +142,66 @@ impl ModelCard {
         }
         Ok(())
     }
+
+    /// Checks that frames of `camera` are what this model reads: the camera model (and a
+    /// forward camera's FOV), the size, and, where the card recorded them, every intrinsic.
+    pub fn check_camera(&self, camera: &CameraIntrinsics) -> Result<(), CameraMismatch> {
+        let mismatch = |field: &'static str| CameraMismatch {
+            field,
+            model: self.intrinsics.unwrap_or(CameraIntrinsics {
+                model: self.camera,
+                width: self.panorama_width,
+                height: self.spec.input_height as u32,
+                ..*camera
+            }),
+            frame: *camera,
+        };
+        if !same_model(self.camera, camera.model) {
+            return Err(mismatch("model"));
+        }
+        if camera.width != self.panorama_width {
+            return Err(mismatch("width"));
+        }
+        if camera.height as usize != self.spec.input_height {
+            return Err(mismatch("height"));
+        }
+        if let Some(m) = &self.intrinsics {
+            let near = |a: f32, b: f32| (a - b).abs() <= 1e-5;
+            if !near(m.vertical_fov, camera.vertical_fov) {
+                return Err(mismatch("vertical_fov"));
+            }
+            if !near(m.pitch, camera.pitch) {
+                return Err(mismatch("pitch"));
+            }
+            if !near(m.camera_height, camera.camera_height) {
+                return Err(mismatch("camera_height"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Same camera model, forward FOVs within 1e-5 rad.
+fn same_model(a: CameraModel, b: CameraModel) -> bool {
+    match (a, b) {
+        (CameraModel::Panorama, CameraModel::Panorama) => true,
+        (CameraModel::Forward { fov: x }, CameraModel::Forward { fov: y }) => (x - y).abs() <= 1e-5,
+        _ => false,
+    }
+}
+
+/// Frames of another camera than the model's ([`ModelCard::check_camera`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("camera {field} differs: the model reads {model:?}, the frame is {frame:?}")]
+pub struct CameraMismatch {
+    /// The first field that differs: `model`, `width`, `height`, `vertical_fov`, `pitch` or
+    /// `camera_height`.
+    pub field: &'static str,
+    /// The model's camera (the card's intrinsics; without them, its model and size with the
+    /// frame's other fields).
+    pub model: CameraIntrinsics,
+    /// The frame's camera.
+    pub frame: CameraIntrinsics,
 }
 
 /// Why a model card does not fit a far-field configuration ([`ModelCard::check_against`]).
@@ -139,6 +222,14 @@ pub enum CardMismatch {
         model: f32,
         /// The configuration's Δθ, radians.
         config: f32,
+    },
+    /// The model reads another camera than `polar.camera`.
+    #[error("model reads a {model:?} camera but polar.camera is {config:?}")]
+    Camera {
+        /// The card's camera.
+        model: CameraModel,
+        /// The configuration's camera.
+        config: CameraModel,
     },
     /// The model's cost classes are not the configuration's.
     #[error(

@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
 use fitam_core::SliceLayout;
+use fitam_core::camera::CameraIntrinsics;
+use fitam_core::config::CameraModel;
 
-use crate::card::{CARD_FILE, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
+use crate::card::{CARD_FILE, CameraMismatch, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
 use crate::image::RgbView;
 use crate::model::{
     BackboneKind, IMAGENET_MEAN, IMAGENET_STD, ModelError, ModelInputError, Network,
@@ -259,11 +261,28 @@ impl FarFieldModel {
         Ok(p.flatten_all()?.to_vec1::<f32>()?)
     }
 
-    /// First columns of the slices of a frame: the panorama cut into whole slices of the
+    /// First columns of the slices of a frame: a panorama cut into whole slices of the
     /// model's input width `w` (slice i spans columns `i · w .. (i + 1) · w`,
-    /// [`SliceLayout::whole_slice_starts`]), the slices the dataset cut for training.
+    /// [`SliceLayout::whole_slice_starts`]), the slices the dataset cut for training; for a
+    /// forward camera the crops of `w` columns centred on its K slices
+    /// ([`crate::slices::forward_frame_columns`]).
     pub fn frame_columns(&self) -> Vec<u32> {
         let w = self.card.spec.input_width as u32;
-        SliceLayout::whole_slice_starts(self.card.panorama_width, w).collect()
+        match self.card.camera {
+            CameraModel::Panorama => {
+                SliceLayout::whole_slice_starts(self.card.panorama_width, w).collect()
+            }
+            CameraModel::Forward { fov } => crate::slices::forward_frame_columns(
+                fov,
+                self.card.slice_width,
+                self.card.panorama_width,
+                w,
+            ),
+        }
+    }
+
+    /// Checks that frames of `camera` are what the model reads ([`ModelCard::check_camera`]).
+    pub fn check_camera(&self, camera: &CameraIntrinsics) -> Result<(), CameraMismatch> {
+        self.card.check_camera(camera)
     }
 }

@@ -8,9 +8,10 @@ pub mod model;
 pub mod node;
 pub mod perception;
 pub mod resnet;
+pub mod slices;
 
 pub use card::{
-    CardMismatch, ClassWeighting, EpochStats, ModelCard, ModelMetrics, OptimizerConfig,
+    CameraMismatch, CardMismatch, ClassWeighting, EpochStats, ModelCard, ModelMetrics, OptimizerConfig,
     TrainConfig, TrainReport,
 };
 pub use ensemble::{FarFieldModel, ModelDirError};

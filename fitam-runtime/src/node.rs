@@ -353,11 +353,12 @@ pub fn run(cfg: &NodeConfig, stop: Option<&AtomicBool>) -> Result<RunSummary, No
     }
     let s = state.stats();
     log::info!(
-        "stopped — {} frames fused, {} maps published, {} local costmaps; rejected {} frames, {} poses, {} local costmaps",
+        "stopped — {} frames fused, {} maps published, {} local costmaps; rejected {} frames ({} of another camera), {} poses, {} local costmaps",
         s.frames_fused,
         s.maps_published,
         s.local_maps,
         s.frames_rejected,
+        s.frames_camera_mismatch,
         s.poses_rejected,
         s.local_rejected
     );

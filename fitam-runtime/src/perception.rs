@@ -18,9 +18,9 @@ use fitam_core::message::{FusedMap, MapStamp};
 use fitam_core::{
     CellIndex, ConfigError, DecodeError, FarFieldError, KalmanGrid, Measurement, PolarGeometry,
 };
-use fitam_ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_WINDOW, PoseMsg};
+use fitam_ipc::{FrameCameraError, FrameHeader, LOCAL_SIDE, LocalHeader, MAP_WINDOW, PoseMsg};
 
-use crate::card::CardMismatch;
+use crate::card::{CameraMismatch, CardMismatch};
 use crate::ensemble::FarFieldModel;
 use crate::image::RgbView;
 use crate::model::ModelError;
@@ -178,6 +178,22 @@ pub enum InputError {
         /// Height expected.
         expected_height: u32,
     },
+    /// A frame whose header's intrinsics are not a camera (unknown model, out of range).
+    #[error("frame {seq}: camera intrinsics")]
+    FrameCamera {
+        /// Sequence number.
+        seq: u64,
+        /// What is wrong.
+        source: FrameCameraError,
+    },
+    /// A frame of another camera than the model's (model, FOV, vertical FOV, pitch, height).
+    #[error("frame {seq}: not the model's camera")]
+    CameraMismatch {
+        /// Sequence number.
+        seq: u64,
+        /// The first intrinsic that differs.
+        source: CameraMismatch,
+    },
     /// A frame whose left-edge yaw is NaN or infinite.
     #[error("frame {seq}: left yaw {yaw} is not finite")]
     FrameYawNotFinite {
@@ -265,8 +281,10 @@ pub enum InputError {
 pub struct NodeStats {
     /// Frames fused.
     pub frames_fused: u64,
-    /// Frames rejected (size, yaw, no pose, model failure).
+    /// Frames rejected (size, intrinsics, yaw, no pose, model failure).
     pub frames_rejected: u64,
+    /// Of those, frames whose intrinsics are not a camera or not the model's.
+    pub frames_camera_mismatch: u64,
     /// Poses accepted.
     pub poses: u64,
     /// Poses rejected (NaN, out of range).
@@ -442,9 +460,17 @@ impl Perception {
     /// A camera frame (`pixels`: its first `width · height · 3` bytes): predicts and fuses.
     pub fn on_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<(), InputError> {
         let r = self.fuse(header, pixels);
-        match r {
+        match &r {
             Ok(()) => self.stats.frames_fused += 1,
-            Err(_) => self.stats.frames_rejected += 1,
+            Err(e) => {
+                self.stats.frames_rejected += 1;
+                if matches!(
+                    e,
+                    InputError::FrameCamera { .. } | InputError::CameraMismatch { .. }
+                ) {
+                    self.stats.frames_camera_mismatch += 1;
+                }
+            }
         }
         r
     }
@@ -462,6 +488,16 @@ impl Perception {
                 expected_height: h,
             });
         }
+        let camera = header.camera().map_err(|source| InputError::FrameCamera {
+            seq: header.seq,
+            source,
+        })?;
+        self.model
+            .check_camera(&camera)
+            .map_err(|source| InputError::CameraMismatch {
+                seq: header.seq,
+                source,
+            })?;
         if !header.left_yaw_rad.is_finite() {
             return Err(InputError::FrameYawNotFinite {
                 seq: header.seq,

@@ -37,9 +37,30 @@ pub struct DemoArgs {
     /// where the Hadsell baseline's flat-ground projection misplaces far-field cells.
     #[arg(long)]
     pub relief: Option<f32>,
+    /// `forward`: also record the drive with a 90° forward camera, train the paper's
+    /// real-robot configuration on it (G = 2, B = 4, Δθ = π/20) and evaluate its FITAM row
+    /// beside the panorama's (the embedded forward default, or the config's `forward`).
+    #[arg(long, value_enum)]
+    pub camera: Option<CameraArg>,
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+}
+
+/// Which cameras the demo runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraArg {
+    /// The panorama only.
+    Panorama,
+    /// A forward camera beside the panorama.
+    Forward,
+}
+
+#[derive(clap::Args)]
+pub struct DemoConfigArgs {
+    /// `forward`: the configuration of `fitam demo --camera forward`.
+    #[arg(long, value_enum)]
+    pub camera: Option<CameraArg>,
 }
 
 /// `fitam demo`.
@@ -51,6 +72,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         queries,
         epochs,
         relief,
+        camera,
         out,
     } = args;
 
@@ -58,6 +80,13 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         Some(path) => read_json(&path, "demo config")?,
         None => DemoConfig::default(),
     };
+    match camera {
+        Some(CameraArg::Forward) if cfg.forward.is_none() => {
+            cfg.forward = DemoConfig::forward().forward;
+        }
+        Some(CameraArg::Panorama) => cfg.forward = None,
+        _ => {}
+    }
     if let Some(r) = relief {
         cfg = cfg.with_relief(r);
     }
@@ -75,19 +104,27 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     }
     let t = Instant::now();
     let result = demo::run(&cfg, Some(&out), true)?;
-    let m = &result.model.card().metrics;
     println!("{}", result.table);
-    println!(
-        "model: AUC per bin {:?}; mean confidence {:.3} in distribution, out of distribution {:.3} (M = {}) vs {:.3} (M = 1)",
-        m.auc_per_bin
+    let models = std::iter::once(("model", &result.model, cfg.train.members)).chain(
+        result
+            .forward_model
             .iter()
-            .map(|a| a.map(|v| (v * 1000.0).round() / 1000.0))
-            .collect::<Vec<_>>(),
-        m.confidence_in_distribution.unwrap_or(f64::NAN),
-        m.confidence_ood_all_members.unwrap_or(f64::NAN),
-        cfg.train.members,
-        m.confidence_ood_one_member.unwrap_or(f64::NAN),
+            .zip(&cfg.forward)
+            .map(|(m, fw)| ("forward model", m, fw.train.members)),
     );
+    for (name, model, members) in models {
+        let m = &model.card().metrics;
+        println!(
+            "{name}: AUC per bin {:?}; mean confidence {:.3} in distribution, out of distribution {:.3} (M = {members}) vs {:.3} (M = 1)",
+            m.auc_per_bin
+                .iter()
+                .map(|a| a.map(|v| (v * 1000.0).round() / 1000.0))
+                .collect::<Vec<_>>(),
+            m.confidence_in_distribution.unwrap_or(f64::NAN),
+            m.confidence_ood_all_members.unwrap_or(f64::NAN),
+            m.confidence_ood_one_member.unwrap_or(f64::NAN),
+        );
+    }
     let stages: Vec<String> = result
         .stage_seconds
         .iter()
@@ -103,8 +140,12 @@ pub fn demo(args: DemoArgs) -> Result<()> {
 }
 
 /// `fitam demo-config`.
-pub fn demo_config() -> Result<()> {
-    println!("{}", serde_json::to_string_pretty(&DemoConfig::default())?);
+pub fn demo_config(args: DemoConfigArgs) -> Result<()> {
+    let cfg = match args.camera {
+        Some(CameraArg::Forward) => DemoConfig::forward(),
+        _ => DemoConfig::default(),
+    };
+    println!("{}", serde_json::to_string_pretty(&cfg)?);
     Ok(())
 }
 
@@ -194,7 +235,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
     eprint!("{}", dataset.summary_table());
     dataset.save(out.join("dataset"))?;
     let width = log.frames[0].image.width;
-    let card = |spec| ModelCard::new(spec, fitam, width);
+    let camera = log.camera;
+    let card = |spec| {
+        let mut c = ModelCard::new(spec, fitam, width);
+        c.intrinsics = camera;
+        c
+    };
     let model = match resnet18 {
         None => {
             let (spec, weights, report) = fitam_learn::train(&dataset, &log, &cfg.train, true)?;

@@ -2,7 +2,9 @@
 //! robot's exploration, hindsight labels and balanced datasets, the ensemble trained on them,
 //! its held-out scores, the Hadsell et al. spatial-label baseline trained on the same drive,
 //! and the closed-loop evaluation of No FF, FITAM, Hadsell, GT FF and Perfect Vision on
-//! held-out worlds.
+//! held-out worlds. With a `forward` section (`fitam demo --camera forward`) the same drive is
+//! also recorded by a forward pinhole camera, a second ensemble is trained on it under the
+//! paper's real-robot configuration, and its FITAM row joins the same evaluation.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -10,7 +12,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use fitam_learn::baselines::hadsell::{HadsellConfig, SpatialLabelReport};
-use fitam_learn::{Dataset, DatasetConfig};
+use fitam_core::camera::CameraIntrinsics;
+use fitam_core::config::{CameraModel, FitamConfig};
+use fitam_learn::{Dataset, DatasetConfig, DriveLog};
 use fitam_runtime::{FarFieldModel, ModelCard, TrainConfig};
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy, TrialRecord};
 use fitam_sim::explore::{ExploreConfig, explore};
@@ -40,6 +44,77 @@ pub struct DemoConfig {
     pub heldout_poses: usize,
     /// The Hadsell et al. baseline (trained on the same drive log).
     pub hadsell: HadsellConfig,
+    /// A forward camera beside the panorama (None: the panorama only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub forward: Option<ForwardDemo>,
+}
+
+/// The forward camera of `fitam demo --camera forward`: the paper's real-robot configuration
+/// (§VI: G = 2, B = 4 over 25–100 m, Δθ = π/20, M = 15, σ²_th = 0.4, Q = 0.001) on a 90°
+/// pinhole camera that records the same drive as the panorama.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ForwardDemo {
+    /// Far-field configuration of the forward model (its camera, bins and classes; fusion,
+    /// map and label rule as the trial's).
+    pub fitam: FitamConfig,
+    /// The camera (its model must be `fitam.polar.camera`).
+    pub camera: CameraIntrinsics,
+    /// Labels and balancing.
+    pub dataset: DatasetConfig,
+    /// The ensemble and its training.
+    pub train: TrainConfig,
+}
+
+impl Default for ForwardDemo {
+    /// A 90° × 10° camera of 416 × 64 px (1° below the horizon, 1.5 m high, like the
+    /// panorama): its centre slices are 32 px wide, the panorama's slice width; 10 slices of
+    /// π/20; 4 bins of 18.75 m; 2 classes split at 1.5 m/s (forest and slower / grass, field
+    /// and road), each standing for its interval's midpoint (0.75 and 3.25 m/s).
+    fn default() -> Self {
+        let fov = std::f32::consts::FRAC_PI_2;
+        let mut fitam = FitamConfig::default();
+        fitam.polar.camera = CameraModel::Forward { fov };
+        fitam.polar.slice_width = std::f32::consts::PI / 20.0;
+        fitam.polar.range_edges.clear();
+        for e in [25.0, 43.75, 62.5, 81.25, 100.0] {
+            let _ = fitam.polar.range_edges.push(e);
+        }
+        fitam.classes.speed_edges.clear();
+        for e in [0.0, 1.5, 5.0] {
+            let _ = fitam.classes.speed_edges.push(e);
+        }
+        fitam.classes.speeds.clear();
+        for v in [0.75, 3.25] {
+            let _ = fitam.classes.speeds.push(v);
+        }
+        Self {
+            fitam,
+            camera: CameraIntrinsics {
+                model: CameraModel::Forward { fov },
+                width: 416,
+                ..CameraIntrinsics::default()
+            },
+            dataset: DatasetConfig::default(),
+            train: TrainConfig::default(),
+        }
+    }
+}
+
+impl ForwardDemo {
+    /// Checks the configuration and that the camera is the configuration's.
+    pub fn validate(&self) -> Result<()> {
+        self.fitam.validate().context("forward.fitam")?;
+        self.camera.validate().context("forward.camera")?;
+        if self.camera.model != self.fitam.polar.camera {
+            anyhow::bail!(
+                "forward.camera.model is {:?} but forward.fitam.polar.camera is {:?}",
+                self.camera.model,
+                self.fitam.polar.camera
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for DemoConfig {
@@ -52,11 +127,20 @@ impl Default for DemoConfig {
             eval: EvalConfig::default(),
             heldout_poses: 20,
             hadsell: HadsellConfig::default(),
+            forward: None,
         }
     }
 }
 
 impl DemoConfig {
+    /// The default with the forward camera beside the panorama (`fitam demo --camera forward`).
+    pub fn forward() -> Self {
+        Self {
+            forward: Some(ForwardDemo::default()),
+            ..Self::default()
+        }
+    }
+
     /// Terrain relief of `amplitude_m` metres (worldgen's rolling hills) on the training world
     /// and every test world; land cover is laid out as without it.
     pub fn with_relief(mut self, amplitude_m: f32) -> Self {
@@ -70,6 +154,8 @@ impl DemoConfig {
 pub struct DemoResult {
     /// The trained model (with its card's metrics filled in).
     pub model: Arc<FarFieldModel>,
+    /// The forward camera's model, when the demo has one.
+    pub forward_model: Option<Arc<FarFieldModel>>,
     /// The dataset it was trained on.
     pub dataset: Dataset,
     /// How the Hadsell baseline trained.
@@ -128,6 +214,21 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
         );
     }
     let log = drive_log(&world, exploration, renderer.config().camera);
+    let forward_log = match &cfg.forward {
+        None => None,
+        Some(fw) => {
+            fw.validate()?;
+            if progress {
+                log::info!("1b/5 the same drive with the forward camera…");
+            }
+            let renderer = Renderer::new(PanoramaConfig {
+                camera: fw.camera,
+                ..panorama
+            })?;
+            let exploration = explore(&world, &scene, &renderer, &fw.fitam, &cfg.explore)?;
+            Some(drive_log(&world, exploration, fw.camera))
+        }
+    };
     drop(scene);
     stage("explore", &mut t);
 
@@ -162,8 +263,18 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     }
     let mut card = ModelCard::new(spec, fitam, panorama.camera.width);
     card.training = Some(report);
+    card.intrinsics = log.camera;
     let mut model = FarFieldModel::new(card, weights)?;
     stage("train", &mut t);
+    let mut forward_model = match (&cfg.forward, &forward_log) {
+        (Some(fw), Some(flog)) => {
+            let m = train_forward(fw, flog, out, progress)?;
+            stage("forward dataset + train", &mut t);
+            Some(m)
+        }
+        _ => None,
+    };
+    drop(forward_log);
 
     if progress {
         log::info!("3b/5 training the Hadsell et al. baseline on the same drive…");
@@ -212,25 +323,53 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
         model.save(out.join("model"))?;
     }
     let model = Arc::new(model);
+    if let (Some(fw), Some(m)) = (&cfg.forward, forward_model.as_mut()) {
+        m.card_mut().metrics = heldout_metrics(
+            m,
+            &refs,
+            PanoramaConfig {
+                camera: fw.camera,
+                ..panorama
+            },
+            &fw.fitam,
+            cfg.heldout_poses,
+            cfg.eval.seed ^ 0xa0c,
+        )?;
+        if let Some(out) = out {
+            m.save(out.join("forward").join("model"))?;
+        }
+    }
+    let forward_model = forward_model.map(Arc::new);
     stage("score", &mut t);
 
     if progress {
         log::info!("5/5 evaluating No FF, FITAM, Hadsell, GT FF and Perfect Vision…");
     }
-    let policies = vec![
+    let mut policies = vec![
         Policy::NoFarField,
         Policy::FarField(Arc::new(FitamFarField::new(
             model.clone(),
             panorama,
             fitam,
         )?)),
+    ];
+    if let (Some(fw), Some(m)) = (&cfg.forward, &forward_model) {
+        let forward = PanoramaConfig {
+            camera: fw.camera,
+            ..panorama
+        };
+        policies.push(Policy::FarField(Arc::new(
+            FitamFarField::new(m.clone(), forward, &fw.fitam)?.named("FITAM forward"),
+        )));
+    }
+    policies.extend([
         Policy::MostRecent(Arc::new(HadsellFarField::new(
             Arc::new(baseline),
             panorama,
         )?)),
         Policy::FarField(Arc::new(GroundTruthFarField)),
         Policy::PerfectVision,
-    ];
+    ]);
     let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
     let pb = crate::bar(if progress { total as u64 } else { 0 }, "trials");
     let (records, outcomes) = eval::run_trials(&cfg.eval, &worlds, &policies, &|| pb.inc(1))?;
@@ -246,10 +385,48 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     stage("evaluate", &mut t);
     Ok(DemoResult {
         model,
+        forward_model,
         dataset,
         hadsell: hadsell_report,
         records,
         table,
         stage_seconds: stages,
     })
+}
+
+/// The forward camera's dataset and ensemble, from the forward drive log (written under
+/// `out/forward/` when given).
+fn train_forward(
+    fw: &ForwardDemo,
+    log: &DriveLog,
+    out: Option<&Path>,
+    progress: bool,
+) -> Result<FarFieldModel> {
+    if progress {
+        log::info!("3c/5 the forward camera: labelling, balancing and training…");
+    }
+    let dataset = Dataset::build(log, &fw.fitam, &fw.dataset).context("forward dataset")?;
+    if progress {
+        eprint!("{}", dataset.summary_table());
+    }
+    if let Some(out) = out {
+        dataset.save(out.join("forward").join("dataset"))?;
+    }
+    let (spec, weights, report) = fitam_learn::train(&dataset, log, &fw.train, progress)?;
+    if progress {
+        log::info!(
+            "  {} samples of {} × {} px, best epoch {} of {}, validation loss {:.4}, {:.0} s",
+            dataset.samples.len(),
+            dataset.slice_px,
+            dataset.image_height,
+            report.best_epoch,
+            report.history.len(),
+            report.best_val_loss,
+            report.seconds
+        );
+    }
+    let mut card = ModelCard::new(spec, &fw.fitam, fw.camera.width);
+    card.training = Some(report);
+    card.intrinsics = log.camera;
+    Ok(FarFieldModel::new(card, weights)?)
 }

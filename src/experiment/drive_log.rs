@@ -19,7 +19,8 @@ pub fn drive_log(world: &World, exploration: Exploration, camera: CameraIntrinsi
         .map(|f| LoggedFrame {
             x: f.pose.x,
             y: f.pose.y,
-            left_yaw: f.pose.yaw,
+            // The explorer's pose yaw is the camera's axis; the log keeps the left edge's.
+            left_yaw: camera.left_yaw(f.pose.yaw),
             time_s: f.time_s,
             image: to_rgb(f.image),
         })
@@ -50,14 +51,18 @@ pub(crate) fn to_rgb(image: Image) -> RgbImage {
     }
 }
 
-/// The frame's panorama: rendered from the evaluation's scene at the robot's position, its left
-/// edge at the frame's heading.
+/// The frame: rendered from the evaluation's scene at the robot's position, a panorama's left
+/// edge at the frame's left yaw, a forward camera's axis along the robot's heading.
 pub(crate) fn render_frame(
     renderer: &Renderer,
     ctx: &FrameContext<'_>,
 ) -> Result<RgbImage, String> {
     let scene = ctx.scene.ok_or("no scene to render the frame from")?;
-    let pose = Pose::new(ctx.pose.x, ctx.pose.y, ctx.left_yaw);
+    let camera_yaw = match renderer.config().camera.model {
+        fitam_core::config::CameraModel::Panorama => ctx.left_yaw,
+        fitam_core::config::CameraModel::Forward { .. } => ctx.pose.yaw,
+    };
+    let pose = Pose::new(ctx.pose.x, ctx.pose.y, camera_yaw);
     renderer
         .render(scene, pose, ctx.frame_seed)
         .map(to_rgb)

@@ -70,8 +70,10 @@ pub fn heldout_metrics(
             }
             taken += 1;
             let (px, py) = robot.centre(world.resolution);
-            let left_yaw = rng.random_range(0.0..std::f32::consts::TAU);
-            let image = to_rgb(renderer.render(&scene, Pose::new(px, py, left_yaw), 0)?);
+            let yaw = rng.random_range(0.0..std::f32::consts::TAU);
+            // The camera looks along `yaw`; a forward camera's left edge is half its FOV left.
+            let left_yaw = renderer.left_yaw(yaw);
+            let image = to_rgb(renderer.render(&scene, Pose::new(px, py, yaw), 0)?);
             let p = model.predict(&image, &columns, None)?;
             label_frame(
                 &geometry,

@@ -171,6 +171,7 @@ impl FarFieldBelief for RemoteBelief {
                 ctx.frame_seed,
             )
             .map_err(|e| BeliefError::other(RemoteBeliefError::Render(e)))?;
+        let camera = self.renderer.config().camera;
         let mut sample = self
             .frames
             .loan_uninit()
@@ -180,14 +181,15 @@ impl FarFieldBelief for RemoteBelief {
         // loaned sample; bytes past the image are never read (the header bounds them) but are
         // zeroed so that the whole payload is initialised.
         let sample = unsafe {
-            std::ptr::addr_of_mut!((*slot).header).write(FrameHeader {
-                seq: self.seq,
-                stamp_ns: self.stamp_ns,
-                left_yaw_rad: ctx.left_yaw,
-                width: image.width,
-                height: image.height,
-                channels: 3,
-            });
+            std::ptr::addr_of_mut!((*slot).header).write(
+                FrameHeader {
+                    seq: self.seq,
+                    stamp_ns: self.stamp_ns,
+                    left_yaw_rad: ctx.left_yaw,
+                    ..FrameHeader::default()
+                }
+                .with_camera(&camera),
+            );
             let data = std::ptr::addr_of_mut!((*slot).data) as *mut u8;
             let n = image.rgb.len().min(fipc::FRAME_CAPACITY);
             std::ptr::copy_nonoverlapping(image.rgb.as_ptr(), data, n);

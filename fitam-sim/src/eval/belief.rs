@@ -206,11 +206,25 @@ impl FarFieldBelief for KalmanBelief<'_> {
         self.iteration += 1;
         self.candidates.clear();
         grid.follow(ctx.robot);
+        // A predictor with its own frame (another camera, bins or classes) sees it.
+        let own;
+        let (ctx, geometry) = match self.predictor.frame() {
+            Some(f) => {
+                own = FrameContext {
+                    left_yaw: f.left_yaw(ctx),
+                    geometry: &f.geometry,
+                    config: &f.config,
+                    ..*ctx
+                };
+                (&own, &f.geometry)
+            }
+            None => (ctx, &self.geometry),
+        };
         self.predictor.predict(ctx, &mut self.measurements)?;
-        let b = self.geometry.bin_count();
+        let b = geometry.bin_count();
         for (i, m) in self.measurements.iter().enumerate() {
             let Some(m) = m else { continue };
-            let swath = self.geometry.swath(ctx.robot, ctx.left_yaw, i / b, i % b)?;
+            let swath = geometry.swath(ctx.robot, ctx.left_yaw, i / b, i % b)?;
             grid.observe_swath(&swath, *m)?;
             for c in swath.cells() {
                 Self::list(

@@ -69,6 +69,36 @@ pub enum GroundTruthError {
     Decode(#[from] fitam_core::DecodeError),
 }
 
+/// The polar frame of a predictor whose measurements are not in the trial's: another camera
+/// (a forward camera's K slices of its FOV, looking along the robot's heading), other bins or
+/// classes. The trial's belief fuses such a predictor's measurements with this geometry, and
+/// hands it a [`FrameContext`] with this configuration, geometry and left yaw.
+#[derive(Debug, Clone)]
+pub struct PredictorFrame {
+    /// The predictor's far-field configuration (its `polar.camera`, bins and classes; fusion
+    /// stays the trial's).
+    pub config: FitamConfig,
+    /// Its polar geometry at the trial's map resolution.
+    pub geometry: PolarGeometry,
+}
+
+impl PredictorFrame {
+    /// The frame of `config` at `resolution`-metre cells.
+    pub fn new(config: FitamConfig, resolution: f32) -> Result<Self, fitam_core::ConfigError> {
+        let geometry = PolarGeometry::new(&config.polar, resolution)?;
+        Ok(Self { config, geometry })
+    }
+
+    /// The frame's left yaw: a panorama keeps the trial's random heading; a forward camera
+    /// looks along the robot's heading (`ctx.pose.yaw`).
+    pub fn left_yaw(&self, ctx: &FrameContext<'_>) -> f32 {
+        match self.config.polar.camera {
+            fitam_core::config::CameraModel::Panorama => ctx.left_yaw,
+            camera => camera.left_yaw(ctx.pose.yaw),
+        }
+    }
+}
+
 /// A far-field predictor: for a frame, one measurement per (slice, bin) or None where it has
 /// nothing to say. Implemented by the ground truth here, and by FITAM's ensemble and the
 /// Hadsell baseline elsewhere; shared by the trial threads, so it takes `&self`.
@@ -79,6 +109,12 @@ pub trait FarFieldPredictor: Send + Sync {
     /// Whether the predictor renders images, so the evaluation prepares a [`Scene`] per world.
     fn needs_scene(&self) -> bool {
         false
+    }
+
+    /// Its own polar frame, when its measurements are not in the trial's (None: the trial's
+    /// configuration, geometry and random heading).
+    fn frame(&self) -> Option<&PredictorFrame> {
+        None
     }
 
     /// Fills `out` (cleared first) with K · B entries, slice-major.

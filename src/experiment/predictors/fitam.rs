@@ -6,19 +6,23 @@ use fitam_core::Measurement;
 use fitam_core::config::FitamConfig;
 use fitam_runtime::FarFieldModel;
 use fitam_runtime::perception::frame_measurements;
-use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError};
+use fitam_sim::eval::{FarFieldPredictor, FrameContext, PredictError, PredictorFrame};
 use fitam_sim::render::{PanoramaConfig, Renderer};
 
 use crate::experiment::drive_log::render_frame;
 
-/// FITAM's far-field predictor: renders the panorama at the frame's pose, runs the ensemble
-/// on its K slices in one batch and decodes each (slice, bin) distribution into (z, R).
+/// FITAM's far-field predictor: renders the frame at the frame's pose (a panorama at the
+/// trial's random heading, a forward camera along the robot's heading), runs the ensemble on
+/// its K slices in one batch and decodes each (slice, bin) distribution into (z, R).
 pub struct FitamFarField {
     model: Arc<FarFieldModel>,
     renderer: Renderer,
     columns: Vec<u32>,
     name: String,
     min_variance: f32,
+    /// The model's own polar frame (its camera, bins and classes), which the trial's belief
+    /// fuses its measurements in.
+    frame: PredictorFrame,
 }
 
 impl FitamFarField {
@@ -30,17 +34,7 @@ impl FitamFarField {
         fitam: &FitamConfig,
     ) -> anyhow::Result<Self> {
         model.card().check_against(fitam)?;
-        if panorama.camera.width != model.card().panorama_width
-            || panorama.camera.height as usize != model.card().spec.input_height
-        {
-            anyhow::bail!(
-                "panorama is {} × {} but the model was trained on {} × {}",
-                panorama.camera.width,
-                panorama.camera.height,
-                model.card().panorama_width,
-                model.card().spec.input_height
-            );
-        }
+        model.check_camera(&panorama.camera)?;
         let columns = model.frame_columns();
         if columns.len() != fitam.polar.slice_count() {
             anyhow::bail!(
@@ -53,6 +47,7 @@ impl FitamFarField {
             model,
             renderer: Renderer::new(panorama)?,
             columns,
+            frame: PredictorFrame::new(fitam.clone(), fitam.map.resolution)?,
             name: "FITAM".into(),
             min_variance: 0.0,
         })
@@ -79,6 +74,10 @@ impl FarFieldPredictor for FitamFarField {
 
     fn needs_scene(&self) -> bool {
         true
+    }
+
+    fn frame(&self) -> Option<&PredictorFrame> {
+        Some(&self.frame)
     }
 
     fn predict(
