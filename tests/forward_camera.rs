@@ -132,7 +132,13 @@ fn forward_dataset_slices_sit_at_the_core_layouts_yaws() {
     });
     let err = Dataset::build(&panoramic, &fitam, &cfg).unwrap_err();
     assert!(
-        matches!(err, DatasetError::CameraMismatch { log: CameraModel::Panorama, .. }),
+        matches!(
+            err,
+            DatasetError::CameraMismatch {
+                log: CameraModel::Panorama,
+                ..
+            }
+        ),
         "{err}"
     );
 }
@@ -228,7 +234,10 @@ fn the_node_checks_the_frame_headers_intrinsics() {
         ..header(4, &camera)
     };
     let err = p.on_frame(&unknown, &pixels).unwrap_err();
-    assert!(matches!(err, InputError::FrameCamera { seq: 4, .. }), "{err}");
+    assert!(
+        matches!(err, InputError::FrameCamera { seq: 4, .. }),
+        "{err}"
+    );
     let s = p.stats();
     assert_eq!(
         (s.frames_fused, s.frames_rejected, s.frames_camera_mismatch),
@@ -289,7 +298,10 @@ fn tiny_forward_demo_evaluates_both_cameras_on_the_same_trials() {
     );
     let fwd = result.forward_model.as_ref().unwrap();
     let card = fwd.card();
-    assert_eq!(card.camera, cfg.forward.as_ref().unwrap().fitam.polar.camera);
+    assert_eq!(
+        card.camera,
+        cfg.forward.as_ref().unwrap().fitam.polar.camera
+    );
     assert_eq!(card.intrinsics, Some(cfg.forward.as_ref().unwrap().camera));
     assert_eq!((card.spec.bins, card.spec.classes), (4, 2));
     assert_eq!(fwd.frame_columns().len(), 10);
@@ -297,7 +309,11 @@ fn tiny_forward_demo_evaluates_both_cameras_on_the_same_trials() {
     let back = FarFieldModel::load(out.join("forward/model")).unwrap();
     // (f64 metrics may lose their last bit in JSON; the camera and the shape may not.)
     assert_eq!(
-        (back.card().camera, back.card().intrinsics, &back.card().spec),
+        (
+            back.card().camera,
+            back.card().intrinsics,
+            &back.card().spec
+        ),
         (card.camera, card.intrinsics, &card.spec)
     );
     assert_eq!(back.frame_columns(), fwd.frame_columns());

@@ -403,7 +403,10 @@ mod tests {
         };
         for camera in [CameraIntrinsics::default(), forward] {
             let h = FrameHeader::default().with_camera(&camera);
-            assert_eq!((h.width, h.height, h.channels), (camera.width, camera.height, 3));
+            assert_eq!(
+                (h.width, h.height, h.channels),
+                (camera.width, camera.height, 3)
+            );
             assert_eq!(h.camera(), Ok(camera));
         }
         let bad = FrameHeader {

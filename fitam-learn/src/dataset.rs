@@ -1,7 +1,9 @@
 //! Self-supervised datasets from a drive log (paper §IV-B; reference §2.2–2.4).
 //!
 //! Each panorama is cut into `ceil(K · sample_density)` slices of one bin width, evenly spaced
-//! from its left edge (reference: 1.5 per bin width, 48 for K = 32); every (slice, range bin)
+//! from its left edge (reference: 1.5 per bin width, 48 for K = 32); a forward camera's frame
+//! into as many wedges of Δθ across its FOV, each a crop of fixed width centred on its wedge
+//! ([`fitam_runtime::slices`], [`sample_slices`]); every (slice, range bin)
 //! is labelled from the log's hindsight costmap by the core's label rule, giving a label and a
 //! weight (the observed fraction). A sample trains exactly one range bin; the dataset of bin k
 //! is its samples with `bin == k`. Then the classes are balanced per bin:

@@ -10,7 +10,7 @@ use fitam_core::SliceLayout;
 use fitam_core::camera::CameraIntrinsics;
 use fitam_core::config::CameraModel;
 
-use crate::card::{CARD_FILE, CameraMismatch, CARD_FORMAT, ModelCard, WEIGHTS_FILE};
+use crate::card::{CARD_FILE, CARD_FORMAT, CameraMismatch, ModelCard, WEIGHTS_FILE};
 use crate::image::RgbView;
 use crate::model::{
     BackboneKind, IMAGENET_MEAN, IMAGENET_STD, ModelError, ModelInputError, Network,

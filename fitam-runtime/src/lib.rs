@@ -11,8 +11,8 @@ pub mod resnet;
 pub mod slices;
 
 pub use card::{
-    CameraMismatch, CardMismatch, ClassWeighting, EpochStats, ModelCard, ModelMetrics, OptimizerConfig,
-    TrainConfig, TrainReport,
+    CameraMismatch, CardMismatch, ClassWeighting, EpochStats, ModelCard, ModelMetrics,
+    OptimizerConfig, TrainConfig, TrainReport,
 };
 pub use ensemble::{FarFieldModel, ModelDirError};
 pub use image::{ImageError, RgbImage, RgbView};

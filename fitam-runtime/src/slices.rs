@@ -8,7 +8,7 @@
 //! its labels and swaths describe), and the pixels are the camera's own, not resampled: the
 //! same input path as a panorama's slices. The width is rounded down to a multiple of
 //! [`CROP_MULTIPLE`] columns, which the backbones' strides divide. The edge slices' crops see the central part of their
-//! wedge (58 % of it for a 90° camera).
+//! wedge (56 % of it for a 90° camera of 416 px).
 //!
 //! Crops are cut for any angular offset (the dataset's sample slices sit between the frame's K
 //! slices): the wedge `[a, a + Δθ)` clockwise of the left edge is centred on the column
@@ -160,7 +160,10 @@ mod tests {
             let cols = layout.slice_columns(i).unwrap();
             // The crop's middle column is in slice i; the crop spills at most one column.
             assert_eq!(layout.column_slice(s + crop / 2), Some(i));
-            assert!(s + 1 >= cols.start && s + crop <= cols.end + 1, "{i}: {s} {cols:?}");
+            assert!(
+                s + 1 >= cols.start && s + crop <= cols.end + 1,
+                "{i}: {s} {cols:?}"
+            );
         }
     }
 

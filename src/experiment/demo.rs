@@ -11,9 +11,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use fitam_learn::baselines::hadsell::{HadsellConfig, SpatialLabelReport};
 use fitam_core::camera::CameraIntrinsics;
 use fitam_core::config::{CameraModel, FitamConfig};
+use fitam_learn::baselines::hadsell::{HadsellConfig, SpatialLabelReport};
 use fitam_learn::{Dataset, DatasetConfig, DriveLog};
 use fitam_runtime::{FarFieldModel, ModelCard, TrainConfig};
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy, TrialRecord};

@@ -18,8 +18,8 @@ pub use belief::{
     BeliefError, BeliefStep, BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief,
 };
 pub use farfield::{
-    FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError, PredictorFrame,
-    TrueMap,
+    FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError,
+    PredictorFrame, TrueMap,
 };
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use plot::PlotError;
