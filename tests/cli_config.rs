@@ -208,3 +208,23 @@ fn render_states_the_bounds_it_applies() {
     assert!(!out.status.success() && msg.contains("-0.5..99.5"), "{msg}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_forward_demo_config_is_embedded_and_reads_back() {
+    let out = fitam(&["demo-config", "--camera", "forward"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cfg: fitam::experiment::demo::DemoConfig = serde_json::from_slice(&out.stdout).unwrap();
+    let fw = cfg.forward.expect("a forward section");
+    fw.validate().unwrap();
+    assert_eq!(fw.fitam.polar.slice_count(), 10);
+    assert_eq!(fw.fitam.polar.range_bin_count(), 4);
+    assert_eq!(fw.fitam.classes.class_count(), 2);
+    // The panoramic default has none.
+    let out = fitam(&["demo-config"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v.get("forward").is_none());
+}

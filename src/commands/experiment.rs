@@ -101,6 +101,9 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     }
     if let Some(e) = epochs {
         cfg.train.max_epochs = e;
+        if let Some(fw) = cfg.forward.as_mut() {
+            fw.train.max_epochs = e;
+        }
     }
     let t = Instant::now();
     let result = demo::run(&cfg, Some(&out), true)?;
@@ -204,7 +207,8 @@ pub fn collect(args: CollectArgs) -> Result<()> {
 pub struct TrainArgs {
     /// Drive-log folder (from `fitam collect` or a robot's recorder).
     pub log: PathBuf,
-    /// Demo config (JSON) whose `dataset`, `train` and `eval.trial.fitam` are used.
+    /// Demo config (JSON) whose `dataset`, `train` and `eval.trial.fitam` are used; for a drive
+    /// log of a forward camera, its `forward` section's (`fitam demo-config --camera forward`).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Train heads only on a frozen torchvision ResNet-18 from this safetensors file.
@@ -228,10 +232,16 @@ pub fn train(args: TrainArgs) -> Result<()> {
         Some(path) => read_json(&path, "demo config")?,
         None => DemoConfig::default(),
     };
-    let fitam = &cfg.eval.trial.fitam;
     let log = DriveLog::load(&log)
         .with_context(|| format!("cannot read the drive log in {}", log.display()))?;
-    let dataset = Dataset::build(&log, fitam, &cfg.dataset)?;
+    let forward = log
+        .camera
+        .is_some_and(|c| c.model != fitam_core::config::CameraModel::Panorama);
+    let (fitam, dataset_cfg, train_cfg) = match &cfg.forward {
+        Some(fw) if forward => (&fw.fitam, &fw.dataset, &fw.train),
+        _ => (&cfg.eval.trial.fitam, &cfg.dataset, &cfg.train),
+    };
+    let dataset = Dataset::build(&log, fitam, dataset_cfg)?;
     eprint!("{}", dataset.summary_table());
     dataset.save(out.join("dataset"))?;
     let width = log.frames[0].image.width;
@@ -243,14 +253,14 @@ pub fn train(args: TrainArgs) -> Result<()> {
     };
     let model = match resnet18 {
         None => {
-            let (spec, weights, report) = fitam_learn::train(&dataset, &log, &cfg.train, true)?;
+            let (spec, weights, report) = fitam_learn::train(&dataset, &log, train_cfg, true)?;
             let mut c = card(spec);
             c.training = Some(report);
             FarFieldModel::new(c, weights)?
         }
         Some(path) => {
             let backbone = FrozenBackbone::resnet18(&path, "")?;
-            train_frozen(&dataset, &log, &cfg.train, backbone, card, true)?.0
+            train_frozen(&dataset, &log, train_cfg, backbone, card, true)?.0
         }
     };
     model.save(out.join("model"))?;
