@@ -31,6 +31,7 @@ use firmware_bridge::protocol::LimitSource;
 use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
 use firmware_bridge::transport::{BusEvent, ErrorFrameInfo, MockBus};
 use fitam_core::FitamConfig;
+use fitam_core::camera::CameraIntrinsics;
 use fitam_ipc::{
     self as ipc, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE,
     LocalCostmapMsg, LocalHeader, PoseMsg, Topic,
@@ -225,10 +226,13 @@ fn publish(prefix: &str, clock: MonotonicClock, seconds: f64, seed: u64) -> (Inj
             seq,
             stamp_ns: stamp,
             left_yaw_rad: yaw,
+            ..FrameHeader::default()
+        }
+        .with_camera(&CameraIntrinsics {
             width: W,
             height: H,
-            channels: 3,
-        };
+            ..CameraIntrinsics::default()
+        });
         if (0.054..0.074).contains(&fault) {
             n.bad_frames += 1;
             n.frames += 1;

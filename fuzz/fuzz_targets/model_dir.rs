@@ -38,6 +38,9 @@ fuzz_target!(|data: &[u8]| {
     };
     for d in p.chunks(c.spec.classes) {
         let sum: f32 = d.iter().sum();
-        assert!(d.iter().all(|v| v.is_finite()) && (sum - 1.0).abs() < 1e-3, "{d:?}");
+        assert!(
+            d.iter().all(|v| v.is_finite()) && (sum - 1.0).abs() < 1e-3,
+            "{d:?}"
+        );
     }
 });

@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 
 use candle_core::Device;
 use fitam_core::FitamConfig;
+use fitam_core::camera::CameraIntrinsics;
 use fitam_core::message::FusedMap;
 use fitam_ipc::{FrameHeader, LOCAL_SIDE, LocalHeader, MAP_WINDOW, PoseMsg};
 use fitam_runtime::perception::{Perception, PerceptionConfig};
@@ -30,7 +31,12 @@ fn model() -> &'static (ModelSpec, Vec<candle_core::Tensor>) {
             layers: vec![ConvLayer::new(2, 4)],
             backbone: BackboneKind::Patchify,
         };
-        let t = spec.init(3, &Device::Cpu).unwrap().into_iter().map(|(_, t)| t).collect();
+        let t = spec
+            .init(3, &Device::Cpu)
+            .unwrap()
+            .into_iter()
+            .map(|(_, t)| t)
+            .collect();
         (spec, t)
     })
 }
@@ -106,10 +112,26 @@ fuzz_target!(|data: &[u8]| {
                     seq: b.u64(),
                     stamp_ns: b.u64() >> b.u8().min(63),
                     left_yaw_rad: b.f32(),
-                    width: if valid { W } else { b.u32() },
-                    height: if valid { H } else { b.u32() },
-                    channels: if valid { 3 } else { b.u32() },
                     ..FrameHeader::default()
+                };
+                let header = if valid {
+                    header.with_camera(&CameraIntrinsics {
+                        width: W,
+                        height: H,
+                        ..CameraIntrinsics::default()
+                    })
+                } else {
+                    FrameHeader {
+                        width: b.u32(),
+                        height: b.u32(),
+                        channels: b.u32(),
+                        camera_model: b.u32(),
+                        horizontal_fov_rad: b.f32(),
+                        vertical_fov_rad: b.f32(),
+                        pitch_rad: b.f32(),
+                        camera_height_m: b.f32(),
+                        ..header
+                    }
                 };
                 let _ = p.on_frame(&header, &pixels);
             }
@@ -122,7 +144,11 @@ fuzz_target!(|data: &[u8]| {
                     origin_cell_y: b.u32() as i32,
                     width: b.u32() % (LOCAL_SIDE as u32 + 2),
                     height: b.u32() % (LOCAL_SIDE as u32 + 2),
-                    resolution_m: if b.u8() < 200 { fitam.map.resolution } else { b.f32() },
+                    resolution_m: if b.u8() < 200 {
+                        fitam.map.resolution
+                    } else {
+                        b.f32()
+                    },
                     map_epoch: b.u32() % 3,
                 };
                 for c in cost.iter_mut().take(64) {
@@ -139,7 +165,10 @@ fuzz_target!(|data: &[u8]| {
     if let Some(grid) = p.grid() {
         grid.for_each_cell(|c, e| {
             let cost_ok = (e.mean.is_finite() && e.mean >= 0.0) || e.mean == f32::INFINITY;
-            assert!(cost_ok && e.variance.is_finite() && e.variance >= 0.0, "{c:?}: {e:?}");
+            assert!(
+                cost_ok && e.variance.is_finite() && e.variance >= 0.0,
+                "{c:?}: {e:?}"
+            );
         });
         let mut slot = Box::<FusedMap<MAP_WINDOW, MAP_WINDOW>>::new_uninit();
         assert!(p.init_map(&mut slot, 1).is_some());
