@@ -18,7 +18,7 @@ pub const CARD_FILE: &str = "model.json";
 
 /// Scores on held-out data.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ModelMetrics {
     /// Class-weighted one-vs-rest ROC AUC per range bin (None where a bin's held-out labels
     /// have a single class).
@@ -37,6 +37,7 @@ pub struct ModelMetrics {
 
 /// The model card.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelCard {
     /// [`CARD_FORMAT`].
     pub format: String,
@@ -335,6 +336,7 @@ impl Default for TrainConfig {
 
 /// One epoch's figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EpochStats {
     /// Epoch, from 1.
     pub epoch: usize,
@@ -348,6 +350,7 @@ pub struct EpochStats {
 
 /// What training did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainReport {
     /// The configuration.
     pub config: TrainConfig,

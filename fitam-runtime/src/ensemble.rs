@@ -318,7 +318,14 @@ impl FarFieldModel {
             None => net.probabilities(&x)?,
             Some(m) => net.probabilities_of_members(&x, m)?,
         };
-        Ok(p.flatten_all()?.to_vec1::<f32>()?)
+        let p = p.flatten_all()?.to_vec1::<f32>()?;
+        if let Some(index) = p.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::NonFiniteOutput {
+                index,
+                value: p[index],
+            });
+        }
+        Ok(p)
     }
 
     /// First columns of the slices of a frame: a panorama cut into whole slices of the
