@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
 use fitam_runtime::RgbImage;
 use fitam_runtime::dinov2::{Dinov2, Dinov2Config, Dinov2Feature};
 use fitam_runtime::model::{BackboneKind, ModelSpec, Network, slices_tensor};
@@ -29,6 +29,8 @@ fn backbone(cfg: &Dinov2Config) -> Dinov2 {
 
 fn frame(c: &mut Criterion) {
     let mut group = c.benchmark_group("dinov2_frame");
+    // Seconds per iteration: the same few iterations per sample, not criterion's linear ramp.
+    group.sampling_mode(SamplingMode::Flat);
     for (name, cfg) in [
         ("vits14", Dinov2Config::vit_s14()),
         ("vitb14", Dinov2Config::vit_b14()),
