@@ -61,6 +61,7 @@ fn synthetic_log(frames: usize, ih: u32) -> DriveLog {
             cover: Some(cover),
             cover_names: vec!["field".into(), "forest".into()],
         },
+        camera: None,
     }
 }
 

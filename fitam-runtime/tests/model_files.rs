@@ -20,24 +20,27 @@ fn spec() -> ModelSpec {
     }
 }
 
-fn saved(name: &str, scale_heads: f64) -> (std::path::PathBuf, FarFieldModel) {
+fn saved(name: &str) -> (std::path::PathBuf, FarFieldModel) {
     let dir = std::env::temp_dir().join(format!("fitam-model-files-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let tensors: Vec<Tensor> = spec()
         .init(1, &Device::Cpu)
         .unwrap()
         .into_iter()
-        .map(|(n, t)| if n == "heads.weight" { (t * scale_heads).unwrap() } else { t })
+        .map(|(_, t)| t)
         .collect();
-    let m = FarFieldModel::new(ModelCard::new(spec(), &FitamConfig::default(), 128), tensors)
-        .unwrap();
+    let m = FarFieldModel::new(
+        ModelCard::new(spec(), &FitamConfig::default(), 128),
+        tensors,
+    )
+    .unwrap();
     m.save(&dir).unwrap();
     (dir, m)
 }
 
 #[test]
 fn a_card_with_an_unknown_key_at_any_level_is_rejected() {
-    let (dir, _) = saved("keys", 1.0);
+    let (dir, _) = saved("keys");
     assert!(FarFieldModel::load(&dir).is_ok());
     let path = dir.join("model.json");
     let card: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
@@ -52,21 +55,53 @@ fn a_card_with_an_unknown_key_at_any_level_is_rejected() {
         let Err(err) = FarFieldModel::load(&dir) else {
             panic!("{pointer}: a card with an unknown key loaded");
         };
-        assert!(matches!(err, ModelDirError::CardJson { .. }), "{pointer}: {err}");
-        assert!(format!("{:?}", err).contains("confiRence"), "{pointer}: {err:?}");
+        assert!(
+            matches!(err, ModelDirError::CardJson { .. }),
+            "{pointer}: {err}"
+        );
+        assert!(
+            format!("{:?}", err).contains("confiRence"),
+            "{pointer}: {err:?}"
+        );
     }
 }
 
+/// The fuzzer's input (`fuzz/corpus/model_dir/nan_output.bin`: the card, behind a 2-byte
+/// length, then the weights): finite weights whose output overflowed to NaN probabilities.
 #[test]
 fn finite_weights_whose_output_overflows_are_an_error_not_nan() {
-    let (dir, _) = saved("overflow", 1e37);
+    let data = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/model_dir_nan_output.bin"),
+    )
+    .unwrap();
+    let n = u16::from_le_bytes([data[0], data[1]]) as usize;
+    let dir = std::env::temp_dir().join(format!("fitam-model-files-nan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("model.json"), &data[2..2 + n]).unwrap();
+    std::fs::write(dir.join("model.safetensors"), &data[2 + n..]).unwrap();
+    // Its card has an unknown metrics key: the loader now refuses that first.
+    assert!(matches!(
+        FarFieldModel::load(&dir),
+        Err(ModelDirError::CardJson { .. })
+    ));
+    let card = String::from_utf8_lossy(&data[2..2 + n]).replace("confiRence", "confidence");
+    std::fs::write(dir.join("model.json"), card).unwrap();
     let model = FarFieldModel::load(&dir).unwrap();
-    let image = RgbImage::new(128, 4, vec![200; 128 * 4 * 3]).unwrap();
+    let (w, h) = (
+        model.card().panorama_width,
+        model.card().spec.input_height as u32,
+    );
+    let image = RgbImage::new(w, h, vec![90; (w * h * 3) as usize]).unwrap();
     let columns = model.frame_columns();
-    let err = model.predict(&image, &columns, None).unwrap_err();
+    let err = model.predict(&image, &columns[..2], None).unwrap_err();
     assert!(matches!(err, ModelError::NonFiniteOutput { .. }), "{err}");
-    // The same model with ordinary weights predicts distributions.
-    let (_, ok) = saved("ordinary", 1.0);
-    let p = ok.predict(&image, &columns, None).unwrap();
-    assert!(p.chunks(3).all(|d| (d.iter().sum::<f32>() - 1.0).abs() < 1e-4));
+    // A model with ordinary weights predicts distributions.
+    let (_, ok) = saved("ordinary");
+    let image = RgbImage::new(128, 4, vec![200; 128 * 4 * 3]).unwrap();
+    let p = ok.predict(&image, &ok.frame_columns(), None).unwrap();
+    assert!(
+        p.chunks(3)
+            .all(|d| (d.iter().sum::<f32>() - 1.0).abs() < 1e-4)
+    );
 }

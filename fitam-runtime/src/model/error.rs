@@ -31,7 +31,9 @@ pub enum ModelError {
     Dinov2(Box<crate::dinov2::Dinov2Error>),
     /// The network's class distribution is not finite: finite weights that overflow on this
     /// input (found by fuzzing the model loader).
-    #[error("the model's output is not finite at element {index} ({value}): its weights overflow on this input")]
+    #[error(
+        "the model's output is not finite at element {index} ({value}): its weights overflow on this input"
+    )]
     NonFiniteOutput {
         /// Element of the flattened `P[N][B][G]`.
         index: usize,
