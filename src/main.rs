@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod commands;
 
-use commands::{config, eval, experiment, robot, world};
+use commands::{bag, config, eval, experiment, robot, world};
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +35,11 @@ enum Command {
     DemoConfig,
     /// Let a No-FF robot explore a generated world and write its drive log (the demo's step 1).
     Collect(experiment::CollectArgs),
+    /// Import a robot's recorded drive (rosbag2 MCAP: camera, pose, local costmap) into a drive
+    /// log, or list a bag's topics (`--list`).
+    Import(bag::ImportArgs),
+    /// Print the default import configuration as JSON (a starting point for `import --config`).
+    ImportConfig,
     /// Build the dataset from a drive log and train the ensemble (the demo's steps 2–3).
     Train(experiment::TrainArgs),
     /// Score a trained model on the held-out evaluation worlds: per-bin ROC AUC, confusion,
@@ -73,6 +78,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Demo(args) => experiment::demo(args),
         Command::DemoConfig => experiment::demo_config(),
         Command::Collect(args) => experiment::collect(args),
+        Command::Import(args) => bag::import(args),
+        Command::ImportConfig => bag::import_config(),
         Command::Train(args) => experiment::train(args),
         Command::Score(args) => experiment::score(args),
         Command::Eval(args) => eval::eval(args),

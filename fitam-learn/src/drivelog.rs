@@ -489,58 +489,11 @@ impl DriveLog {
                 time_s: f.time_s,
             });
         }
-        let m = &self.map;
         let (w, h) = self
             .frames
             .first()
             .map_or((0, 0), |f| (f.image.width, f.image.height));
-        let meta = Meta {
-            format: FORMAT.into(),
-            map: MapMeta {
-                width: m.width,
-                height: m.height,
-                resolution: m.resolution,
-                origin: [m.origin.x, m.origin.y],
-            },
-            cover_names: m.cover_names.clone(),
-            camera: CameraMeta {
-                width: w,
-                height: h,
-                intrinsics: self.camera,
-            },
-            frames: metas,
-        };
-        let path = dir.join("drivelog.json");
-        let json = serde_json::to_vec_pretty(&meta).expect("metadata serialises");
-        std::fs::write(&path, json).map_err(io(&path))?;
-
-        let cost_bytes: Vec<u8> = m.cost.iter().flat_map(|c| c.to_le_bytes()).collect();
-        let shape = vec![m.height, m.width];
-        let mut tensors: HashMap<String, safetensors::tensor::TensorView<'_>> = HashMap::new();
-        tensors.insert(
-            "cost".into(),
-            safetensors::tensor::TensorView::new(
-                safetensors::Dtype::F32,
-                shape.clone(),
-                &cost_bytes,
-            )
-            .expect("shape matches the data"),
-        );
-        if let Some(cover) = &m.cover {
-            tensors.insert(
-                "cover".into(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::U8, shape, cover)
-                    .expect("shape matches the data"),
-            );
-        }
-        let path = dir.join("map.safetensors");
-        safetensors::serialize_to_file(tensors, None, &path).map_err(|source| {
-            DriveLogError::Safetensors {
-                path: path.clone(),
-                writing: true,
-                source,
-            }
-        })
+        write_meta_and_map(dir, metas, &self.map, (w, h), self.camera)
     }
 
     /// Reads a log written by [`DriveLog::save`] (or by any recorder following the format).
@@ -672,6 +625,170 @@ impl DriveLog {
         };
         log.validate()?;
         Ok(log)
+    }
+}
+
+/// `drivelog.json` and `map.safetensors` of a log whose frames are written.
+fn write_meta_and_map(
+    dir: &Path,
+    metas: Vec<FrameMeta>,
+    m: &ObservedMap,
+    (w, h): (u32, u32),
+    camera: Option<CameraIntrinsics>,
+) -> Result<(), DriveLogError> {
+    let meta = Meta {
+        format: FORMAT.into(),
+        map: MapMeta {
+            width: m.width,
+            height: m.height,
+            resolution: m.resolution,
+            origin: [m.origin.x, m.origin.y],
+        },
+        cover_names: m.cover_names.clone(),
+        camera: CameraMeta {
+            width: w,
+            height: h,
+            intrinsics: camera,
+        },
+        frames: metas,
+    };
+    let path = dir.join("drivelog.json");
+    let json = serde_json::to_vec_pretty(&meta).expect("metadata serialises");
+    std::fs::write(&path, json).map_err(io(&path))?;
+
+    let cost_bytes: Vec<u8> = m.cost.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let shape = vec![m.height, m.width];
+    let mut tensors: HashMap<String, safetensors::tensor::TensorView<'_>> = HashMap::new();
+    tensors.insert(
+        "cost".into(),
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), &cost_bytes)
+            .expect("shape matches the data"),
+    );
+    if let Some(cover) = &m.cover {
+        tensors.insert(
+            "cover".into(),
+            safetensors::tensor::TensorView::new(safetensors::Dtype::U8, shape, cover)
+                .expect("shape matches the data"),
+        );
+    }
+    let path = dir.join("map.safetensors");
+    safetensors::serialize_to_file(tensors, None, &path).map_err(|source| {
+        DriveLogError::Safetensors {
+            path: path.clone(),
+            writing: true,
+            source,
+        }
+    })
+}
+
+/// Writes a drive log frame by frame, each PNG as it comes (a recorder or an importer that
+/// streams keeps no frame in memory), then the map and `drivelog.json`: the same files
+/// [`DriveLog::save`] writes.
+#[derive(Debug)]
+pub struct DriveLogWriter {
+    dir: PathBuf,
+    frames: Vec<FrameMeta>,
+    size: Option<(u32, u32)>,
+}
+
+impl DriveLogWriter {
+    /// Creates `dir` and `dir/frames`.
+    pub fn create(dir: impl AsRef<Path>) -> Result<Self, DriveLogError> {
+        let dir = dir.as_ref().to_path_buf();
+        let frames_dir = dir.join("frames");
+        std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
+        Ok(Self {
+            dir,
+            frames: Vec::new(),
+            size: None,
+        })
+    }
+
+    /// Frames written so far.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Whether no frame was written yet.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Writes the next frame (checked as [`DriveLog::validate`] checks frames).
+    pub fn push(&mut self, f: &LoggedFrame) -> Result<(), DriveLogError> {
+        let index = self.frames.len();
+        if !(f.x.is_finite() && f.y.is_finite() && f.left_yaw.is_finite()) {
+            return Err(DriveLogError::FramePose {
+                index,
+                x: f.x,
+                y: f.y,
+                left_yaw: f.left_yaw,
+            });
+        }
+        let (fw, fh) = self.size.unwrap_or((f.image.width, f.image.height));
+        if (f.image.width, f.image.height) != (fw, fh)
+            || f.image.data.len() != f.image.width as usize * f.image.height as usize * 3
+        {
+            return Err(DriveLogError::FrameSize {
+                index,
+                width: f.image.width,
+                height: f.image.height,
+                len: f.image.data.len(),
+                first_width: fw,
+                first_height: fh,
+            });
+        }
+        self.size = Some((fw, fh));
+        let file = format!("frames/{index:06}.png");
+        let path = self.dir.join(&file);
+        image::save_buffer(
+            &path,
+            &f.image.data,
+            f.image.width,
+            f.image.height,
+            image::ColorType::Rgb8,
+        )
+        .map_err(|source| DriveLogError::FrameImage {
+            path: path.clone(),
+            writing: true,
+            source,
+        })?;
+        self.frames.push(FrameMeta {
+            file,
+            x: f.x,
+            y: f.y,
+            left_yaw: f.left_yaw,
+            time_s: f.time_s,
+        });
+        Ok(())
+    }
+
+    /// Writes the map and the metadata; the log then loads as a [`DriveLog`]. The map and
+    /// camera are checked as [`DriveLog::validate`] checks them.
+    pub fn finish(
+        self,
+        map: &ObservedMap,
+        camera: Option<CameraIntrinsics>,
+    ) -> Result<(), DriveLogError> {
+        DriveLog {
+            frames: Vec::new(),
+            map: map.clone(),
+            camera,
+        }
+        .validate()?;
+        let (w, h) = self.size.unwrap_or((0, 0));
+        if let (Some(c), Some(_)) = (&camera, self.size)
+            && (c.width, c.height) != (w, h)
+        {
+            return Err(DriveLogError::CameraSize {
+                index: 0,
+                width: w,
+                height: h,
+                camera_width: c.width,
+                camera_height: c.height,
+            });
+        }
+        write_meta_and_map(&self.dir, self.frames, map, (w, h), camera)
     }
 }
 

@@ -66,6 +66,18 @@ pub struct ExploreFrame {
     pub image: Image,
 }
 
+/// One local observation on the drive: where and when the robot looked, and how many cells it
+/// saw for the first time (the next `new_cells` entries of [`Exploration::observed_order`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObservationStep {
+    /// Drive time, seconds.
+    pub time_s: f64,
+    /// The robot's cell.
+    pub at: CellIndex,
+    /// Cells observed here first.
+    pub new_cells: u32,
+}
+
 /// What the drive recorded.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Exploration {
@@ -83,6 +95,11 @@ pub struct Exploration {
     pub waypoints_reached: usize,
     /// Waypoints tried.
     pub waypoints_tried: usize,
+    /// Every local observation, in time order (what a recorder's local costmap topic would
+    /// carry; exported to recordings).
+    pub steps: Vec<ObservationStep>,
+    /// Row-major world indices of the observed cells in the order first observed.
+    pub observed_order: Vec<u32>,
 }
 
 /// Why exploration could not run.
@@ -178,19 +195,28 @@ pub fn explore(
         distance_m: 0.0,
         waypoints_reached: 0,
         waypoints_tried: 0,
+        steps: Vec::new(),
+        observed_order: Vec::new(),
     };
     let mut seen = Vec::new();
     let mut fresh: Vec<(CellIndex, f32)> = Vec::new();
     let mut observe = |at: CellIndex, out: &mut Exploration, fresh: &mut Vec<(CellIndex, f32)>| {
         sensor.observe_into(world, at, &mut seen);
+        let before = out.observed_order.len();
         for &(c, cost) in &seen {
             let i = world.index(c).expect("sensor cells are in the world");
             if out.observed_cost[i].is_nan() {
                 out.observed_cost[i] = cost;
                 out.observed_cover[i] = world.cover[i] as u8;
+                out.observed_order.push(i as u32);
                 fresh.push((c, cost.max(min_cost)));
             }
         }
+        out.steps.push(ObservationStep {
+            time_s: out.duration_s,
+            at,
+            new_cells: (out.observed_order.len() - before) as u32,
+        });
     };
     let take_frame = |pose: Pose, time_s: f64, out: &mut Exploration| {
         let mut image = Image::default();

@@ -35,6 +35,8 @@ pub enum ConfigKind {
     Node,
     /// An evaluation configuration (`fitam eval-config`).
     Eval,
+    /// A bag import configuration (`fitam import-config`); no bag is opened.
+    Import,
 }
 
 #[derive(clap::Args)]
@@ -51,6 +53,17 @@ pub struct CheckConfigArgs {
 pub fn check_config(args: CheckConfigArgs) -> Result<()> {
     let CheckConfigArgs { path, kind } = args;
     let fitam = match kind {
+        ConfigKind::Import => {
+            let cfg = super::bag::load_import_config(&path)?;
+            println!(
+                "{}: valid import configuration — images from `{}`, costmaps from `{}`, poses interpolated across ≤ {} s",
+                path.display(),
+                cfg.camera.image_topic,
+                cfg.costmap.topic,
+                cfg.max_gap_s
+            );
+            return Ok(());
+        }
         ConfigKind::Fitam => load_config(&path)?,
         ConfigKind::Node => {
             let cfg = fitam_runtime::node::NodeConfig::load(&path)?;

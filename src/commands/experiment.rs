@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use fitam::experiment::demo::{self, DemoConfig};
-use fitam::experiment::drive_log::drive_log;
+use fitam::experiment::drive_log::{drive_log, write_mcap};
 use fitam::experiment::scoring::heldout_metrics;
 use fitam_learn::{Dataset, DriveLog, FrozenBackbone, train_frozen};
 use fitam_runtime::{FarFieldModel, ModelCard};
@@ -119,6 +119,10 @@ pub struct CollectArgs {
     /// Output folder (drivelog.json, map.safetensors, frames/).
     #[arg(long, default_value = "out/drivelog")]
     pub out: PathBuf,
+    /// Also write the drive as a rosbag2 MCAP (CompressedImage png, CameraInfo, Odometry, /tf,
+    /// /tf_static, GridMap local costmaps) that `fitam import` reads back into the same log.
+    #[arg(long)]
+    pub mcap: Option<PathBuf>,
 }
 
 /// `fitam collect`.
@@ -127,6 +131,7 @@ pub fn collect(args: CollectArgs) -> Result<()> {
         config,
         seconds,
         out,
+        mcap,
     } = args;
 
     let mut cfg: DemoConfig = match config {
@@ -148,6 +153,11 @@ pub fn collect(args: CollectArgs) -> Result<()> {
         &cfg.explore,
     )?;
     let (frames, metres) = (exploration.frames.len(), exploration.distance_m);
+    if let Some(path) = &mcap {
+        write_mcap(&world, &exploration, renderer.config().camera, path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("rosbag2 MCAP in {}", path.display());
+    }
     let log = drive_log(&world, exploration, renderer.config().camera);
     log.save(&out)?;
     println!(
