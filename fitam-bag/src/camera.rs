@@ -303,8 +303,12 @@ mod tests {
     #[test]
     fn an_off_centre_principal_point_is_cropped_symmetric() {
         // Blackfly-like 1440 × 1080 with cx 30 px right of centre: keep 2 · (1440 − 750) cols.
-        let m = from_camera_info(&info(1440, 1080, 1000.0, 749.5, 1000.0, 539.5), CameraKind::Auto, 1.2)
-            .unwrap();
+        let m = from_camera_info(
+            &info(1440, 1080, 1000.0, 749.5, 1000.0, 539.5),
+            CameraKind::Auto,
+            1.2,
+        )
+        .unwrap();
         assert_eq!((m.crop_left, m.intrinsics.width), (60, 1380));
         let CameraModel::Forward { fov } = m.intrinsics.model else {
             panic!()
@@ -313,15 +317,32 @@ mod tests {
         assert!(m.intrinsics.pitch.abs() < 1e-9);
         assert!((m.intrinsics.vertical_fov as f64 - 2.0 * 0.54f64.atan()).abs() < 1e-6);
         // The principal point on a pixel centre: an odd crop around that pixel.
-        let m = from_camera_info(&info(100, 50, 80.0, 40.0, 80.0, 24.5), CameraKind::Auto, 1.0)
-            .unwrap();
+        let m = from_camera_info(
+            &info(100, 50, 80.0, 40.0, 80.0, 24.5),
+            CameraKind::Auto,
+            1.0,
+        )
+        .unwrap();
         assert_eq!((m.crop_left, m.intrinsics.width), (0, 81));
         // The horizon 10 rows below the centre: the centre looks up.
-        let m = from_camera_info(&info(100, 50, 80.0, 49.5, 80.0, 34.5), CameraKind::Auto, 1.0)
-            .unwrap();
+        let m = from_camera_info(
+            &info(100, 50, 80.0, 49.5, 80.0, 34.5),
+            CameraKind::Auto,
+            1.0,
+        )
+        .unwrap();
         assert!((m.intrinsics.pitch as f64 - (10.0f64 / 80.0).atan()).abs() < 1e-7);
-        assert!(from_camera_info(&info(100, 50, 80.0, 120.0, 80.0, 24.5), CameraKind::Auto, 1.0).is_err());
-        assert!(from_camera_info(&info(100, 50, 0.0, 49.5, 80.0, 24.5), CameraKind::Auto, 1.0).is_err());
+        assert!(
+            from_camera_info(
+                &info(100, 50, 80.0, 120.0, 80.0, 24.5),
+                CameraKind::Auto,
+                1.0
+            )
+            .is_err()
+        );
+        assert!(
+            from_camera_info(&info(100, 50, 0.0, 49.5, 80.0, 24.5), CameraKind::Auto, 1.0).is_err()
+        );
     }
 
     #[test]
@@ -357,11 +378,35 @@ mod tests {
         };
         let rgb = vec![1, 2, 3, 4, 5, 6];
         assert_eq!(raw_to_rgb(&img("rgb8", 6, rgb.clone())).unwrap().data, rgb);
-        assert_eq!(raw_to_rgb(&img("bgr8", 6, vec![3, 2, 1, 6, 5, 4])).unwrap().data, rgb);
-        assert_eq!(raw_to_rgb(&img("bgra8", 8, vec![3, 2, 1, 0, 6, 5, 4, 0])).unwrap().data, rgb);
-        assert_eq!(raw_to_rgb(&img("rgba8", 8, vec![1, 2, 3, 9, 4, 5, 6, 9])).unwrap().data, rgb);
-        assert_eq!(raw_to_rgb(&img("mono8", 4, vec![7, 8, 0, 0])).unwrap().data, vec![7, 7, 7, 8, 8, 8]);
-        assert!(matches!(raw_to_rgb(&img("16UC1", 4, vec![0; 4])), Err(ImageError::Encoding(_))));
-        assert!(matches!(raw_to_rgb(&img("rgb8", 6, vec![0; 5])), Err(ImageError::Size { .. })));
+        assert_eq!(
+            raw_to_rgb(&img("bgr8", 6, vec![3, 2, 1, 6, 5, 4]))
+                .unwrap()
+                .data,
+            rgb
+        );
+        assert_eq!(
+            raw_to_rgb(&img("bgra8", 8, vec![3, 2, 1, 0, 6, 5, 4, 0]))
+                .unwrap()
+                .data,
+            rgb
+        );
+        assert_eq!(
+            raw_to_rgb(&img("rgba8", 8, vec![1, 2, 3, 9, 4, 5, 6, 9]))
+                .unwrap()
+                .data,
+            rgb
+        );
+        assert_eq!(
+            raw_to_rgb(&img("mono8", 4, vec![7, 8, 0, 0])).unwrap().data,
+            vec![7, 7, 7, 8, 8, 8]
+        );
+        assert!(matches!(
+            raw_to_rgb(&img("16UC1", 4, vec![0; 4])),
+            Err(ImageError::Encoding(_))
+        ));
+        assert!(matches!(
+            raw_to_rgb(&img("rgb8", 6, vec![0; 5])),
+            Err(ImageError::Size { .. })
+        ));
     }
 }

@@ -136,9 +136,9 @@ impl<W: Write + Seek> BagWriter<W> {
             .compression(Some(mcap::Compression::Zstd))
             .create(w)?;
         let channel = |out: &mut mcap::Writer<W>,
-                           schema: &str,
-                           topic: &str,
-                           md: BTreeMap<String, String>|
+                       schema: &str,
+                       topic: &str,
+                       md: BTreeMap<String, String>|
          -> Result<u16, ExportError> {
             let def = ros2msg_definition(schema).expect("fitam's schemas are committed");
             let id = out.add_schema(schema, "ros2msg", def.as_bytes())?;
@@ -159,9 +159,24 @@ impl<W: Write + Seek> BagWriter<W> {
             );
         }
         let ch = Channels {
-            image: channel(&mut out, names::COMPRESSED_IMAGE, &names.image_topic, BTreeMap::new())?,
-            info: channel(&mut out, names::CAMERA_INFO, &names.info_topic, BTreeMap::new())?,
-            odom: channel(&mut out, names::ODOMETRY, &names.odom_topic, BTreeMap::new())?,
+            image: channel(
+                &mut out,
+                names::COMPRESSED_IMAGE,
+                &names.image_topic,
+                BTreeMap::new(),
+            )?,
+            info: channel(
+                &mut out,
+                names::CAMERA_INFO,
+                &names.info_topic,
+                BTreeMap::new(),
+            )?,
+            odom: channel(
+                &mut out,
+                names::ODOMETRY,
+                &names.odom_topic,
+                BTreeMap::new(),
+            )?,
             tf: channel(&mut out, names::TF_MESSAGE, "/tf", BTreeMap::new())?,
             tf_static: channel(&mut out, names::TF_MESSAGE, "/tf_static", BTreeMap::new())?,
             costmap: channel(&mut out, names::GRID_MAP, &names.costmap_topic, md)?,
@@ -206,7 +221,12 @@ impl<W: Write + Seek> BagWriter<W> {
         }
     }
 
-    fn write<T: serde::Serialize>(&mut self, channel: u16, stamp_ns: u64, msg: &T) -> Result<(), ExportError> {
+    fn write<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        stamp_ns: u64,
+        msg: &T,
+    ) -> Result<(), ExportError> {
         self.seq += 1;
         self.out.write_to_known_channel(
             &mcap::records::MessageHeader {
@@ -222,7 +242,14 @@ impl<W: Write + Seek> BagWriter<W> {
 
     /// One frame at drive time `time_s`: the base's odometry and `/tf` (heading along the
     /// camera's axis), the CameraInfo and the PNG image.
-    pub fn frame(&mut self, time_s: f64, x: f32, y: f32, left_yaw: f32, rgb: &[u8]) -> Result<(), ExportError> {
+    pub fn frame(
+        &mut self,
+        time_s: f64,
+        x: f32,
+        y: f32,
+        left_yaw: f32,
+        rgb: &[u8],
+    ) -> Result<(), ExportError> {
         let stamp = EPOCH_NS + drive_ns(time_s)?;
         let yaw = axis_yaw_for(&self.camera, left_yaw) as f64;
         let (s, c) = (yaw / 2.0).sin_cos();
@@ -336,7 +363,10 @@ impl<W: Write + Seek> BagWriter<W> {
         }];
         if self.with_cover {
             layers.push("cover".into());
-            data.push(msgs::Float32MultiArray { layout, data: cover });
+            data.push(msgs::Float32MultiArray {
+                layout,
+                data: cover,
+            });
         }
         let world = self.names.world_frame.clone();
         let grid = msgs::GridMap {

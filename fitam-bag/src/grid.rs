@@ -37,7 +37,10 @@ impl OccupancyMapping {
     /// Checks the fields: costs finite, `0 ≤ free_cost ≤ max_cost`, `lethal` in 1..=100.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if !(self.free_cost.is_finite() && self.free_cost >= 0.0) {
-            return Err(("occupancy.free_cost", format!("{} (must be ≥ 0)", self.free_cost)));
+            return Err((
+                "occupancy.free_cost",
+                format!("{} (must be ≥ 0)", self.free_cost),
+            ));
         }
         if !(self.max_cost.is_finite() && self.max_cost >= self.free_cost) {
             return Err((
@@ -46,7 +49,10 @@ impl OccupancyMapping {
             ));
         }
         if !(1..=100).contains(&self.lethal) {
-            return Err(("occupancy.lethal", format!("{} (must be in 1..=100)", self.lethal)));
+            return Err((
+                "occupancy.lethal",
+                format!("{} (must be in 1..=100)", self.lethal),
+            ));
         }
         Ok(())
     }
@@ -135,7 +141,10 @@ fn check_geometry(resolution: f64, nx: u64, ny: u64) -> Result<(), GridError> {
 
 impl LocalGrid {
     /// An `OccupancyGrid` with its bytes mapped to s/m.
-    pub fn occupancy(msg: &msgs::OccupancyGrid, mapping: &OccupancyMapping) -> Result<Self, GridError> {
+    pub fn occupancy(
+        msg: &msgs::OccupancyGrid,
+        mapping: &OccupancyMapping,
+    ) -> Result<Self, GridError> {
         let (nx, ny) = (msg.info.width as u64, msg.info.height as u64);
         check_geometry(msg.info.resolution as f64, nx, ny)?;
         if msg.data.len() as u64 != nx * ny {
@@ -166,7 +175,11 @@ impl LocalGrid {
         let res = msg.info.resolution;
         let side = |len: f64| {
             let n = (len / res).round();
-            if n.is_finite() && n >= 0.0 { n as u64 } else { 0 }
+            if n.is_finite() && n >= 0.0 {
+                n as u64
+            } else {
+                0
+            }
         };
         let (nx, ny) = (side(msg.info.length_x), side(msg.info.length_y));
         check_geometry(res, nx, ny)?;
@@ -177,14 +190,12 @@ impl LocalGrid {
             });
         }
         let get = |name: &str| -> Result<(Vec<f32>, bool), GridError> {
-            let i = msg
-                .layers
-                .iter()
-                .position(|l| l == name)
-                .ok_or_else(|| GridError::MissingLayer {
+            let i = msg.layers.iter().position(|l| l == name).ok_or_else(|| {
+                GridError::MissingLayer {
                     layer: name.into(),
                     layers: msg.layers.clone(),
-                })?;
+                }
+            })?;
             let a = &msg.data[i];
             let bad = |what: String| GridError::Layout {
                 layer: name.into(),
@@ -283,7 +294,10 @@ impl LocalGrid {
 
     /// The grid's corners in its own frame (before its pose).
     fn local_corners(&self) -> [[f64; 2]; 4] {
-        let (lx, ly) = (self.nx as f64 * self.resolution, self.ny as f64 * self.resolution);
+        let (lx, ly) = (
+            self.nx as f64 * self.resolution,
+            self.ny as f64 * self.resolution,
+        );
         match self.cells {
             Cells::Occupancy { .. } => [[0.0, 0.0], [lx, 0.0], [0.0, ly], [lx, ly]],
             Cells::GridMap { .. } => {
@@ -401,7 +415,9 @@ impl Accumulator {
         let r = self.resolution;
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for [cx, cy] in grid.local_corners() {
-            let p = placed.then(&Rigid::new([cx, cy, 0.0], [0.0, 0.0, 0.0, 1.0])).t;
+            let p = placed
+                .then(&Rigid::new([cx, cy, 0.0], [0.0, 0.0, 0.0, 1.0]))
+                .t;
             (x0, y0, x1, y1) = (x0.min(p[0]), y0.min(p[1]), x1.max(p[0]), y1.max(p[1]));
         }
         let lim = (i32::MAX / 2) as f64;
@@ -576,7 +592,15 @@ mod tests {
             acc.add(&g, &Rigid::IDENTITY).unwrap();
         }
         assert_eq!(acc.tiles.len(), 1);
-        let mut fixed = Accumulator::new(1.0, Some(MapBounds { origin: [0, 0], width: 5, height: 5 }), 0);
+        let mut fixed = Accumulator::new(
+            1.0,
+            Some(MapBounds {
+                origin: [0, 0],
+                width: 5,
+                height: 5,
+            }),
+            0,
+        );
         fixed.add(&g, &Rigid::IDENTITY).unwrap();
         assert_eq!(fixed.cells_outside, 75);
         assert_eq!(fixed.finish().unwrap().cost.len(), 25);

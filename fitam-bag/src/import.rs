@@ -224,11 +224,17 @@ impl ImportConfig {
         if let Some(h) = self.camera.camera_height
             && !(h > 0.0 && h <= 100.0)
         {
-            return bad("camera.camera_height", format!("{h} (must be in (0, 100] m)"));
+            return bad(
+                "camera.camera_height",
+                format!("{h} (must be in (0, 100] m)"),
+            );
         }
         match &self.pose {
             PoseSource::Odometry { topic: t } => topic("pose.odometry.topic", t)?,
-            PoseSource::PoseStamped { topic: t, base_frame } => {
+            PoseSource::PoseStamped {
+                topic: t,
+                base_frame,
+            } => {
                 topic("pose.pose_stamped.topic", t)?;
                 if base_frame.is_empty() {
                     return bad("pose.pose_stamped.base_frame", "\"\"".into());
@@ -239,7 +245,10 @@ impl ImportConfig {
                     return bad("pose.tf.base_frame", "\"\"".into());
                 }
                 if self.world_frame.as_deref().is_none_or(str::is_empty) {
-                    return bad("world_frame", "none (required with the tf pose source)".into());
+                    return bad(
+                        "world_frame",
+                        "none (required with the tf pose source)".into(),
+                    );
                 }
             }
         }
@@ -258,29 +267,48 @@ impl ImportConfig {
         if let Some(b) = &self.costmap.bounds
             && (b.width == 0
                 || b.height == 0
-                || b.width.checked_mul(b.height).is_none_or(|n| n > crate::grid::MAX_MAP_CELLS))
+                || b.width
+                    .checked_mul(b.height)
+                    .is_none_or(|n| n > crate::grid::MAX_MAP_CELLS))
         {
             return bad(
                 "costmap.bounds",
-                format!("{} × {} cells (1..={} in all)", b.width, b.height, crate::grid::MAX_MAP_CELLS),
+                format!(
+                    "{} × {} cells (1..={} in all)",
+                    b.width,
+                    b.height,
+                    crate::grid::MAX_MAP_CELLS
+                ),
             );
         }
         if let Some(n) = &self.costmap.cover_names
             && n.len() > 255
         {
-            return bad("costmap.cover_names", format!("{} names (at most 255)", n.len()));
+            return bad(
+                "costmap.cover_names",
+                format!("{} names (at most 255)", n.len()),
+            );
         }
         if !(self.max_gap_s.is_finite() && self.max_gap_s > 0.0 && self.max_gap_s <= 3600.0) {
-            return bad("max_gap_s", format!("{} (must be in (0, 3600] s)", self.max_gap_s));
+            return bad(
+                "max_gap_s",
+                format!("{} (must be in (0, 3600] s)", self.max_gap_s),
+            );
         }
-        if !(self.tf_window_s.is_finite() && self.tf_window_s >= self.max_gap_s && self.tf_window_s <= 36_000.0) {
+        if !(self.tf_window_s.is_finite()
+            && self.tf_window_s >= self.max_gap_s
+            && self.tf_window_s <= 36_000.0)
+        {
             return bad(
                 "tf_window_s",
                 format!("{} (must be in [max_gap_s, 36000] s)", self.tf_window_s),
             );
         }
         if !(1..=100_000).contains(&self.max_pending) {
-            return bad("max_pending", format!("{} (must be in 1..=100000)", self.max_pending));
+            return bad(
+                "max_pending",
+                format!("{} (must be in 1..=100000)", self.max_pending),
+            );
         }
         Ok(())
     }
@@ -388,7 +416,9 @@ pub enum ImportError {
         source: mcap::McapError,
     },
     /// A configured topic's schema is not the message fitam reads there.
-    #[error("topic `{topic}` has schema `{found}` (encoding `{schema_encoding}`), expected {expected}")]
+    #[error(
+        "topic `{topic}` has schema `{found}` (encoding `{schema_encoding}`), expected {expected}"
+    )]
     Schema {
         /// Topic.
         topic: String,
@@ -562,10 +592,7 @@ pub fn import<R: Read, E: Into<Box<dyn std::error::Error + Send + Sync>>>(
     let mut me = Importer {
         cfg,
         strict,
-        tf: TfTree::new(
-            (cfg.max_gap_s * 1e9) as u64,
-            (cfg.tf_window_s * 1e9) as u64,
-        ),
+        tf: TfTree::new((cfg.max_gap_s * 1e9) as u64, (cfg.tf_window_s * 1e9) as u64),
         max_gap_ns: (cfg.max_gap_s * 1e9) as u64,
         world: cfg.world_frame.clone(),
         base: match &cfg.pose {
@@ -625,11 +652,7 @@ pub fn import<R: Read, E: Into<Box<dyn std::error::Error + Send + Sync>>>(
         _ => return Err(ImportError::NoFrames(cfg.camera.image_topic.clone())),
     };
     let acc = me.acc.take().unwrap_or_else(|| {
-        Accumulator::new(
-            cfg.costmap.resolution.unwrap_or(1.0) as f64,
-            me.bounds,
-            0,
-        )
+        Accumulator::new(cfg.costmap.resolution.unwrap_or(1.0) as f64, me.bounds, 0)
     });
     me.report.cells_outside = acc.cells_outside;
     let map = acc.finish().map_err(ImportError::Map)?;
@@ -665,7 +688,10 @@ impl Importer<'_> {
         let cfg = self.cfg;
         let topic = channel.topic.as_str();
         let expect: &[(&str, Role)] = if topic == cfg.camera.image_topic {
-            &[(names::IMAGE, Role::Image), (names::COMPRESSED_IMAGE, Role::CompressedImage)]
+            &[
+                (names::IMAGE, Role::Image),
+                (names::COMPRESSED_IMAGE, Role::CompressedImage),
+            ]
         } else if topic == cfg.camera.info_topic && cfg.camera.intrinsics.is_none() {
             &[(names::CAMERA_INFO, Role::CameraInfo)]
         } else if Some(topic) == cfg.pose_topic() {
@@ -678,7 +704,10 @@ impl Importer<'_> {
         } else if topic == cfg.tf_static_topic {
             &[(names::TF_MESSAGE, Role::TfStatic)]
         } else if topic == cfg.costmap.topic {
-            &[(names::OCCUPANCY_GRID, Role::Occupancy), (names::GRID_MAP, Role::GridMap)]
+            &[
+                (names::OCCUPANCY_GRID, Role::Occupancy),
+                (names::GRID_MAP, Role::GridMap),
+            ]
         } else {
             &[]
         };
@@ -697,7 +726,11 @@ impl Importer<'_> {
                     topic: topic.into(),
                     found: name.into(),
                     schema_encoding: enc.into(),
-                    expected: expect.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(" or "),
+                    expected: expect
+                        .iter()
+                        .map(|(n, _)| *n)
+                        .collect::<Vec<_>>()
+                        .join(" or "),
                 });
             };
             if channel.message_encoding != "cdr" {
@@ -726,7 +759,9 @@ impl Importer<'_> {
                     self.bounds = serde_json::from_str::<MapBounds>(b).ok().filter(|b| {
                         b.width > 0
                             && b.height > 0
-                            && b.width.checked_mul(b.height).is_some_and(|n| n <= crate::grid::MAX_MAP_CELLS)
+                            && b.width
+                                .checked_mul(b.height)
+                                .is_some_and(|n| n <= crate::grid::MAX_MAP_CELLS)
                     });
                 }
             }
@@ -771,7 +806,13 @@ impl Importer<'_> {
         }
     }
 
-    fn decode(&mut self, role: Role, data: &[u8], topic: &str, index: u64) -> Result<(), (u64, MessageProblem)> {
+    fn decode(
+        &mut self,
+        role: Role,
+        data: &[u8],
+        topic: &str,
+        index: u64,
+    ) -> Result<(), (u64, MessageProblem)> {
         let cdr = |e| (0, MessageProblem::Cdr(e));
         match role {
             Role::Tf | Role::TfStatic => {
@@ -789,8 +830,12 @@ impl Importer<'_> {
                         self.tf.set_static(&t.header.frame_id, &t.child_frame_id, r);
                     } else if own.as_deref() != Some(t.child_frame_id.as_str()) {
                         // The pose topic is authoritative for the base frame's edge.
-                        self.tf
-                            .add(&t.header.frame_id, &t.child_frame_id, t.header.stamp.to_ns(), r);
+                        self.tf.add(
+                            &t.header.frame_id,
+                            &t.child_frame_id,
+                            t.header.stamp.to_ns(),
+                            r,
+                        );
                     }
                 }
             }
@@ -833,13 +878,21 @@ impl Importer<'_> {
                     },
                     (None, Some(m)) => *m,
                     (None, None) => {
-                        return Err((stamp, MessageProblem::NoCameraInfo(self.cfg.camera.info_topic.clone())));
+                        return Err((
+                            stamp,
+                            MessageProblem::NoCameraInfo(self.cfg.camera.info_topic.clone()),
+                        ));
                     }
                 };
                 if (rgb.width, rgb.height) != mapping.source {
                     return Err((
                         stamp,
-                        MessageProblem::ImageSize(rgb.width, rgb.height, mapping.source.0, mapping.source.1),
+                        MessageProblem::ImageSize(
+                            rgb.width,
+                            rgb.height,
+                            mapping.source.0,
+                            mapping.source.1,
+                        ),
                     ));
                 }
                 let image = rgb.crop_columns(mapping.crop_left, mapping.intrinsics.width);
@@ -871,7 +924,11 @@ impl Importer<'_> {
                         .costmap
                         .resolution
                         .map_or(grid.resolution(), |r| r as f64);
-                    let classes = if self.cover_layer.is_some() { self.cover_names.len() } else { 0 };
+                    let classes = if self.cover_layer.is_some() {
+                        self.cover_names.len()
+                    } else {
+                        0
+                    };
                     self.acc = Some(Accumulator::new(res, self.bounds, classes));
                 }
                 self.push(Item {
@@ -895,7 +952,8 @@ impl Importer<'_> {
         }
         let r = Rigid::from_pose(pose);
         if r.is_finite() {
-            self.tf.add(&header.frame_id, child, header.stamp.to_ns(), r);
+            self.tf
+                .add(&header.frame_id, child, header.stamp.to_ns(), r);
         }
     }
 
@@ -953,7 +1011,12 @@ impl Importer<'_> {
     }
 
     /// A frame with its pose, or a grid accumulated (None).
-    fn resolve(&mut self, stamp_ns: u64, kind: ItemKind, t: Rigid) -> Result<Option<Frame>, MessageProblem> {
+    fn resolve(
+        &mut self,
+        stamp_ns: u64,
+        kind: ItemKind,
+        t: Rigid,
+    ) -> Result<Option<Frame>, MessageProblem> {
         match kind {
             ItemKind::Grid(grid) => {
                 let acc = self.acc.as_mut().expect("created with the first grid");

@@ -47,7 +47,11 @@ pub fn list(reader: impl std::io::Read) -> (Vec<TopicSummary>, Option<mcap::Mcap
             .entry(m.channel.topic.clone())
             .or_insert_with(|| TopicSummary {
                 topic: m.channel.topic.clone(),
-                schema: m.channel.schema.as_ref().map_or(String::new(), |s| s.name.clone()),
+                schema: m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map_or(String::new(), |s| s.name.clone()),
                 encoding: m.channel.message_encoding.clone(),
                 count: 0,
                 first_ns: u64::MAX,

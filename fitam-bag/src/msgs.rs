@@ -417,7 +417,9 @@ mod tests {
         });
         assert_eq!(
             bytes,
-            [0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0]
+            [
+                0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0
+            ]
         );
         let back: Header = decode(&bytes).unwrap();
         assert_eq!(back.frame_id, "ab");
@@ -472,7 +474,10 @@ mod tests {
             decode::<Odometry>(&bytes[..bytes.len() - 3]),
             Err(CdrError::Body(_))
         ));
-        assert!(matches!(decode::<Odometry>(&bytes[..2]), Err(CdrError::Short(2))));
+        assert!(matches!(
+            decode::<Odometry>(&bytes[..2]),
+            Err(CdrError::Short(2))
+        ));
         let mut xcdr2 = bytes.clone();
         xcdr2[1] = 7;
         assert!(matches!(

@@ -9,7 +9,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "builtin_interfaces/Time",
         include_str!("../msg/builtin_interfaces/Time.msg"),
     ),
-    ("std_msgs/Header", include_str!("../msg/std_msgs/Header.msg")),
+    (
+        "std_msgs/Header",
+        include_str!("../msg/std_msgs/Header.msg"),
+    ),
     (
         "std_msgs/Float32MultiArray",
         include_str!("../msg/std_msgs/Float32MultiArray.msg"),
@@ -22,7 +25,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "std_msgs/MultiArrayDimension",
         include_str!("../msg/std_msgs/MultiArrayDimension.msg"),
     ),
-    ("sensor_msgs/Image", include_str!("../msg/sensor_msgs/Image.msg")),
+    (
+        "sensor_msgs/Image",
+        include_str!("../msg/sensor_msgs/Image.msg"),
+    ),
     (
         "sensor_msgs/CompressedImage",
         include_str!("../msg/sensor_msgs/CompressedImage.msg"),
@@ -35,8 +41,14 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "sensor_msgs/RegionOfInterest",
         include_str!("../msg/sensor_msgs/RegionOfInterest.msg"),
     ),
-    ("geometry_msgs/Pose", include_str!("../msg/geometry_msgs/Pose.msg")),
-    ("geometry_msgs/Point", include_str!("../msg/geometry_msgs/Point.msg")),
+    (
+        "geometry_msgs/Pose",
+        include_str!("../msg/geometry_msgs/Pose.msg"),
+    ),
+    (
+        "geometry_msgs/Point",
+        include_str!("../msg/geometry_msgs/Point.msg"),
+    ),
     (
         "geometry_msgs/Quaternion",
         include_str!("../msg/geometry_msgs/Quaternion.msg"),
@@ -45,7 +57,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "geometry_msgs/PoseWithCovariance",
         include_str!("../msg/geometry_msgs/PoseWithCovariance.msg"),
     ),
-    ("geometry_msgs/Twist", include_str!("../msg/geometry_msgs/Twist.msg")),
+    (
+        "geometry_msgs/Twist",
+        include_str!("../msg/geometry_msgs/Twist.msg"),
+    ),
     (
         "geometry_msgs/TwistWithCovariance",
         include_str!("../msg/geometry_msgs/TwistWithCovariance.msg"),
@@ -66,7 +81,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "geometry_msgs/Transform",
         include_str!("../msg/geometry_msgs/Transform.msg"),
     ),
-    ("nav_msgs/Odometry", include_str!("../msg/nav_msgs/Odometry.msg")),
+    (
+        "nav_msgs/Odometry",
+        include_str!("../msg/nav_msgs/Odometry.msg"),
+    ),
     (
         "nav_msgs/OccupancyGrid",
         include_str!("../msg/nav_msgs/OccupancyGrid.msg"),
@@ -75,7 +93,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "nav_msgs/MapMetaData",
         include_str!("../msg/nav_msgs/MapMetaData.msg"),
     ),
-    ("tf2_msgs/TFMessage", include_str!("../msg/tf2_msgs/TFMessage.msg")),
+    (
+        "tf2_msgs/TFMessage",
+        include_str!("../msg/tf2_msgs/TFMessage.msg"),
+    ),
     (
         "grid_map_msgs/GridMap",
         include_str!("../msg/grid_map_msgs/GridMap.msg"),

@@ -72,8 +72,16 @@ impl Rigid {
     pub fn rotate(&self, v: [f64; 3]) -> [f64; 3] {
         let [x, y, z, w] = self.q;
         // v + 2w (q × v) + 2 q × (q × v)
-        let c1 = [y * v[2] - z * v[1], z * v[0] - x * v[2], x * v[1] - y * v[0]];
-        let c2 = [y * c1[2] - z * c1[1], z * c1[0] - x * c1[2], x * c1[1] - y * c1[0]];
+        let c1 = [
+            y * v[2] - z * v[1],
+            z * v[0] - x * v[2],
+            x * v[1] - y * v[0],
+        ];
+        let c2 = [
+            y * c1[2] - z * c1[1],
+            z * c1[0] - x * c1[2],
+            x * c1[1] - y * c1[0],
+        ];
         [
             v[0] + 2.0 * (w * c1[0] + c2[0]),
             v[1] + 2.0 * (w * c1[1] + c2[1]),
@@ -165,7 +173,9 @@ impl Rigid {
 pub enum LookupError {
     /// No transform (static or stamped) has this frame as its child, and it is not the
     /// target frame.
-    #[error("frame `{frame}` is not in the transform tree (no /tf or /tf_static edge to `{target}`)")]
+    #[error(
+        "frame `{frame}` is not in the transform tree (no /tf or /tf_static edge to `{target}`)"
+    )]
     MissingFrame {
         /// The frame.
         frame: String,
@@ -416,6 +426,9 @@ mod tests {
             tree.add("odom", "base", s * 10, Rigid::IDENTITY);
         }
         assert!(tree.edges["base"].samples.len() <= 12);
-        assert!(matches!(tree.lookup("odom", "base", 99_985), Lookup::Found(_)));
+        assert!(matches!(
+            tree.lookup("odom", "base", 99_985),
+            Lookup::Found(_)
+        ));
     }
 }

@@ -40,9 +40,16 @@ impl Bag {
             None => {
                 let s = self
                     .w
-                    .add_schema(schema, "ros2msg", ros2msg_definition(schema).unwrap().as_bytes())
+                    .add_schema(
+                        schema,
+                        "ros2msg",
+                        ros2msg_definition(schema).unwrap().as_bytes(),
+                    )
                     .unwrap();
-                let id = self.w.add_channel(s, topic, "cdr", &BTreeMap::new()).unwrap();
+                let id = self
+                    .w
+                    .add_channel(s, topic, "cdr", &BTreeMap::new())
+                    .unwrap();
                 self.channels.insert(topic.into(), id);
                 id
             }
@@ -207,7 +214,11 @@ fn config() -> ImportConfig {
     c
 }
 
-fn run(bytes: Vec<u8>, cfg: &ImportConfig, strict: bool) -> Result<(Imported, Vec<Frame>), ImportError> {
+fn run(
+    bytes: Vec<u8>,
+    cfg: &ImportConfig,
+    strict: bool,
+) -> Result<(Imported, Vec<Frame>), ImportError> {
     let mut frames = Vec::new();
     let imported = fitam_bag::import(
         Cursor::new(bytes),
@@ -230,13 +241,33 @@ fn drive() -> Bag {
 
 fn drive_in(mut b: Bag, beyond: bool) -> Bag {
     b.put("/tf_static", names::TF_MESSAGE, 0, &mount());
-    b.put("/camera/camera_info", names::CAMERA_INFO, 0, &camera_info(0));
+    b.put(
+        "/camera/camera_info",
+        names::CAMERA_INFO,
+        0,
+        &camera_info(0),
+    );
     b.put("/odom", names::ODOMETRY, 0, &odom(0, 0.0, 0.0));
     b.put("/camera/image_raw", names::IMAGE, S / 10, &image(S / 10));
     b.put("/odom", names::ODOMETRY, S / 5, &odom(S / 5, 2.0, 0.4));
-    b.put("/local_costmap/costmap", names::OCCUPANCY_GRID, S / 5, &costmap(S / 5));
-    b.put("/camera/image_raw", names::IMAGE, 3 * S / 10, &image(3 * S / 10));
-    b.put("/odom", names::ODOMETRY, 2 * S / 5, &odom(2 * S / 5, 4.0, 0.4));
+    b.put(
+        "/local_costmap/costmap",
+        names::OCCUPANCY_GRID,
+        S / 5,
+        &costmap(S / 5),
+    );
+    b.put(
+        "/camera/image_raw",
+        names::IMAGE,
+        3 * S / 10,
+        &image(3 * S / 10),
+    );
+    b.put(
+        "/odom",
+        names::ODOMETRY,
+        2 * S / 5,
+        &odom(2 * S / 5, 4.0, 0.4),
+    );
     if beyond {
         b.put("/camera/image_raw", names::IMAGE, 2 * S, &image(2 * S));
     }
@@ -249,11 +280,17 @@ fn frames_are_interpolated_cropped_and_placed_through_the_mount() {
     assert_eq!(frames.len(), 2, "{:?}", imported.report);
     // Halfway between x = 0 and 2 with yaw 0.2: the camera 0.5 m ahead, 100 m east of odom.
     let f = &frames[0];
-    let (yaw, fov) = (0.2f64, match imported.camera.model {
-        CameraModel::Forward { fov } => fov,
-        m => panic!("{m:?}"),
-    });
-    assert!((f.x as f64 - (101.0 + 0.5 * yaw.cos())).abs() < 1e-5, "{f:?}");
+    let (yaw, fov) = (
+        0.2f64,
+        match imported.camera.model {
+            CameraModel::Forward { fov } => fov,
+            m => panic!("{m:?}"),
+        },
+    );
+    assert!(
+        (f.x as f64 - (101.0 + 0.5 * yaw.cos())).abs() < 1e-5,
+        "{f:?}"
+    );
     assert!((f.y as f64 - 0.5 * yaw.sin()).abs() < 1e-5);
     assert!((f.left_yaw as f64 - (yaw + fov as f64 / 2.0)).abs() < 1e-6);
     assert_eq!(f.time_s, 0.0);
@@ -271,9 +308,15 @@ fn frames_are_interpolated_cropped_and_placed_through_the_mount() {
     assert_eq!((m.origin, m.width, m.height), ([100, 0], 2, 1));
     assert_eq!(m.cost, vec![0.2, f32::INFINITY]);
     // The image beyond every pose is skipped, counted and named.
-    assert_eq!(imported.report.skipped.get("no pose within the gap"), Some(&1));
+    assert_eq!(
+        imported.report.skipped.get("no pose within the gap"),
+        Some(&1)
+    );
     let first = &imported.report.first_errors["no pose within the gap"];
-    assert!(first.contains("topic `/camera/image_raw`, message 2"), "{first}");
+    assert!(
+        first.contains("topic `/camera/image_raw`, message 2"),
+        "{first}"
+    );
     assert_eq!(imported.report.messages["/odom"], 3);
 }
 
@@ -297,7 +340,10 @@ fn bad_bytes_are_skipped_and_counted_a_wrong_schema_is_fatal() {
     let (imported, frames) = run(b.finish(), &config(), false).unwrap();
     assert_eq!(frames.len(), 2);
     assert_eq!(imported.report.skipped.get("undecodable CDR"), Some(&1));
-    assert_eq!(imported.report.skipped.get("unknown image encoding"), Some(&1));
+    assert_eq!(
+        imported.report.skipped.get("unknown image encoding"),
+        Some(&1)
+    );
     let cdr = &imported.report.first_errors["undecodable CDR"];
     assert!(cdr.contains("message 3"), "{cdr}");
 
@@ -328,15 +374,26 @@ fn a_truncated_bag_keeps_what_was_read_unless_strict() {
     assert!(t.contains("bag unreadable after"), "{t}");
     // The last odometry sample was in the cut chunk: the frame at 0.3 s has no later pose.
     assert_eq!(frames.len(), 1);
-    assert_eq!(imported.report.skipped.get("no pose within the gap"), Some(&1));
-    assert!(matches!(run(cut, &config(), true), Err(ImportError::Mcap { .. })));
+    assert_eq!(
+        imported.report.skipped.get("no pose within the gap"),
+        Some(&1)
+    );
+    assert!(matches!(
+        run(cut, &config(), true),
+        Err(ImportError::Mcap { .. })
+    ));
 }
 
 #[test]
 fn pose_stamped_and_compressed_images_import() {
     let mut b = Bag::new();
     b.put("/tf_static", names::TF_MESSAGE, 0, &mount());
-    b.put("/camera/camera_info", names::CAMERA_INFO, 0, &camera_info(0));
+    b.put(
+        "/camera/camera_info",
+        names::CAMERA_INFO,
+        0,
+        &camera_info(0),
+    );
     let mut png = Vec::new();
     let raw = image(0);
     let rgb: Vec<u8> = fitam_bag::camera::raw_to_rgb(&raw).unwrap().data;
@@ -361,13 +418,23 @@ fn pose_stamped_and_compressed_images_import() {
             },
         };
         b.put("/pose", names::POSE_STAMPED, k * S / 10, &pose);
-        b.put("/local_costmap/costmap", names::OCCUPANCY_GRID, k * S / 10, &costmap(k * S / 10));
+        b.put(
+            "/local_costmap/costmap",
+            names::OCCUPANCY_GRID,
+            k * S / 10,
+            &costmap(k * S / 10),
+        );
         let img = msgs::CompressedImage {
             header: header(k * S / 10, "cam_optical"),
             format: "bgr8; png compressed rgb8".into(),
             data: png.clone(),
         };
-        b.put("/camera/image/compressed", names::COMPRESSED_IMAGE, k * S / 10, &img);
+        b.put(
+            "/camera/image/compressed",
+            names::COMPRESSED_IMAGE,
+            k * S / 10,
+            &img,
+        );
     }
     let mut cfg = config();
     cfg.camera.image_topic = "/camera/image/compressed".into();

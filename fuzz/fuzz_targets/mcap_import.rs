@@ -25,7 +25,14 @@ fuzz_target!(|data: &[u8]| {
         &cfg,
         false,
         |f| {
-            frames.push((f.x, f.y, f.left_yaw, f.image.width, f.image.height, f.image.data.len()));
+            frames.push((
+                f.x,
+                f.y,
+                f.left_yaw,
+                f.image.width,
+                f.image.height,
+                f.image.data.len(),
+            ));
             Ok::<(), std::io::Error>(())
         },
         |_, _| {},
@@ -36,7 +43,10 @@ fuzz_target!(|data: &[u8]| {
     assert!(c.validate().is_ok());
     for &(x, y, yaw, w, h, len) in &frames {
         assert!(x.is_finite() && y.is_finite() && yaw.is_finite());
-        assert_eq!((w, h, len), (c.width, c.height, (c.width * c.height * 3) as usize));
+        assert_eq!(
+            (w, h, len),
+            (c.width, c.height, (c.width * c.height * 3) as usize)
+        );
     }
     let m = &imported.map;
     assert_eq!(m.cost.len(), m.width * m.height);

@@ -58,7 +58,10 @@ pub struct ImportArgs {
 
 /// `fitam import-config`.
 pub fn import_config() -> Result<()> {
-    println!("{}", serde_json::to_string_pretty(&ImportConfig::default())?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&ImportConfig::default())?
+    );
     Ok(())
 }
 
@@ -71,12 +74,20 @@ pub fn load_import_config(path: &Path) -> Result<ImportConfig> {
 }
 
 fn list(bag: &Path) -> Result<()> {
-    let file = std::fs::File::open(bag).with_context(|| format!("cannot open {}", bag.display()))?;
+    let file =
+        std::fs::File::open(bag).with_context(|| format!("cannot open {}", bag.display()))?;
     let (topics, err) = fitam_bag::list(BufReader::new(file));
-    println!("{:<32} {:<36} {:>8} {:>10} {:>8}", "topic", "type", "messages", "duration s", "rate Hz");
+    println!(
+        "{:<32} {:<36} {:>8} {:>10} {:>8}",
+        "topic", "type", "messages", "duration s", "rate Hz"
+    );
     for t in &topics {
         let span = t.last_ns.saturating_sub(t.first_ns) as f64 * 1e-9;
-        let rate = if span > 0.0 { (t.count - 1) as f64 / span } else { 0.0 };
+        let rate = if span > 0.0 {
+            (t.count - 1) as f64 / span
+        } else {
+            0.0
+        };
         println!(
             "{:<32} {:<36} {:>8} {:>10.3} {:>8.2}",
             t.topic,
@@ -98,7 +109,10 @@ fn list(bag: &Path) -> Result<()> {
         );
     }
     if let Some(e) = err {
-        bail!("{}: the bag ends in error after these messages: {e}", bag.display());
+        bail!(
+            "{}: the bag ends in error after these messages: {e}",
+            bag.display()
+        );
     }
     Ok(())
 }
@@ -139,7 +153,8 @@ pub fn import(args: ImportArgs) -> Result<()> {
     cfg.validate().context("invalid import options")?;
 
     let bag = &args.bag;
-    let file = std::fs::File::open(bag).with_context(|| format!("cannot open {}", bag.display()))?;
+    let file =
+        std::fs::File::open(bag).with_context(|| format!("cannot open {}", bag.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let bar = indicatif::ProgressBar::new(size);
     bar.set_style(
@@ -210,7 +225,10 @@ pub fn import(args: ImportArgs) -> Result<()> {
         );
     }
     if r.cells_outside > 0 {
-        println!("{} observed cells fell outside the map's bounds", r.cells_outside);
+        println!(
+            "{} observed cells fell outside the map's bounds",
+            r.cells_outside
+        );
     }
     if let Some(t) = &r.truncated {
         println!("the bag ended early: {t}");

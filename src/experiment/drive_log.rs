@@ -93,14 +93,25 @@ pub fn write_mcap(
             height: world.height,
         }),
     )?;
-    let (mut frames, mut steps) = (exploration.frames.iter().peekable(), exploration.steps.iter());
+    let (mut frames, mut steps) = (
+        exploration.frames.iter().peekable(),
+        exploration.steps.iter(),
+    );
     let mut order = exploration.observed_order.iter();
     let mut cells = Vec::new();
     // Steps and frames in time order (a step before a frame of the same time).
     loop {
         let step = steps.next();
-        while let Some(f) = frames.next_if(|f| step.is_none_or(|s| whole_ns(f.time_s) < whole_ns(s.time_s))) {
-            bag.frame(whole_ns(f.time_s), f.pose.x, f.pose.y, wrap_yaw(f.pose.yaw), &f.image.rgb)?;
+        while let Some(f) =
+            frames.next_if(|f| step.is_none_or(|s| whole_ns(f.time_s) < whole_ns(s.time_s)))
+        {
+            bag.frame(
+                whole_ns(f.time_s),
+                f.pose.x,
+                f.pose.y,
+                wrap_yaw(f.pose.yaw),
+                &f.image.rgb,
+            )?;
         }
         let Some(step) = step else { break };
         cells.clear();
@@ -115,7 +126,9 @@ pub fn write_mcap(
         }
         bag.costmap(whole_ns(step.time_s), world.resolution, &cells)?;
     }
-    bag.finish()?.into_inner().map_err(|e| ExportError::Mcap(e.into_error().into()))?;
+    bag.finish()?
+        .into_inner()
+        .map_err(|e| ExportError::Mcap(e.into_error().into()))?;
     Ok(())
 }
 
