@@ -19,6 +19,7 @@ use crate::grid::MapBounds;
 use crate::import::metadata;
 use crate::msgs::{self, Header, Time};
 use crate::schema::{names, ros2msg_definition};
+use crate::tf::Rigid;
 
 /// Stamp of drive time 0: 2023-11-14T22:13:20Z, a plausible ROS time.
 pub const EPOCH_NS: u64 = 1_700_000_000_000_000_000;
@@ -99,6 +100,54 @@ pub fn axis_yaw_for(camera: &CameraIntrinsics, left_yaw: f32) -> f32 {
         };
     }
     guess
+}
+
+/// The base's pose at `(x, y)` heading `yaw`, as the exporter writes it.
+fn base_pose(x: f32, y: f32, yaw: f64) -> msgs::Pose {
+    let (s, c) = (yaw / 2.0).sin_cos();
+    msgs::Pose {
+        position: msgs::Vector3 {
+            x: x as f64,
+            y: y as f64,
+            z: 0.0,
+        },
+        orientation: msgs::Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: s,
+            w: c,
+        },
+    }
+}
+
+/// The camera mount `base_link → camera_optical_frame`: base x forward, z up → optical z
+/// forward, x right, y down, `height` above the base.
+fn mount(height: f32) -> msgs::Transform {
+    msgs::Transform {
+        translation: msgs::Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: height as f64,
+        },
+        rotation: msgs::Quaternion {
+            x: -0.5,
+            y: 0.5,
+            z: -0.5,
+            w: 0.5,
+        },
+    }
+}
+
+/// The left yaw `fitam import` gives back for a frame exported with `left_yaw`: the same angle,
+/// as the ROS quaternions represent it (in (−π, π], to the last bit of the importer's
+/// arithmetic). A recorder's drive log keeps this value, so the round trip is exact.
+pub fn recorded_left_yaw(camera: &CameraIntrinsics, left_yaw: f32) -> f32 {
+    let yaw = axis_yaw_for(camera, left_yaw) as f64;
+    let base = Rigid::from_pose(&base_pose(0.0, 0.0, yaw));
+    let cam = Rigid::from_msg(&mount(camera.camera_height));
+    // The importer's lookup composes from the camera up: identity, mount, base.
+    let t = base.then(&cam.then(&Rigid::IDENTITY));
+    camera.left_yaw(t.axis_yaw(2) as f32)
 }
 
 struct Channels {
@@ -194,20 +243,7 @@ impl<W: Write + Seek> BagWriter<W> {
             transforms: vec![msgs::TransformStamped {
                 header: me.header(EPOCH_NS, &me.names.base_frame.clone()),
                 child_frame_id: me.names.camera_frame.clone(),
-                transform: msgs::Transform {
-                    translation: msgs::Vector3 {
-                        x: 0.0,
-                        y: 0.0,
-                        z: camera.camera_height as f64,
-                    },
-                    // base x forward, z up → optical z forward, x right, y down.
-                    rotation: msgs::Quaternion {
-                        x: -0.5,
-                        y: 0.5,
-                        z: -0.5,
-                        w: 0.5,
-                    },
-                },
+                transform: mount(camera.camera_height),
             }],
         };
         me.write(me.ch.tf_static, EPOCH_NS, &mount)?;
@@ -252,20 +288,7 @@ impl<W: Write + Seek> BagWriter<W> {
     ) -> Result<(), ExportError> {
         let stamp = EPOCH_NS + drive_ns(time_s)?;
         let yaw = axis_yaw_for(&self.camera, left_yaw) as f64;
-        let (s, c) = (yaw / 2.0).sin_cos();
-        let pose = msgs::Pose {
-            position: msgs::Vector3 {
-                x: x as f64,
-                y: y as f64,
-                z: 0.0,
-            },
-            orientation: msgs::Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: s,
-                w: c,
-            },
-        };
+        let pose = base_pose(x, y, yaw);
         let (world, base, cam) = (
             self.names.world_frame.clone(),
             self.names.base_frame.clone(),

@@ -356,7 +356,7 @@ struct CameraMeta {
     intrinsics: Option<CameraIntrinsics>,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Debug, Serialize, Deserialize)]
 struct FrameMeta {
     file: String,
     x: f32,

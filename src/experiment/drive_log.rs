@@ -2,13 +2,14 @@
 //! so training reads the simulator's drives and a real robot's alike; and as a rosbag2 MCAP
 //! ([`write_mcap`]) that `fitam import` reads back into the same drive log.
 //!
-//! A recorder stamps in whole nanoseconds and its yaws come from `atan2`: the log keeps drive
-//! times in whole nanoseconds and left yaws in (−π, π], so the MCAP round trip is exact.
+//! A recorder stamps in whole nanoseconds and keeps orientations as quaternions: the log keeps
+//! drive times in whole nanoseconds and each left yaw as its quaternion gives it back (the same
+//! angle in (−π, π], to the last bit; `fitam_bag::export::recorded_left_yaw`), so the MCAP
+//! round trip is exact.
 
-use std::f32::consts::{PI, TAU};
 use std::path::Path;
 
-use fitam_bag::export::{BagWriter, ExportError, ExportNames, drive_ns};
+use fitam_bag::export::{BagWriter, ExportError, ExportNames, drive_ns, recorded_left_yaw};
 use fitam_bag::grid::MapBounds;
 use fitam_core::camera::CameraIntrinsics;
 use fitam_core::{CellIndex, Pose};
@@ -28,7 +29,7 @@ pub fn drive_log(world: &World, exploration: Exploration, camera: CameraIntrinsi
         .map(|f| LoggedFrame {
             x: f.pose.x,
             y: f.pose.y,
-            left_yaw: wrap_yaw(f.pose.yaw),
+            left_yaw: recorded_left_yaw(&camera, f.pose.yaw),
             time_s: whole_ns(f.time_s),
             image: to_rgb(f.image),
         })
@@ -53,17 +54,6 @@ fn cover_names() -> Vec<String> {
         .iter()
         .map(|c| c.name().to_string())
         .collect()
-}
-
-/// A yaw in (−π, π] (an exact f32 subtraction for the simulator's [0, 2π) yaws).
-fn wrap_yaw(yaw: f32) -> f32 {
-    if yaw > PI {
-        yaw - TAU
-    } else if yaw <= -PI {
-        yaw + TAU
-    } else {
-        yaw
-    }
 }
 
 /// Drive time to the nearest whole nanosecond (what a recorder's stamp holds).
@@ -109,7 +99,7 @@ pub fn write_mcap(
                 whole_ns(f.time_s),
                 f.pose.x,
                 f.pose.y,
-                wrap_yaw(f.pose.yaw),
+                f.pose.yaw,
                 &f.image.rgb,
             )?;
         }

@@ -277,7 +277,7 @@ def check_import(log, expected_path):
     assert len(frames) == len(exp["frames"]), (len(frames), len(exp["frames"]))
     cam = meta["camera"]["intrinsics"]
     assert (cam["width"], cam["height"]) == (exp["width"], exp["height"]), cam
-    assert abs(cam["model"]["forward"]["fov"] - exp["fov"]) < 1e-6, cam
+    assert abs(cam["model"]["Forward"]["fov"] - exp["fov"]) < 1e-6, cam
     assert abs(cam["camera_height"] - exp["camera_height"]) < 1e-6, cam
     for got, want in zip(frames, exp["frames"]):
         for key, tol in [("x", 1e-4), ("y", 1e-4), ("left_yaw", 1e-5), ("time_s", 1e-9)]:
