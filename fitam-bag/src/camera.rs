@@ -409,4 +409,40 @@ mod tests {
             Err(ImageError::Size { .. })
         ));
     }
+
+    #[test]
+    fn jpeg_and_png_decode_and_other_formats_are_refused() {
+        let (w, h) = (16u32, 8u32);
+        let rgb: Vec<u8> = (0..w * h).flat_map(|_| [200u8, 40, 30]).collect();
+        let mut jpeg = Vec::new();
+        image::ImageEncoder::write_image(
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95),
+            &rgb,
+            w,
+            h,
+            image::ExtendedColorType::Rgb8,
+        )
+        .unwrap();
+        let msg = |format: &str, data: Vec<u8>| msgs::CompressedImage {
+            header: msgs::Header::default(),
+            format: format.into(),
+            data,
+        };
+        let img = compressed_to_rgb(&msg("bgr8; jpeg compressed bgr8", jpeg.clone())).unwrap();
+        assert_eq!((img.width, img.height), (w, h));
+        // Lossy: the colour within a few levels.
+        assert!(
+            img.data
+                .chunks(3)
+                .all(|p| p[0].abs_diff(200) < 8 && p[1].abs_diff(40) < 8)
+        );
+        assert!(matches!(
+            compressed_to_rgb(&msg("tiff", jpeg.clone())),
+            Err(ImageError::Format(_))
+        ));
+        assert!(matches!(
+            compressed_to_rgb(&msg("png", jpeg)),
+            Err(ImageError::Decode(_))
+        ));
+    }
 }

@@ -74,7 +74,7 @@ pub enum ExportError {
 /// Drive time → nanoseconds after [`EPOCH_NS`] (rounded to the nearest).
 pub fn drive_ns(time_s: f64) -> Result<u64, ExportError> {
     let ns = (time_s * 1e9).round();
-    if !(ns.is_finite() && ns >= 0.0 && ns < 1e18) {
+    if !(0.0..1e18).contains(&ns) {
         return Err(ExportError::Time(time_s));
     }
     Ok(ns as u64)

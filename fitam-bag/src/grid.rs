@@ -59,7 +59,7 @@ impl OccupancyMapping {
 
     /// The s/m of one cell value (NaN unknown: −1 / 255, or any value outside −1..=100).
     pub fn cost(&self, v: i8) -> f32 {
-        if v < 0 || v > 100 {
+        if !(0..=100).contains(&v) {
             f32::NAN
         } else if v >= self.lethal {
             f32::INFINITY

@@ -439,7 +439,7 @@ pub enum ImportError {
     },
     /// A bad message, with `--strict`.
     #[error("bad message (strict)")]
-    Message(#[source] MessageError),
+    Message(#[source] Box<MessageError>),
     /// The frame sink failed (e.g. writing a PNG).
     #[error("writing frame {frame}")]
     Sink {
@@ -773,7 +773,7 @@ impl Importer<'_> {
 
     fn skip(&mut self, e: MessageError) -> Result<(), ImportError> {
         if self.strict {
-            return Err(ImportError::Message(e));
+            return Err(ImportError::Message(Box::new(e)));
         }
         let kind = e.problem.kind();
         *self.report.skipped.entry(kind).or_default() += 1;
@@ -1075,5 +1075,35 @@ impl Importer<'_> {
                 }))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_config_is_validated_whole_naming_the_bad_field() {
+        let cfg = ImportConfig::default();
+        cfg.validate().unwrap();
+        let json = serde_json::to_string(&cfg).unwrap();
+        assert_eq!(serde_json::from_str::<ImportConfig>(&json).unwrap(), cfg);
+        let unknown = r#"{"costmap": {"topic": "/c", "lyer": "cost"}}"#;
+        assert!(serde_json::from_str::<ImportConfig>(unknown).is_err());
+        let bad = ImportConfig {
+            max_gap_s: -1.0,
+            ..ImportConfig::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "max_gap_s");
+        let tf = ImportConfig {
+            pose: PoseSource::Tf {
+                base_frame: "base_link".into(),
+            },
+            ..ImportConfig::default()
+        };
+        assert_eq!(tf.validate().unwrap_err().field, "world_frame");
+        let mut occ = ImportConfig::default();
+        occ.costmap.occupancy.max_cost = 0.1;
+        assert_eq!(occ.validate().unwrap_err().field, "occupancy.max_cost");
     }
 }

@@ -208,10 +208,11 @@ fn costmap(ns: u64) -> msgs::OccupancyGrid {
 const S: u64 = 1_000_000_000;
 
 fn config() -> ImportConfig {
-    let mut c = ImportConfig::default();
-    c.world_frame = Some("map".into());
-    c.max_gap_s = 0.5;
-    c
+    ImportConfig {
+        world_frame: Some("map".into()),
+        max_gap_s: 0.5,
+        ..ImportConfig::default()
+    }
 }
 
 fn run(
