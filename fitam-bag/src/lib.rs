@@ -1,5 +1,5 @@
 //! A robot's own drives: rosbag2 MCAP recordings (ROS 2 CDR messages) into fitam's drive logs
-//! ([`import`]), and drives out as rosbag2 MCAP ([`export`]), with nothing but cargo: no ROS
+//! ([`mod@import`]), and drives out as rosbag2 MCAP ([`export`]), with nothing but cargo: no ROS
 //! installation.
 //!
 //! The messages are serde structs ([`msgs`]) in the field order of the ROS 2 `.msg` files
