@@ -614,9 +614,11 @@ pub fn import<R: Read, E: Into<Box<dyn std::error::Error + Send + Sync>>>(
         roles: BTreeMap::new(),
     };
     let mut total = 0u64;
-    let mut stream = mcap::io::MessageReader::new(&mut counting);
+    let mut stream = crate::message_reader(&mut counting);
     loop {
-        let Some(next) = stream.next() else { break };
+        let Some(next) = crate::next_message(&mut stream) else {
+            break;
+        };
         let msg = match next {
             Ok(m) => m,
             Err(source) => {

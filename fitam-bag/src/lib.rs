@@ -17,6 +17,28 @@ pub mod tf;
 
 pub use import::{Frame, ImportConfig, ImportError, ImportReport, Imported, import};
 
+/// Largest record (chunk, message, compressed or not) a bag may hold, bytes: a forged length
+/// is an error instead of an allocation (found by the `mcap_import` fuzz target).
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// The next message of `stream`. mcap 0.26's linear reader subtracts a record's declared length
+/// from its chunk's remaining bytes unchecked (an overflow panic in builds with overflow checks,
+/// found by the `mcap_import` fuzz target); a panic there is a malformed bag, not a crash.
+pub(crate) fn next_message<R: std::io::Read>(
+    stream: &mut mcap::io::MessageReader<R>,
+) -> Option<mcap::McapResult<mcap::Message<'static>>> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stream.next()))
+        .unwrap_or_else(|_| Some(Err(mcap::McapError::UnexpectedEoc)))
+}
+
+/// The streaming reader, with [`MAX_RECORD_BYTES`].
+pub(crate) fn message_reader<R: std::io::Read>(reader: R) -> mcap::io::MessageReader<R> {
+    mcap::io::MessageReader::new_with_options(
+        reader,
+        mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+    )
+}
+
 /// One topic of a bag as `fitam import --list` prints it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TopicSummary {
@@ -38,7 +60,8 @@ pub struct TopicSummary {
 /// listing and is returned beside what was read.
 pub fn list(reader: impl std::io::Read) -> (Vec<TopicSummary>, Option<mcap::McapError>) {
     let mut topics: std::collections::BTreeMap<String, TopicSummary> = Default::default();
-    for m in mcap::io::MessageReader::new(reader) {
+    let mut stream = message_reader(reader);
+    while let Some(m) = next_message(&mut stream) {
         let m = match m {
             Ok(m) => m,
             Err(e) => return (topics.into_values().collect(), Some(e)),

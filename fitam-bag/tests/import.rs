@@ -449,3 +449,22 @@ fn pose_stamped_and_compressed_images_import() {
     assert_eq!(&frames[0].image.data[..3], &[2, 0, 7]);
     assert_eq!(imported.report.costmaps, 3);
 }
+
+#[test]
+fn a_forged_record_length_is_an_error_not_an_allocation() {
+    // Found by the mcap_import fuzz target: a record header declaring ~7.6 EB.
+    let bytes = include_bytes!("data/forged-record-length.mcap").to_vec();
+    let (topics, err) = fitam_bag::list(Cursor::new(bytes.clone()));
+    assert!(err.is_some(), "{topics:?}");
+    assert!(run(bytes, &ImportConfig::default(), true).is_err());
+}
+
+#[test]
+fn a_chunk_record_longer_than_its_chunk_is_an_error_not_a_panic() {
+    // Found by the mcap_import fuzz target: mcap 0.26 subtracts the record's length from the
+    // chunk's remaining bytes unchecked; fitam-bag turns the overflow panic into a read error.
+    let bytes = include_bytes!("data/chunk-record-overflow.mcap").to_vec();
+    let (_, err) = fitam_bag::list(Cursor::new(bytes.clone()));
+    assert!(err.is_some());
+    let _ = run(bytes, &ImportConfig::default(), false);
+}
