@@ -267,7 +267,7 @@ fn seasons_runs_on_a_tiny_config_and_only_appearance_changes() {
     assert_eq!(back["rows"].as_array().unwrap().len(), 3);
     let _ = std::fs::remove_dir_all(&out);
 
-    // Held-out worlds must not be the training world; DINOv2 is refused until it exists.
+    // Held-out worlds must not be the training world; a missing DINOv2 file is refused first.
     let mut bad = cfg.clone();
     bad.demo.train_world.seed = bad.demo.eval.seed;
     let err = format!("{:#}", bad.validate().unwrap_err());
@@ -277,7 +277,7 @@ fn seasons_runs_on_a_tiny_config_and_only_appearance_changes() {
         weights: "model.safetensors".into(),
     });
     let err = format!("{:#}", bad.validate().unwrap_err());
-    assert!(err.contains("dinov2"), "{err}");
+    assert!(err.contains("dinov2") && err.contains("does not exist"), "{err}");
 }
 
 #[test]

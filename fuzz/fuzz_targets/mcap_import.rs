@@ -11,6 +11,11 @@ use fitam_bag::import::ImportConfig;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
+    // fitam-bag catches the panic of mcap 0.26's unchecked subtraction (a malformed bag, not a
+    // crash); libFuzzer's hook would abort on it even when caught. A panic that escapes this
+    // closure still aborts: libfuzzer-sys catches it and aborts itself.
+    static QUIET: std::sync::Once = std::sync::Once::new();
+    QUIET.call_once(|| std::panic::set_hook(Box::new(|_| {})));
     let _ = fitam_bag::list(Cursor::new(data));
     let mut cfg = ImportConfig::default();
     // Fixed bounds keep the dense map small whatever cells a bag names.

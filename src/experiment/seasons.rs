@@ -9,8 +9,8 @@
 //!
 //! Backbones: the jointly trained default; a frozen ResNet-18 with seeded random weights (the
 //! control where pretrained weights cannot be downloaded); a frozen ResNet-18 from a
-//! user-supplied torchvision state dict; and a DINOv2 hook ([`Backbone::Dinov2`]) for the
-//! frozen ViT once it is in the runtime.
+//! user-supplied torchvision state dict; and a frozen DINOv2 from a user-supplied Hugging Face
+//! file ([`Backbone::Dinov2`]).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -51,8 +51,8 @@ pub enum Backbone {
         #[serde(default)]
         prefix: String,
     },
-    /// A frozen DINOv2 ViT from a Hugging Face `model.safetensors`: the hook for the runtime's
-    /// DINOv2 backbone. This build has none, so choosing it fails before any work is done.
+    /// A frozen DINOv2 ViT from a Hugging Face `model.safetensors` (`fitam_runtime::dinov2`),
+    /// its CLS feature.
     Dinov2 {
         /// The safetensors file.
         weights: PathBuf,
@@ -175,8 +175,9 @@ impl SeasonsConfig {
         }
         for b in &self.backbones {
             match b {
-                Backbone::Dinov2 { .. } => bail!(
-                    "seasons config: backbone dinov2: this build has no DINOv2 backbone yet (it comes with `fitam train --backbone dinov2`)"
+                Backbone::Dinov2 { weights } if !weights.is_file() => bail!(
+                    "seasons config: backbone dinov2: weights file {} does not exist",
+                    weights.display()
                 ),
                 Backbone::ResNet18 { weights, .. } if !weights.is_file() => bail!(
                     "seasons config: backbone resnet18: weights file {} does not exist",
@@ -288,7 +289,12 @@ fn train_backbone(
         Backbone::RandomResNet18 { seed } => random_resnet18(*seed)?,
         Backbone::ResNet18 { weights, prefix } => FrozenBackbone::resnet18(weights, prefix)
             .with_context(|| format!("ResNet-18 weights {}", weights.display()))?,
-        Backbone::Dinov2 { .. } => bail!("this build has no DINOv2 backbone yet"),
+        Backbone::Dinov2 { weights } => FrozenBackbone::dinov2(
+            weights,
+            None,
+            fitam_runtime::dinov2::Dinov2Feature::Cls,
+        )
+        .with_context(|| format!("DINOv2 weights {}", weights.display()))?,
     };
     Ok(train_frozen(dataset, log, &cfg.demo.train, frozen, card, progress)?.0)
 }
