@@ -277,7 +277,10 @@ fn seasons_runs_on_a_tiny_config_and_only_appearance_changes() {
         weights: "model.safetensors".into(),
     });
     let err = format!("{:#}", bad.validate().unwrap_err());
-    assert!(err.contains("dinov2") && err.contains("does not exist"), "{err}");
+    assert!(
+        err.contains("dinov2") && err.contains("does not exist"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -289,12 +289,10 @@ fn train_backbone(
         Backbone::RandomResNet18 { seed } => random_resnet18(*seed)?,
         Backbone::ResNet18 { weights, prefix } => FrozenBackbone::resnet18(weights, prefix)
             .with_context(|| format!("ResNet-18 weights {}", weights.display()))?,
-        Backbone::Dinov2 { weights } => FrozenBackbone::dinov2(
-            weights,
-            None,
-            fitam_runtime::dinov2::Dinov2Feature::Cls,
-        )
-        .with_context(|| format!("DINOv2 weights {}", weights.display()))?,
+        Backbone::Dinov2 { weights } => {
+            FrozenBackbone::dinov2(weights, None, fitam_runtime::dinov2::Dinov2Feature::Cls)
+                .with_context(|| format!("DINOv2 weights {}", weights.display()))?
+        }
     };
     Ok(train_frozen(dataset, log, &cfg.demo.train, frozen, card, progress)?.0)
 }
