@@ -228,3 +228,156 @@ fn the_forward_demo_config_is_embedded_and_reads_back() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v.get("forward").is_none());
 }
+
+/// A demo configuration is validated whole at load, every section and the demo's own fields,
+/// naming the field by its path and the file; `fitam demo` refuses it before it writes
+/// anything (issue 16: the demo, explore, dataset and train sections were checked only when
+/// their stage began, minutes in, or not at all).
+#[test]
+fn check_config_checks_demo_and_seasons_configs_whole() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for camera in ["panorama", "forward"] {
+        let out = fitam(&["demo-config", "--camera", camera]);
+        let good = dir.join(format!("{camera}.json"));
+        std::fs::write(&good, &out.stdout).unwrap();
+        let ok = fitam(&["check-config", "--kind", "demo", good.to_str().unwrap()]);
+        assert!(
+            ok.status.success(),
+            "{camera}: {}",
+            String::from_utf8_lossy(&ok.stderr)
+        );
+    }
+    let default: serde_json::Value =
+        serde_json::from_slice(&fitam(&["demo-config", "--camera", "forward"]).stdout).unwrap();
+    let cases: [(&str, &[&str], serde_json::Value, &str); 12] = [
+        ("train", &["train", "members"], 0.into(), "members is 0"),
+        (
+            "train",
+            &["train", "bootstrap_fraction"],
+            1.0.into(),
+            "bootstrap_fraction",
+        ),
+        (
+            "train",
+            &["train", "optimizer", "lr"],
+            (-1.0).into(),
+            "optimizer.lr",
+        ),
+        (
+            "train",
+            &["train", "layers"],
+            serde_json::json!([]),
+            "layers is empty",
+        ),
+        (
+            "explore",
+            &["explore", "frame_spacing_m"],
+            0.0.into(),
+            "frame_spacing_m",
+        ),
+        (
+            "explore",
+            &["explore", "max_iterations_per_waypoint"],
+            0.into(),
+            "max_iterations_per_waypoint",
+        ),
+        (
+            "dataset",
+            &["dataset", "sample_density"],
+            (-1.0).into(),
+            "sample_density",
+        ),
+        (
+            "dataset",
+            &["dataset", "balancing", "min_dominance"],
+            1.5.into(),
+            "balancing.min_dominance",
+        ),
+        (
+            "json",
+            &["heldout_poses"],
+            0.into(),
+            "heldout_poses is 0",
+        ),
+        (
+            "json",
+            &["train_world", "seed"],
+            9.into(),
+            "train_world.seed 9 is the seed of test world 2",
+        ),
+        (
+            "forward.train",
+            &["forward", "train", "batch_size"],
+            0.into(),
+            "batch_size",
+        ),
+        (
+            "forward.dataset",
+            &["forward", "dataset", "sample_density"],
+            0.0.into(),
+            "sample_density",
+        ),
+    ];
+    for (i, (section, path, value, expect)) in cases.into_iter().enumerate() {
+        let mut v = default.clone();
+        let (last, parents) = path.split_last().unwrap();
+        let mut at = &mut v;
+        for p in parents {
+            at = &mut at[*p];
+        }
+        at[*last] = value;
+        let bad = dir.join(format!("bad-{i}.json"));
+        std::fs::write(&bad, v.to_string()).unwrap();
+        let err = fitam(&["check-config", "--kind", "demo", bad.to_str().unwrap()]);
+        let msg = String::from_utf8_lossy(&err.stderr);
+        assert!(
+            !err.status.success()
+                && msg.contains(&format!("bad-{i}.json"))
+                && msg.contains(&format!("{section}:"))
+                && msg.contains(expect),
+            "{path:?}: {msg}"
+        );
+    }
+    // `fitam demo` refuses it before its first stage: no output folder is made.
+    let out = dir.join("demo-out");
+    let bad = dir.join("bad-0.json");
+    let err = fitam(&[
+        "demo",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(
+        !err.status.success() && msg.contains("members is 0"),
+        "{msg}"
+    );
+    assert!(
+        !out.exists(),
+        "the demo wrote {} before refusing",
+        out.display()
+    );
+
+    // Seasons: the default is valid; a held-out exploration of 0 s is named.
+    let mut v = serde_json::to_value(fitam::experiment::seasons::SeasonsConfig::default()).unwrap();
+    let good = dir.join("seasons.json");
+    std::fs::write(&good, v.to_string()).unwrap();
+    let ok = fitam(&["check-config", "--kind", "seasons", good.to_str().unwrap()]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    v["heldout_explore"]["duration_s"] = 0.0.into();
+    let bad = dir.join("seasons-bad.json");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let err = fitam(&["check-config", "--kind", "seasons", bad.to_str().unwrap()]);
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(
+        !err.status.success() && msg.contains("heldout_explore:") && msg.contains("duration_s"),
+        "{msg}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

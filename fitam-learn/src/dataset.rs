@@ -119,6 +119,51 @@ impl Default for DatasetConfig {
     }
 }
 
+impl DatasetConfig {
+    /// Checks every field that does not depend on a drive log (the cover classes are checked
+    /// against the log's in [`Dataset::build`]).
+    pub fn validate(&self) -> Result<(), DatasetError> {
+        if !(self.sample_density.is_finite() && self.sample_density > 0.0) {
+            return Err(DatasetError::SampleDensity(self.sample_density));
+        }
+        let fraction = |field, v: f32| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(DatasetError::Fraction { field, value: v })
+            }
+        };
+        match &self.balancing {
+            Balancing::None => {}
+            Balancing::LandCover {
+                classes,
+                min_weight,
+                min_dominance,
+                max_imbalance_ratio,
+                ..
+            } => {
+                if classes.is_empty() {
+                    return Err(DatasetError::NoCoverClasses);
+                }
+                fraction("balancing.min_weight", *min_weight)?;
+                fraction("balancing.min_dominance", *min_dominance)?;
+                // +inf is allowed: no cap.
+                if max_imbalance_ratio.is_nan() || *max_imbalance_ratio <= 0.0 {
+                    return Err(DatasetError::ImbalanceRatio(*max_imbalance_ratio));
+                }
+            }
+            Balancing::CostClass {
+                max_imbalance_ratio,
+            } => {
+                if max_imbalance_ratio.is_nan() || *max_imbalance_ratio <= 0.0 {
+                    return Err(DatasetError::ImbalanceRatio(*max_imbalance_ratio));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One training sample: a slice of a frame and the label of one of its range bins.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -225,6 +270,19 @@ pub enum DatasetError {
         /// The log's cover names.
         names: Vec<String>,
     },
+    /// A fraction of the balancing rule is outside [0, 1] (or NaN).
+    #[error("dataset configuration: {field} must be in [0, 1], got {value}")]
+    Fraction {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f32,
+    },
+    /// Land-cover balancing lists no cover class.
+    #[error(
+        "dataset configuration: balancing.classes is empty (use cost_class balancing, or none)"
+    )]
+    NoCoverClasses,
     /// `balancing.max_imbalance_ratio` is NaN or not > 0.
     #[error("dataset configuration: balancing.max_imbalance_ratio must be > 0, got {0}")]
     ImbalanceRatio(f32),
@@ -383,9 +441,7 @@ impl Dataset {
     ) -> Result<Self, DatasetError> {
         fitam.validate()?;
         log.validate()?;
-        if !(cfg.sample_density.is_finite() && cfg.sample_density > 0.0) {
-            return Err(DatasetError::SampleDensity(cfg.sample_density));
-        }
+        cfg.validate()?;
         let first = log.frames.first().ok_or(DatasetError::NoFrames)?;
         let (width, height) = (first.image.width, first.image.height);
         if let Some(camera) = &log.camera {
@@ -551,9 +607,6 @@ impl Dataset {
                     max_imbalance_ratio,
                 } => (Box::new(|r| r.0.label as usize), *max_imbalance_ratio, 0),
             };
-            if ratio.is_nan() || ratio <= 0.0 {
-                return Err(DatasetError::ImbalanceRatio(ratio));
-            }
             let mut groups: BTreeMap<usize, Vec<Sample>> = BTreeMap::new();
             for r in &rows {
                 groups.entry(key_of(r)).or_default().push(r.0);

@@ -32,22 +32,9 @@ use crate::drivelog::DriveLog;
 /// Why training failed ([`train`], [`train_frozen`], [`FrozenBackbone`]).
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    /// `bootstrap_fraction` is not in (0, 1).
-    #[error("training configuration: bootstrap_fraction must be in (0, 1), got {0}")]
-    BootstrapFraction(f32),
-    /// `batch_size` or `max_epochs` is 0.
-    #[error(
-        "training configuration: batch_size and max_epochs must be ≥ 1, got {batch_size} and {max_epochs}"
-    )]
-    BatchOrEpochs {
-        /// `batch_size`.
-        batch_size: usize,
-        /// `max_epochs`.
-        max_epochs: usize,
-    },
-    /// The optimizer's learning rate is not finite and > 0.
-    #[error("training configuration: optimizer.lr must be > 0, got {0}")]
-    LearningRate(f64),
+    /// A field of the training configuration is out of range.
+    #[error(transparent)]
+    Config(#[from] fitam_runtime::card::TrainConfigError),
     /// [`FrozenBackbone::from_model`] was given a model whose backbone is not patchify.
     #[error(
         "training configuration: from_model takes a patchify model; load a ResNet-18 with FrozenBackbone::resnet18"
@@ -182,21 +169,7 @@ pub fn train(
 
 /// Checks the configuration and the dataset, and derives the model's shape.
 fn check_inputs(ds: &Dataset, log: &DriveLog, cfg: &TrainConfig) -> Result<Vec<usize>, TrainError> {
-    if !(cfg.bootstrap_fraction > 0.0 && cfg.bootstrap_fraction < 1.0) {
-        return Err(TrainError::BootstrapFraction(cfg.bootstrap_fraction));
-    }
-    if cfg.batch_size == 0 || cfg.max_epochs == 0 {
-        return Err(TrainError::BatchOrEpochs {
-            batch_size: cfg.batch_size,
-            max_epochs: cfg.max_epochs,
-        });
-    }
-    let lr = match cfg.optimizer {
-        OptimizerConfig::Sgd { lr } | OptimizerConfig::AdamW { lr, .. } => lr,
-    };
-    if !(lr.is_finite() && lr > 0.0) {
-        return Err(TrainError::LearningRate(lr));
-    }
+    cfg.validate()?;
     for s in &ds.samples {
         let f = log
             .frames

@@ -334,6 +334,65 @@ impl Default for TrainConfig {
     }
 }
 
+/// A [`TrainConfig`] field out of its range: the field, its value and what it must be.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("training configuration: {field} is {value}, expected {expected}")]
+pub struct TrainConfigError {
+    /// The field, e.g. `optimizer.lr` or `layers[1].kernel`.
+    pub field: String,
+    /// Its value.
+    pub value: String,
+    /// What it must be.
+    pub expected: &'static str,
+}
+
+impl TrainConfig {
+    /// Checks every field before any data is read or any weight is drawn. An empty `layers`
+    /// is allowed here (a frozen backbone has none); a patchify model checks it with its
+    /// input size in [`ModelSpec::validate`].
+    pub fn validate(&self) -> Result<(), TrainConfigError> {
+        let bad = |field: &str, value: &dyn std::fmt::Display, expected| {
+            Err(TrainConfigError {
+                field: field.to_string(),
+                value: value.to_string(),
+                expected,
+            })
+        };
+        if self.members == 0 {
+            return bad("members", &self.members, "≥ 1");
+        }
+        for (i, l) in self.layers.iter().enumerate() {
+            if l.kernel == 0 {
+                return bad(&format!("layers[{i}].kernel"), &l.kernel, "≥ 1");
+            }
+            if l.channels == 0 {
+                return bad(&format!("layers[{i}].channels"), &l.channels, "≥ 1");
+            }
+        }
+        // NaN fails both comparisons.
+        if !(self.bootstrap_fraction > 0.0 && self.bootstrap_fraction < 1.0) {
+            return bad("bootstrap_fraction", &self.bootstrap_fraction, "in (0, 1)");
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", &self.batch_size, "≥ 1");
+        }
+        if self.max_epochs == 0 {
+            return bad("max_epochs", &self.max_epochs, "≥ 1");
+        }
+        let (lr, decay) = match self.optimizer {
+            OptimizerConfig::Sgd { lr } => (lr, 0.0),
+            OptimizerConfig::AdamW { lr, weight_decay } => (lr, weight_decay),
+        };
+        if !(lr.is_finite() && lr > 0.0) {
+            return bad("optimizer.lr", &lr, "finite and > 0");
+        }
+        if !(decay.is_finite() && decay >= 0.0) {
+            return bad("optimizer.weight_decay", &decay, "finite and ≥ 0");
+        }
+        Ok(())
+    }
+}
+
 /// One epoch's figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -55,6 +55,37 @@ impl Default for ExploreConfig {
     }
 }
 
+impl ExploreConfig {
+    /// Checks every field before a world is generated.
+    pub fn validate(&self) -> Result<(), ExploreError> {
+        let bad = |field, value: &dyn std::fmt::Display, expected| {
+            Err(ExploreError::Field {
+                field,
+                value: value.to_string(),
+                expected,
+            })
+        };
+        // NaN fails every comparison below.
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return bad("duration_s", &self.duration_s, "finite and > 0");
+        }
+        if !(self.frame_spacing_m.is_finite() && self.frame_spacing_m > 0.0) {
+            return bad("frame_spacing_m", &self.frame_spacing_m, "finite and > 0");
+        }
+        if self.max_iterations_per_waypoint == 0 {
+            return bad(
+                "max_iterations_per_waypoint",
+                &self.max_iterations_per_waypoint,
+                "≥ 1",
+            );
+        }
+        if !(self.edge_margin_m.is_finite() && self.edge_margin_m >= 0.0) {
+            return bad("edge_margin_m", &self.edge_margin_m, "finite and ≥ 0");
+        }
+        Ok(())
+    }
+}
+
 /// One panorama taken on the drive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExploreFrame {
@@ -108,12 +139,16 @@ pub enum ExploreError {
     /// The far-field configuration is invalid.
     #[error("exploration configuration")]
     Fitam(#[source] fitam_core::ConfigError),
-    /// [`ExploreConfig::duration_s`] is not finite and > 0.
-    #[error("exploration configuration: duration_s must be > 0, got {0}")]
-    Duration(f64),
-    /// [`ExploreConfig::frame_spacing_m`] is not finite and > 0.
-    #[error("exploration configuration: frame_spacing_m must be > 0, got {0}")]
-    FrameSpacing(f32),
+    /// A field of [`ExploreConfig`] is out of range.
+    #[error("exploration configuration: {field} is {value}, expected {expected}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        expected: &'static str,
+    },
     /// The local sensor's parameters (radius, resolution) are invalid.
     #[error("exploration configuration")]
     Sensor(#[source] crate::sensing::SensorError),
@@ -151,12 +186,7 @@ pub fn explore(
     cfg: &ExploreConfig,
 ) -> Result<Exploration, ExploreError> {
     fitam.validate().map_err(ExploreError::Fitam)?;
-    if !(cfg.duration_s.is_finite() && cfg.duration_s > 0.0) {
-        return Err(ExploreError::Duration(cfg.duration_s));
-    }
-    if !(cfg.frame_spacing_m.is_finite() && cfg.frame_spacing_m > 0.0) {
-        return Err(ExploreError::FrameSpacing(cfg.frame_spacing_m));
-    }
+    cfg.validate()?;
     let res = world.resolution;
     let sensor = LocalSensor::new(fitam.map.local_radius, res, cfg.occlusion)
         .map_err(ExploreError::Sensor)?;

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use fitam::experiment::demo::DemoConfig;
+use fitam::experiment::seasons::SeasonsConfig;
 use fitam_core::FitamConfig;
 
 /// Reads a JSON file as `T`, naming the file and what it should be on failure.
@@ -17,6 +19,29 @@ pub fn load_config(path: &Path) -> Result<FitamConfig> {
     let cfg: FitamConfig = read_json(path, "fitam config")?;
     cfg.validate()
         .with_context(|| format!("invalid config in {}", path.display()))?;
+    Ok(cfg)
+}
+
+/// Reads and validates a demo configuration file (`fitam demo-config`), or the embedded
+/// default without one.
+pub fn load_demo_config(path: Option<&Path>) -> Result<DemoConfig> {
+    let Some(path) = path else {
+        return Ok(DemoConfig::default());
+    };
+    let cfg: DemoConfig = read_json(path, "demo config")?;
+    cfg.validate()
+        .with_context(|| format!("invalid demo config in {}", path.display()))?;
+    Ok(cfg)
+}
+
+/// Reads and validates a seasons configuration file, or the embedded default without one.
+pub fn load_seasons_config(path: Option<&Path>) -> Result<SeasonsConfig> {
+    let Some(path) = path else {
+        return Ok(SeasonsConfig::default());
+    };
+    let cfg: SeasonsConfig = read_json(path, "seasons config")?;
+    cfg.validate()
+        .with_context(|| format!("invalid seasons config in {}", path.display()))?;
     Ok(cfg)
 }
 
@@ -37,6 +62,11 @@ pub enum ConfigKind {
     Eval,
     /// A bag import configuration (`fitam import-config`); no bag is opened.
     Import,
+    /// A demo configuration (`fitam demo-config`), also read by `collect`, `train` and
+    /// `score`.
+    Demo,
+    /// A seasons configuration (`fitam seasons`); the weights files it names must exist.
+    Seasons,
 }
 
 #[derive(clap::Args)]
@@ -63,6 +93,31 @@ pub fn check_config(args: CheckConfigArgs) -> Result<()> {
                 cfg.max_gap_s
             );
             return Ok(());
+        }
+        ConfigKind::Demo => {
+            let cfg = load_demo_config(Some(&path))?;
+            println!(
+                "{}: valid demo configuration — {:.0} s of exploration on a {} × {} m world, {} members, {} test worlds × {} queries",
+                path.display(),
+                cfg.explore.duration_s,
+                cfg.train_world.width,
+                cfg.train_world.height,
+                cfg.train.members,
+                cfg.eval.worlds,
+                cfg.eval.queries.count
+            );
+            cfg.eval.trial.fitam
+        }
+        ConfigKind::Seasons => {
+            let cfg = load_seasons_config(Some(&path))?;
+            println!(
+                "{}: valid seasons configuration — {} seasons, {} backbones, {} held-out worlds",
+                path.display(),
+                cfg.seasons.len(),
+                cfg.backbones.len(),
+                cfg.heldout_worlds
+            );
+            cfg.demo.eval.trial.fitam
         }
         ConfigKind::Fitam => load_config(&path)?,
         ConfigKind::Node => {

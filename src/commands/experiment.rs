@@ -8,14 +8,14 @@ use anyhow::{Context, Result};
 use fitam::experiment::demo::{self, DemoConfig};
 use fitam::experiment::drive_log::{drive_log, write_mcap};
 use fitam::experiment::scoring::{LogScoreConfig, heldout_metrics_styled, score_log};
-use fitam::experiment::seasons::{self, Backbone, SeasonsConfig};
+use fitam::experiment::seasons::{self, Backbone};
 use fitam_learn::{Dataset, DriveLog, FrozenBackbone, train_frozen};
 use fitam_runtime::{FarFieldModel, ModelCard};
 use fitam_sim::eval::{self, EvalConfig};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene, Season};
 use fitam_sim::worldgen::generate;
 
-use super::config::read_json;
+use super::config::{load_demo_config, load_seasons_config};
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
@@ -77,10 +77,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         out,
     } = args;
 
-    let mut cfg: DemoConfig = match config {
-        Some(path) => read_json(&path, "demo config")?,
-        None => DemoConfig::default(),
-    };
+    let mut cfg = load_demo_config(config.as_deref())?;
     match camera {
         Some(CameraArg::Forward) if cfg.forward.is_none() => {
             cfg.forward = DemoConfig::forward().forward;
@@ -184,10 +181,7 @@ pub fn collect(args: CollectArgs) -> Result<()> {
         mcap,
     } = args;
 
-    let mut cfg: DemoConfig = match config {
-        Some(path) => read_json(&path, "demo config")?,
-        None => DemoConfig::default(),
-    };
+    let mut cfg = load_demo_config(config.as_deref())?;
     if let Some(s) = seconds {
         cfg.explore.duration_s = s;
     }
@@ -285,10 +279,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         _ => (resnet18, None),
     };
 
-    let cfg: DemoConfig = match config {
-        Some(path) => read_json(&path, "demo config")?,
-        None => DemoConfig::default(),
-    };
+    let cfg = load_demo_config(config.as_deref())?;
     let log = DriveLog::load(&log)
         .with_context(|| format!("cannot read the drive log in {}", log.display()))?;
     let forward = log
@@ -383,10 +374,7 @@ pub fn score(args: ScoreArgs) -> Result<()> {
         json,
     } = args;
 
-    let cfg: DemoConfig = match config {
-        Some(path) => read_json(&path, "demo config")?,
-        None => DemoConfig::default(),
-    };
+    let cfg = load_demo_config(config.as_deref())?;
     let score_cfg = LogScoreConfig {
         bootstrap,
         ood: !no_ood,
@@ -471,10 +459,7 @@ pub struct SeasonsArgs {
 
 /// `fitam seasons`.
 pub fn seasons(args: SeasonsArgs) -> Result<()> {
-    let mut cfg: SeasonsConfig = match &args.config {
-        Some(path) => read_json(path, "seasons config")?,
-        None => SeasonsConfig::default(),
-    };
+    let mut cfg = load_seasons_config(args.config.as_deref())?;
     if let Some(s) = args.explore_seconds {
         cfg.demo.explore.duration_s = s;
     }

@@ -106,6 +106,8 @@ impl ForwardDemo {
     pub fn validate(&self) -> Result<()> {
         self.fitam.validate().context("forward.fitam")?;
         self.camera.validate().context("forward.camera")?;
+        self.dataset.validate().context("forward.dataset")?;
+        check_train(&self.train).context("forward.train")?;
         if self.camera.model != self.fitam.polar.camera {
             anyhow::bail!(
                 "forward.camera.model is {:?} but forward.fitam.polar.camera is {:?}",
@@ -132,7 +134,46 @@ impl Default for DemoConfig {
     }
 }
 
+/// The demo trains patchify backbones, which need at least one layer.
+fn check_train(train: &TrainConfig) -> Result<()> {
+    train.validate()?;
+    if train.layers.is_empty() {
+        anyhow::bail!(
+            "layers is empty: the demo trains a patchify backbone, which needs ≥ 1 layer"
+        );
+    }
+    Ok(())
+}
+
 impl DemoConfig {
+    /// Checks every section whole, before a world is generated or a file written, naming the
+    /// bad field by its path in the file.
+    pub fn validate(&self) -> Result<()> {
+        self.train_world.validate().context("train_world")?;
+        self.explore.validate().context("explore")?;
+        self.dataset.validate().context("dataset")?;
+        check_train(&self.train).context("train")?;
+        self.eval.validate().context("eval")?;
+        if self.heldout_poses == 0 {
+            anyhow::bail!(
+                "heldout_poses is 0: the held-out scores need ≥ 1 panorama per test world"
+            );
+        }
+        self.hadsell.validate().context("hadsell")?;
+        if let Some(fw) = &self.forward {
+            fw.validate()?;
+        }
+        let (first, n) = (self.eval.seed, self.eval.worlds as u64);
+        let seed = self.train_world.seed;
+        if seed.wrapping_sub(first) < n {
+            anyhow::bail!(
+                "train_world.seed {seed} is the seed of test world {} (eval.seed {first} + i for {n} worlds): training and test worlds must differ",
+                seed.wrapping_sub(first)
+            );
+        }
+        Ok(())
+    }
+
     /// The default with the forward camera beside the panorama (`fitam demo --camera forward`).
     pub fn forward() -> Self {
         Self {
@@ -170,8 +211,8 @@ pub struct DemoResult {
 
 /// Runs the demo, writing its artefacts into `out` when given.
 pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoResult> {
+    cfg.validate().context("invalid demo configuration")?;
     let fitam = &cfg.eval.trial.fitam;
-    fitam.validate().context("eval.trial.fitam")?;
     let panorama = PanoramaConfig::default();
     let mut stages = Vec::new();
     let mut t = Instant::now();

@@ -147,12 +147,8 @@ impl SeasonsConfig {
 
     /// Checks the fields this command reads, before any work (and any weights file) is touched.
     pub fn validate(&self) -> Result<()> {
-        self.demo
-            .eval
-            .trial
-            .fitam
-            .validate()
-            .context("demo.eval.trial.fitam")?;
+        self.demo.validate().context("demo")?;
+        self.heldout_explore.validate().context("heldout_explore")?;
         self.score.validate()?;
         if self.seasons.is_empty() {
             bail!("seasons config: seasons is empty");
