@@ -294,12 +294,7 @@ fn check_config_checks_demo_and_seasons_configs_whole() {
             1.5.into(),
             "balancing.min_dominance",
         ),
-        (
-            "json",
-            &["heldout_poses"],
-            0.into(),
-            "heldout_poses is 0",
-        ),
+        ("json", &["heldout_poses"], 0.into(), "heldout_poses is 0"),
         (
             "json",
             &["train_world", "seed"],

@@ -1,69 +1,15 @@
 //! Heads trained on cached features of a frozen (random-weight, tiny) DINOv2 ViT: saved, loaded
 //! back and predicting the same; a model whose backbone weights file changed is refused.
 
-use std::f32::consts::TAU;
+mod common;
+
+use common::colour_rule_log;
 
 use candle_core::{DType, Tensor};
-use fitam_core::CellIndex;
 use fitam_core::config::FitamConfig;
-use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
 use fitam_learn::{Balancing, Dataset, DatasetConfig, FrozenBackbone, train_frozen};
 use fitam_runtime::dinov2::{Dinov2Config, Dinov2Error, Dinov2Feature};
 use fitam_runtime::{BackboneKind, FarFieldModel, ModelCard, ModelDirError, TrainConfig};
-
-/// East of x = 150 m is forest (slow, dark green), west is field (fast, yellow): a slice's
-/// colour tells its far-field class.
-fn synthetic_log(frames: usize, ih: u32) -> DriveLog {
-    let (w, h) = (300usize, 300usize);
-    let mut cost = vec![0.0f32; w * h];
-    let mut cover = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let east = x >= w / 2;
-            cost[y * w + x] = if east { 2.0 } else { 0.333 };
-            cover[y * w + x] = u8::from(east);
-        }
-    }
-    let iw = 1024u32;
-    let frames = (0..frames)
-        .map(|i| {
-            let left_yaw = i as f32 * 0.37;
-            let mut data = vec![0u8; (iw * ih * 3) as usize];
-            for c in 0..iw {
-                let yaw = left_yaw - TAU * (c as f32 + 0.5) / iw as f32;
-                let rgb = if yaw.cos() > 0.0 {
-                    [20, 90, 30]
-                } else {
-                    [200, 190, 60]
-                };
-                for r in 0..ih {
-                    let at = ((r * iw + c) * 3) as usize;
-                    data[at..at + 3].copy_from_slice(&rgb);
-                }
-            }
-            LoggedFrame {
-                x: 150.0,
-                y: 150.0,
-                left_yaw,
-                time_s: i as f64,
-                image: RgbImage::new(iw, ih, data).unwrap(),
-            }
-        })
-        .collect();
-    DriveLog {
-        frames,
-        map: ObservedMap {
-            width: w,
-            height: h,
-            resolution: 1.0,
-            origin: CellIndex::new(0, 0),
-            cost,
-            cover: Some(cover),
-            cover_names: vec!["field".into(), "forest".into()],
-        },
-        camera: None,
-    }
-}
 
 /// A tiny DINOv2 (D = 32, 2 blocks, 2 heads, 2 × 2 position table, 1 register) with seeded
 /// weights, written in f16 as a user's checkpoint might be.
@@ -88,7 +34,7 @@ fn write_tiny_dinov2(path: &std::path::Path, seed: u64) {
 #[test]
 fn dinov2_heads_train_save_load_and_refuse_another_backbone() {
     let fitam = FitamConfig::default();
-    let log = synthetic_log(6, 28);
+    let log = colour_rule_log(6, 0.0, 28);
     let ds = Dataset::build(
         &log,
         &fitam,

@@ -1,6 +1,9 @@
 //! The learning path: drive logs on disk, datasets by the core's label rule, the ensemble's
 //! layers against candle's reference convolution, weight-file checks, and training that learns.
 
+mod common;
+
+use common::{colour_rule_log, tempdir};
 use std::f32::consts::TAU;
 
 use candle_core::{Device, Tensor};
@@ -8,72 +11,16 @@ use fitam_core::config::FitamConfig;
 use fitam_core::label::label_bin;
 use fitam_core::{CellIndex, PolarGeometry};
 use fitam_learn::dataset::sample_columns;
-use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_learn::drivelog::{DriveLog, ObservedMap, RgbImage};
 use fitam_learn::{Balancing, Dataset, DatasetConfig, FrozenBackbone, train, train_frozen};
 use fitam_runtime::model::{
     ConvLayer, ModelSpec, Network, load_weights, save_weights, slices_tensor,
 };
 use fitam_runtime::{BackboneKind, ClassWeighting, FarFieldModel, ModelCard, TrainConfig};
 
-/// A 300 × 300 m log: the west half fast (field, 0.333 s/m), the east half slow (forest,
-/// 2 s/m), every cell observed; frames at the centre whose columns are coloured by the half
-/// they look at (yellow west, dark green east), so a model can learn the label from colour.
-fn synthetic_log(frames: usize) -> DriveLog {
-    synthetic_log_of_height(frames, 16)
-}
-
-fn synthetic_log_of_height(frames: usize, ih: u32) -> DriveLog {
-    let (w, h) = (300usize, 300usize);
-    let mut cost = vec![0.0f32; w * h];
-    let mut cover = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let east = x >= w / 2;
-            cost[y * w + x] = if east { 2.0 } else { 0.333 };
-            cover[y * w + x] = if east { 1 } else { 0 };
-        }
-    }
-    let iw = 1024u32;
-    let frames = (0..frames)
-        .map(|i| {
-            let left_yaw = i as f32 * 0.37;
-            let mut data = vec![0u8; (iw * ih * 3) as usize];
-            for c in 0..iw {
-                let yaw = left_yaw - TAU * (c as f32 + 0.5) / iw as f32;
-                let east = yaw.cos() > 0.0;
-                let rgb = if east { [20, 90, 30] } else { [200, 190, 60] };
-                for r in 0..ih {
-                    let at = ((r * iw + c) * 3) as usize;
-                    data[at..at + 3].copy_from_slice(&rgb);
-                }
-            }
-            LoggedFrame {
-                x: 150.0,
-                y: 150.0,
-                left_yaw,
-                time_s: i as f64,
-                image: RgbImage::new(iw, ih, data).unwrap(),
-            }
-        })
-        .collect();
-    DriveLog {
-        frames,
-        map: ObservedMap {
-            width: w,
-            height: h,
-            resolution: 1.0,
-            origin: CellIndex::new(0, 0),
-            cost,
-            cover: Some(cover),
-            cover_names: vec!["field".into(), "forest".into()],
-        },
-        camera: None,
-    }
-}
-
 #[test]
 fn drive_log_round_trips_through_disk_and_rejects_bad_poses() {
-    let mut log = synthetic_log(3);
+    let mut log = colour_rule_log(3, 0.0, 16);
     log.map.cost[5] = f32::NAN; // never observed
     log.map.cost[6] = f32::INFINITY; // impassable
     let dir = tempdir("drivelog");
@@ -94,7 +41,7 @@ fn drive_log_round_trips_through_disk_and_rejects_bad_poses() {
 
 #[test]
 fn dataset_labels_follow_the_core_rule_and_round_trip() {
-    let log = synthetic_log(4);
+    let log = colour_rule_log(4, 0.0, 16);
     let fitam = FitamConfig::default();
     let cfg = DatasetConfig {
         balancing: Balancing::None,
@@ -280,7 +227,7 @@ fn weight_files_are_checked_against_the_card() {
 
 /// The synthetic log of `frames` frames and its dataset, classes balanced 1 : 1.
 fn colour_dataset(frames: usize) -> (DriveLog, Dataset) {
-    let log = synthetic_log(frames);
+    let log = colour_rule_log(frames, 0.0, 16);
     let ds = Dataset::build(
         &log,
         &FitamConfig::default(),
@@ -367,7 +314,7 @@ fn assert_learned_the_rule(model: &FarFieldModel, log: &DriveLog) {
 #[test]
 fn frozen_backbones_train_heads_on_cached_features() {
     let fitam = FitamConfig::default();
-    let log = synthetic_log_of_height(6, 32);
+    let log = colour_rule_log(6, 0.0, 32);
     let ds = Dataset::build(
         &log,
         &fitam,
@@ -483,13 +430,6 @@ fn frozen_backbones_train_heads_on_cached_features() {
     assert_learned_the_rule(&model, &log);
 }
 
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("fitam-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// A cell far from the map's origin is outside the map, never an `i32` overflow (issue 16:
 /// `ObservedMap::index` subtracted unchecked, and its origin comes from `drivelog.json`).
 #[test]
@@ -518,7 +458,7 @@ fn observed_map_index_never_overflows() {
 /// failed only at image decoding).
 #[test]
 fn drive_log_frame_paths_stay_inside_the_log() {
-    let log = synthetic_log(3);
+    let log = colour_rule_log(3, 0.0, 16);
     for (name, file) in [
         ("absolute", "/etc/passwd"),
         ("parent", "../outside.png"),
@@ -546,7 +486,7 @@ fn drive_log_frame_paths_stay_inside_the_log() {
 #[test]
 fn drive_log_keeps_its_camera_intrinsics_and_checks_their_size() {
     use fitam_core::camera::CameraIntrinsics;
-    let mut log = synthetic_log(2);
+    let mut log = colour_rule_log(2, 0.0, 16);
     let (w, h) = (log.frames[0].image.width, log.frames[0].image.height);
     let camera = CameraIntrinsics {
         model: fitam_core::config::CameraModel::Forward { fov: 1.5 },

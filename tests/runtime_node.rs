@@ -3,20 +3,22 @@
 //! resources, bad model files), and the sim-in-the-loop drive against the in-process
 //! evaluation.
 
+mod common;
+
+use common::decisive_model;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use candle_core::{Device, Tensor};
 use fitam_core::FitamConfig;
 use fitam_ipc::{
     self as ipc, CameraFrameMsg, FRAME_CAPACITY, FrameHeader, FusedMapMsg, LOCAL_SIDE,
     LocalCostmapMsg, LocalHeader, MAP_WINDOW, PoseMsg, Topic,
 };
+use fitam_runtime::FarFieldModel;
 use fitam_runtime::node::NodeConfig;
 use fitam_runtime::perception::{InputError, Perception, PerceptionConfig};
-use fitam_runtime::{BackboneKind, ConvLayer, FarFieldModel, ModelCard, ModelSpec};
 
 const FITAM: &str = env!("CARGO_BIN_EXE_fitam");
 const PANORAMA_W: u32 = 1024;
@@ -37,36 +39,11 @@ fn tempdir(name: &str) -> PathBuf {
     d
 }
 
-/// A small untrained model for the default configuration, its heads scaled up so that its
-/// predictions are decisive (confident cells appear, so maps have content).
-fn model(fitam: &FitamConfig) -> FarFieldModel {
-    let spec = ModelSpec {
-        bins: fitam.polar.range_bin_count(),
-        classes: fitam.classes.class_count(),
-        members: 2,
-        input_height: PANORAMA_H as usize,
-        input_width: 32,
-        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
-        backbone: BackboneKind::Patchify,
-    };
-    let tensors: Vec<Tensor> = spec
-        .init(5, &Device::Cpu)
-        .unwrap()
-        .into_iter()
-        .map(|(name, t)| {
-            if name == "heads.weight" {
-                (t * 40.0).unwrap()
-            } else {
-                t
-            }
-        })
-        .collect();
-    FarFieldModel::new(ModelCard::new(spec, fitam, PANORAMA_W), tensors).unwrap()
-}
-
 fn saved_model(name: &str) -> PathBuf {
     let dir = tempdir(name).join("model");
-    model(&FitamConfig::default()).save(&dir).unwrap();
+    decisive_model(&FitamConfig::default(), PANORAMA_W, PANORAMA_H, 5)
+        .save(&dir)
+        .unwrap();
     dir
 }
 
@@ -114,7 +91,7 @@ fn grid_digest(p: &Perception) -> Vec<(f32, f32)> {
 fn perception_rejects_bad_input_and_keeps_its_map() {
     let fitam = FitamConfig::default();
     let mut p = Perception::new(
-        model(&fitam),
+        decisive_model(&fitam, PANORAMA_W, PANORAMA_H, 5),
         PerceptionConfig {
             fitam: fitam.clone(),
             min_variance: 0.0,
@@ -531,7 +508,9 @@ fn a_missing_or_mismatched_model_is_an_error_at_start() {
     let mut four = FitamConfig::default();
     four.polar.range_edges = heapless::Vec::from_slice(&[25.0, 40.0, 60.0, 80.0, 100.0]).unwrap();
     let dir = tempdir("mismatch").join("model");
-    model(&four).save(&dir).unwrap();
+    decisive_model(&four, PANORAMA_W, PANORAMA_H, 5)
+        .save(&dir)
+        .unwrap();
     let out = Command::new(FITAM)
         .args(["run", "--model"])
         .arg(&dir)
@@ -547,7 +526,9 @@ fn a_missing_or_mismatched_model_is_an_error_at_start() {
 #[test]
 fn a_card_with_another_normalisation_is_rejected() {
     let dir = tempdir("normalisation").join("model");
-    model(&FitamConfig::default()).save(&dir).unwrap();
+    decisive_model(&FitamConfig::default(), PANORAMA_W, PANORAMA_H, 5)
+        .save(&dir)
+        .unwrap();
     FarFieldModel::load(&dir).expect("the saved card loads");
     let card = dir.join("model.json");
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&card).unwrap()).unwrap();

@@ -1,77 +1,18 @@
 //! `fitam score --log` on drive logs and `fitam seasons` (Table IV) on a tiny configuration.
 
-use std::f32::consts::TAU;
+mod common;
+
+use common::{colour_rule_log, tempdir};
 
 use fitam::experiment::scoring::{LogScore, LogScoreConfig, ScoreLogError, score_log};
 use fitam::experiment::seasons::{self, Backbone, SeasonsConfig};
-use fitam_core::CellIndex;
 use fitam_core::config::FitamConfig;
-use fitam_learn::drivelog::{DriveLog, LoggedFrame, ObservedMap, RgbImage};
+use fitam_learn::drivelog::RgbImage;
 use fitam_learn::{Balancing, Dataset, DatasetConfig, FrozenBackbone};
 use fitam_runtime::{ConvLayer, FarFieldModel, ModelCard, TrainConfig};
 use fitam_sim::render::Season;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
-
-/// A 300 × 300 m log, every cell observed: the west half field (0.333 s/m), the east half
-/// forest (2 s/m); frames at the centre, each column coloured by the half it looks at, so a
-/// model learns the label from colour (as in the learning tests); frame i looks
-/// `yaw0 + 0.37 i` to the left.
-fn synthetic_log(frames: usize, yaw0: f32) -> DriveLog {
-    synthetic_log_of_height(frames, yaw0, 16)
-}
-
-fn synthetic_log_of_height(frames: usize, yaw0: f32, ih: u32) -> DriveLog {
-    let (w, h) = (300usize, 300usize);
-    let mut cost = vec![0.0f32; w * h];
-    let mut cover = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let east = x >= w / 2;
-            cost[y * w + x] = if east { 2.0 } else { 0.333 };
-            cover[y * w + x] = east as u8;
-        }
-    }
-    let iw = 1024u32;
-    let frames = (0..frames)
-        .map(|i| {
-            let left_yaw = yaw0 + i as f32 * 0.37;
-            let mut data = vec![0u8; (iw * ih * 3) as usize];
-            for c in 0..iw {
-                let yaw = left_yaw - TAU * (c as f32 + 0.5) / iw as f32;
-                let rgb = if yaw.cos() > 0.0 {
-                    [20, 90, 30]
-                } else {
-                    [200, 190, 60]
-                };
-                for r in 0..ih {
-                    let at = ((r * iw + c) * 3) as usize;
-                    data[at..at + 3].copy_from_slice(&rgb);
-                }
-            }
-            LoggedFrame {
-                x: 150.0,
-                y: 150.0,
-                left_yaw,
-                time_s: i as f64,
-                image: RgbImage::new(iw, ih, data).unwrap(),
-            }
-        })
-        .collect();
-    DriveLog {
-        frames,
-        map: ObservedMap {
-            width: w,
-            height: h,
-            resolution: 1.0,
-            origin: CellIndex::new(0, 0),
-            cost,
-            cover: Some(cover),
-            cover_names: vec!["field".into(), "forest".into()],
-        },
-        camera: None,
-    }
-}
 
 fn tiny_train() -> TrainConfig {
     TrainConfig {
@@ -82,13 +23,6 @@ fn tiny_train() -> TrainConfig {
         patience: 4,
         ..TrainConfig::default()
     }
-}
-
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("fitam-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn close(a: Option<f64>, b: Option<f64>) -> bool {
@@ -102,7 +36,7 @@ fn close(a: Option<f64>, b: Option<f64>) -> bool {
 #[test]
 fn score_log_ranks_a_learned_rule_and_falls_when_labels_are_scrambled() {
     let fitam = FitamConfig::default();
-    let train_log = synthetic_log(12, 0.0);
+    let train_log = colour_rule_log(12, 0.0, 16);
     let ds = Dataset::build(
         &train_log,
         &fitam,
@@ -116,7 +50,7 @@ fn score_log_ranks_a_learned_rule_and_falls_when_labels_are_scrambled() {
     let model = FarFieldModel::new(ModelCard::new(spec, &fitam, 1024), weights).unwrap();
 
     // Held-out frames at other headings.
-    let log = synthetic_log(20, 0.11);
+    let log = colour_rule_log(20, 0.11, 16);
     let cfg = LogScoreConfig {
         bootstrap: 50,
         ..LogScoreConfig::default()
@@ -271,7 +205,7 @@ fn seasons_runs_on_a_tiny_config_and_only_appearance_changes() {
     let mut bad = cfg.clone();
     bad.demo.train_world.seed = bad.demo.eval.seed;
     let err = format!("{:#}", bad.validate().unwrap_err());
-    assert!(err.contains("training world's seed"), "{err}");
+    assert!(err.contains("is the seed of test world 0"), "{err}");
     let mut bad = cfg.clone();
     bad.backbones.push(Backbone::Dinov2 {
         weights: "model.safetensors".into(),
@@ -325,7 +259,7 @@ fn random_resnet18_is_seeded_and_torchvision_shaped() {
 fn a_model_on_the_random_resnet18_saves_loads_and_scores() {
     let fitam = FitamConfig::default();
     // Few samples: the ResNet's features of each are computed once, and that is the cost.
-    let log = synthetic_log_of_height(2, 0.0, 32);
+    let log = colour_rule_log(2, 0.0, 32);
     let ds = Dataset::build(
         &log,
         &fitam,

@@ -19,12 +19,13 @@
 //! sender reopens after every bus-off. It prints the map latency (frame stamp → map received
 //! by a planner), p50 / p99 / max.
 
+mod common;
+
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use candle_core::{Device, Tensor};
 use firmware_bridge::clock::{Clock, MonotonicClock};
 use firmware_bridge::iceoryx::{IceoryxMapSource, IceoryxPoseSource};
 use firmware_bridge::protocol::LimitSource;
@@ -37,42 +38,12 @@ use fitam_ipc::{
     LocalCostmapMsg, LocalHeader, PoseMsg, Topic,
 };
 use fitam_runtime::node::{self, NodeConfig, RunSummary};
-use fitam_runtime::{BackboneKind, ConvLayer, FarFieldModel, ModelCard, ModelSpec};
 use iceoryx2::prelude::ipc::Service;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const W: u32 = 1024;
 const H: u32 = 64;
-
-/// An untrained model for the default configuration, decisive enough that maps have content.
-fn save_model(dir: &std::path::Path, fitam: &FitamConfig) {
-    let spec = ModelSpec {
-        bins: fitam.polar.range_bin_count(),
-        classes: fitam.classes.class_count(),
-        members: 2,
-        input_height: H as usize,
-        input_width: 32,
-        layers: vec![ConvLayer::new(4, 8), ConvLayer::new(2, 8)],
-        backbone: BackboneKind::Patchify,
-    };
-    let tensors: Vec<Tensor> = spec
-        .init(11, &Device::Cpu)
-        .unwrap()
-        .into_iter()
-        .map(|(name, t)| {
-            if name == "heads.weight" {
-                (t * 40.0).unwrap()
-            } else {
-                t
-            }
-        })
-        .collect();
-    FarFieldModel::new(ModelCard::new(spec, fitam, W), tensors)
-        .unwrap()
-        .save(dir)
-        .unwrap();
-}
 
 fn rss_kib() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap();
@@ -327,7 +298,9 @@ fn robot_path_soak_with_faults() {
     let dir = std::env::temp_dir().join(format!("fitam-soak-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let fitam = FitamConfig::default();
-    save_model(&dir.join("model"), &fitam);
+    common::decisive_model(&fitam, W, H, 11)
+        .save(dir.join("model"))
+        .unwrap();
     let prefix = format!("fitam_soak_{}", std::process::id());
     let cfg = NodeConfig {
         model: dir.join("model"),
