@@ -22,27 +22,29 @@ pub fn load_config(path: &Path) -> Result<FitamConfig> {
     Ok(cfg)
 }
 
-/// Reads and validates a demo configuration file (`fitam demo-config`), or the embedded
-/// default without one.
-pub fn load_demo_config(path: Option<&Path>) -> Result<DemoConfig> {
+/// Reads a `what` file and validates it whole, naming the file on failure; the embedded
+/// default without a file.
+fn load_validated<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&Path>,
+    what: &str,
+    validate: impl FnOnce(&T) -> Result<()>,
+) -> Result<T> {
     let Some(path) = path else {
-        return Ok(DemoConfig::default());
+        return Ok(T::default());
     };
-    let cfg: DemoConfig = read_json(path, "demo config")?;
-    cfg.validate()
-        .with_context(|| format!("invalid demo config in {}", path.display()))?;
+    let cfg: T = read_json(path, what)?;
+    validate(&cfg).with_context(|| format!("invalid {what} in {}", path.display()))?;
     Ok(cfg)
 }
 
-/// Reads and validates a seasons configuration file, or the embedded default without one.
+/// Reads and validates a demo configuration file (`fitam demo-config`).
+pub fn load_demo_config(path: Option<&Path>) -> Result<DemoConfig> {
+    load_validated(path, "demo config", DemoConfig::validate)
+}
+
+/// Reads and validates a seasons configuration file.
 pub fn load_seasons_config(path: Option<&Path>) -> Result<SeasonsConfig> {
-    let Some(path) = path else {
-        return Ok(SeasonsConfig::default());
-    };
-    let cfg: SeasonsConfig = read_json(path, "seasons config")?;
-    cfg.validate()
-        .with_context(|| format!("invalid seasons config in {}", path.display()))?;
-    Ok(cfg)
+    load_validated(path, "seasons config", SeasonsConfig::validate)
 }
 
 /// `fitam config`.
