@@ -68,6 +68,8 @@ enum Command {
     /// The CAN bridge: speed limits from the node's fused map and the robot's pose (both over
     /// iceoryx2) to the vehicle over SocketCAN, with the watchdog. Stops on SIGINT/SIGTERM.
     Bridge(robot::BridgeArgs),
+    /// Print the default bridge configuration (interface, timing, vehicle limits) as JSON.
+    BridgeConfig,
     /// Print the headers of fused maps as they arrive (like `ros2 topic echo`).
     Watch(robot::WatchArgs),
     /// Print the default far-field configuration (the paper's simulated setup) as JSON.
@@ -94,6 +96,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::NodeConfig => robot::node_config(),
         Command::SimDrive(args) => robot::sim_drive(args),
         Command::Bridge(args) => robot::bridge(args),
+        Command::BridgeConfig => robot::bridge_config(),
         Command::Watch(args) => robot::watch(args),
         Command::Config => config::config(),
         Command::CheckConfig(args) => config::check_config(args),

@@ -376,3 +376,66 @@ fn check_config_checks_demo_and_seasons_configs_whole() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The CAN bridge reads a configuration file too (before, its timing and vehicle limits were
+/// compiled-in defaults): validated whole before any interface or service is opened, unknown
+/// keys rejected, the bad field named.
+#[test]
+fn bridge_config_is_validated_before_anything_opens() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-bridge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = fitam(&["bridge-config"]);
+    assert!(out.status.success());
+    let good = dir.join("bridge.json");
+    std::fs::write(&good, &out.stdout).unwrap();
+    let ok = fitam(&["check-config", "--kind", "bridge", good.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        ok.status.success() && text.contains("can0 every 50 ms"),
+        "{text}"
+    );
+    let default: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let cases: [(&[&str], serde_json::Value, &str); 7] = [
+        (&["period_ms"], 0.into(), "period"),
+        (&["pose_timeout_ms"], 20.into(), "pose_timeout_ms 20"),
+        (&["vehicle", "decel_mps2"], 0.0.into(), "decel_mps2"),
+        (&["vehicle", "max_mps"], 80.0.into(), "vehicle_max_mps"),
+        (&["safe_speed_mps"], 9.0.into(), "safe speed 9"),
+        (
+            &["interface"],
+            "can0/../x".into(),
+            "not a network interface name",
+        ),
+        (
+            &["vehicle", "max_sped"],
+            1.0.into(),
+            "unknown field `max_sped`",
+        ),
+    ];
+    for (i, (path, value, expect)) in cases.into_iter().enumerate() {
+        let mut v = default.clone();
+        let (last, parents) = path.split_last().unwrap();
+        let mut at = &mut v;
+        for p in parents {
+            at = &mut at[*p];
+        }
+        at[*last] = value;
+        let bad = dir.join(format!("bad-{i}.json"));
+        std::fs::write(&bad, v.to_string()).unwrap();
+        for args in [
+            vec!["check-config", "--kind", "bridge", bad.to_str().unwrap()],
+            // The bridge itself refuses it before it looks for the interface or the services.
+            vec!["bridge", "--config", bad.to_str().unwrap()],
+        ] {
+            let err = fitam(&args);
+            let msg = String::from_utf8_lossy(&err.stderr);
+            assert!(
+                !err.status.success()
+                    && msg.contains(&format!("bad-{i}.json"))
+                    && msg.contains(expect),
+                "{path:?} {args:?}: {msg}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -69,6 +69,8 @@ pub enum ConfigKind {
     Demo,
     /// A seasons configuration (`fitam seasons`); the weights files it names must exist.
     Seasons,
+    /// A CAN bridge configuration (`fitam bridge-config`); no interface is opened.
+    Bridge,
 }
 
 #[derive(clap::Args)]
@@ -120,6 +122,20 @@ pub fn check_config(args: CheckConfigArgs) -> Result<()> {
                 cfg.heldout_worlds
             );
             cfg.demo.eval.trial.fitam
+        }
+        ConfigKind::Bridge => {
+            let cfg = super::robot::BridgeConfig::load(&path)?;
+            println!(
+                "{}: valid bridge configuration — `{}/fused_map` + `{}/pose` → {} every {} ms, vehicle ≤ {} m/s, safe speed {} m/s",
+                path.display(),
+                cfg.service_prefix,
+                cfg.service_prefix,
+                cfg.interface,
+                cfg.period_ms,
+                cfg.vehicle.max_mps,
+                cfg.safe_speed_mps
+            );
+            return Ok(());
         }
         ConfigKind::Fitam => load_config(&path)?,
         ConfigKind::Node => {

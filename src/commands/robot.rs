@@ -18,19 +18,194 @@ extern "C" fn request_stop(_: libc::c_int) {
     STOP.store(true, std::sync::atomic::Ordering::Relaxed);
 }
 
+/// The bridge's configuration file (`fitam bridge-config`): the CAN interface, the services
+/// it reads, the sender's timing and the vehicle's limits. Durations in whole milliseconds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BridgeConfig {
+    /// SocketCAN interface (e.g. can0, vcan0).
+    pub interface: String,
+    /// Prefix of the node's services (`<prefix>/fused_map`, `<prefix>/pose`).
+    pub service_prefix: String,
+    /// Period of the speed-limit frame, ms.
+    pub period_ms: u64,
+    /// Period of the heartbeat, ms.
+    pub heartbeat_period_ms: u64,
+    /// A map older than this is stale, ms.
+    pub map_timeout_ms: u64,
+    /// A pose older than this is stale, ms.
+    pub pose_timeout_ms: u64,
+    /// Commanded while an input is missing, stale or unusable, m/s.
+    pub safe_speed_mps: f32,
+    /// First reopen delay after a link failure, ms.
+    pub backoff_initial_ms: u64,
+    /// Longest reopen delay, ms.
+    pub backoff_max_ms: u64,
+    /// At most this many received frames are handled per cycle.
+    pub max_rx_per_cycle: usize,
+    /// Vehicle geometry and dynamics.
+    pub vehicle: VehicleLimits,
+}
+
+/// [`firmware_bridge::limit::LimitConfig`] as a file section.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleLimits {
+    /// Top speed the vehicle may ever be commanded, m/s (≤ 60).
+    pub max_mps: f32,
+    /// Footprint length along the heading, metres, centred on the pose.
+    pub footprint_length_m: f32,
+    /// Footprint width, metres.
+    pub footprint_width_m: f32,
+    /// How far ahead of the footprint's front edge cells are considered, metres.
+    pub lookahead_m: f32,
+    /// Braking deceleration assumed for the lookahead, m/s².
+    pub decel_mps2: f32,
+}
+
+impl Default for VehicleLimits {
+    fn default() -> Self {
+        let l = firmware_bridge::limit::LimitConfig::default();
+        Self {
+            max_mps: l.vehicle_max_mps,
+            footprint_length_m: l.footprint_length_m,
+            footprint_width_m: l.footprint_width_m,
+            lookahead_m: l.lookahead_m,
+            decel_mps2: l.decel_mps2,
+        }
+    }
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        let s = firmware_bridge::sender::SenderConfig::default();
+        let ms = |d: std::time::Duration| d.as_millis() as u64;
+        Self {
+            interface: "can0".into(),
+            service_prefix: "fitam".into(),
+            period_ms: ms(s.period),
+            heartbeat_period_ms: ms(s.heartbeat_period),
+            map_timeout_ms: ms(s.map_timeout),
+            pose_timeout_ms: ms(s.pose_timeout),
+            safe_speed_mps: s.safe_speed_mps,
+            backoff_initial_ms: ms(s.backoff_initial),
+            backoff_max_ms: ms(s.backoff_max),
+            max_rx_per_cycle: s.max_rx_per_cycle,
+            vehicle: VehicleLimits::default(),
+        }
+    }
+}
+
+/// Linux's IFNAMSIZ less the terminating NUL.
+const MAX_INTERFACE_NAME: usize = 15;
+
+impl BridgeConfig {
+    /// The sender's settings.
+    pub fn sender(&self) -> firmware_bridge::sender::SenderConfig {
+        use std::time::Duration;
+        let v = &self.vehicle;
+        firmware_bridge::sender::SenderConfig {
+            period: Duration::from_millis(self.period_ms),
+            heartbeat_period: Duration::from_millis(self.heartbeat_period_ms),
+            map_timeout: Duration::from_millis(self.map_timeout_ms),
+            pose_timeout: Duration::from_millis(self.pose_timeout_ms),
+            safe_speed_mps: self.safe_speed_mps,
+            limit: firmware_bridge::limit::LimitConfig {
+                vehicle_max_mps: v.max_mps,
+                footprint_length_m: v.footprint_length_m,
+                footprint_width_m: v.footprint_width_m,
+                lookahead_m: v.lookahead_m,
+                decel_mps2: v.decel_mps2,
+            },
+            backoff_initial: Duration::from_millis(self.backoff_initial_ms),
+            backoff_max: Duration::from_millis(self.backoff_max_ms),
+            max_rx_per_cycle: self.max_rx_per_cycle,
+        }
+    }
+
+    /// Checks every field, before any interface or service is opened.
+    pub fn validate(&self) -> Result<()> {
+        let name = &self.interface;
+        if name.is_empty()
+            || name.len() > MAX_INTERFACE_NAME
+            || name.contains(['/', ' ', '\0'])
+            || name == "."
+            || name == ".."
+        {
+            bail!(
+                "interface {name:?} is not a network interface name (1 to {MAX_INTERFACE_NAME} bytes, no '/', space or NUL)"
+            );
+        }
+        if self.service_prefix.is_empty() {
+            bail!("service_prefix is empty");
+        }
+        if self.max_rx_per_cycle == 0 {
+            bail!("max_rx_per_cycle is 0: received frames (vehicle status) would never be read");
+        }
+        if self.pose_timeout_ms < self.period_ms || self.map_timeout_ms < self.period_ms {
+            bail!(
+                "map_timeout_ms {} and pose_timeout_ms {} must be ≥ period_ms {}: an input would go stale between two cycles",
+                self.map_timeout_ms,
+                self.pose_timeout_ms,
+                self.period_ms
+            );
+        }
+        self.sender().validate().map_err(|e| {
+            // The sender names its fields without the file's `_ms` and `vehicle.` spellings.
+            anyhow::anyhow!(
+                "{e} (fields `*_ms`, `safe_speed_mps`, `vehicle.*` of the bridge config)"
+            )
+        })?;
+        Ok(())
+    }
+
+    /// Reads and validates a bridge configuration file.
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let cfg: Self = read_json(path, "bridge config")?;
+        cfg.validate()
+            .with_context(|| format!("invalid bridge config in {}", path.display()))?;
+        Ok(cfg)
+    }
+}
+
+/// `fitam bridge-config`.
+pub fn bridge_config() -> Result<()> {
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&BridgeConfig::default())?
+    );
+    Ok(())
+}
+
 /// `fitam bridge`: the SocketCAN sender on the iceoryx2 map and pose.
 pub fn bridge(args: BridgeArgs) -> Result<()> {
-    let BridgeArgs { interface, prefix } = args;
+    let BridgeArgs {
+        config,
+        interface,
+        prefix,
+    } = args;
+    let mut cfg = match &config {
+        Some(path) => BridgeConfig::load(path)?,
+        None => BridgeConfig::default(),
+    };
+    if let Some(i) = interface {
+        cfg.interface = i;
+    }
+    if let Some(p) = prefix {
+        cfg.service_prefix = p;
+    }
+    cfg.validate().context("invalid bridge settings")?;
+    let (interface, prefix) = (&cfg.interface, &cfg.service_prefix);
     use firmware_bridge::clock::MonotonicClock;
     use firmware_bridge::iceoryx::{IceoryxMapSource, IceoryxPoseSource};
-    use firmware_bridge::sender::{SenderConfig, SpeedLimitSender};
+    use firmware_bridge::sender::SpeedLimitSender;
     use firmware_bridge::socketcan_bus::SocketCanBus;
     let clock = MonotonicClock::new();
-    let maps = IceoryxMapSource::connect(&prefix, clock)?;
-    let poses = IceoryxPoseSource::connect(&prefix, clock)?;
+    let maps = IceoryxMapSource::connect(prefix, clock)?;
+    let poses = IceoryxPoseSource::connect(prefix, clock)?;
     let mut sender = SpeedLimitSender::new(
-        SenderConfig::default(),
-        SocketCanBus::new(&interface),
+        cfg.sender(),
+        SocketCanBus::new(interface),
         maps,
         poses,
         clock,
@@ -237,12 +412,15 @@ pub fn sim_drive(args: SimDriveArgs) -> Result<()> {
 
 #[derive(clap::Args)]
 pub struct BridgeArgs {
-    /// SocketCAN interface (e.g. can0, vcan0).
-    #[arg(long, default_value = "can0")]
-    pub interface: String,
-    /// Service prefix.
-    #[arg(long, default_value = "fitam")]
-    pub prefix: String,
+    /// Bridge configuration file (`fitam bridge-config`); without one, the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// SocketCAN interface (e.g. can0, vcan0); overrides the config's (default can0).
+    #[arg(long)]
+    pub interface: Option<String>,
+    /// Service prefix; overrides the config's (default fitam).
+    #[arg(long)]
+    pub prefix: Option<String>,
 }
 
 #[derive(clap::Args)]
