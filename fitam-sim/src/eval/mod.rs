@@ -21,7 +21,7 @@ pub use farfield::{
     FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError,
     PredictorFrame, TrueMap,
 };
-pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
+pub use metrics::{Estimate, MethodSummary, Proportion, markdown_table, summarize};
 pub use plot::PlotError;
 pub use queries::{PlannedQuery, QueryConfig, QueryConfigError, QueryError, sample_queries};
 pub use trial::{
