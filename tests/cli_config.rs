@@ -250,7 +250,7 @@ fn check_config_checks_demo_and_seasons_configs_whole() {
     }
     let default: serde_json::Value =
         serde_json::from_slice(&fitam(&["demo-config", "--camera", "forward"]).stdout).unwrap();
-    let cases: [(&str, &[&str], serde_json::Value, &str); 12] = [
+    let cases: [(&str, &[&str], serde_json::Value, &str); 13] = [
         ("train", &["train", "members"], 0.into(), "members is 0"),
         (
             "train",
@@ -299,7 +299,13 @@ fn check_config_checks_demo_and_seasons_configs_whole() {
             "json",
             &["train_world", "seed"],
             9.into(),
-            "train_world.seed 9 is the seed of test world 2",
+            "train_world.seed 9 is the seed of validation world 2",
+        ),
+        (
+            "json",
+            &["train_world", "seed"],
+            ((1u64 << 40) + 8).into(),
+            "is the seed of test world 1",
         ),
         (
             "forward.train",

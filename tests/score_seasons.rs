@@ -205,7 +205,7 @@ fn seasons_runs_on_a_tiny_config_and_only_appearance_changes() {
     let mut bad = cfg.clone();
     bad.demo.train_world.seed = bad.demo.eval.seed;
     let err = format!("{:#}", bad.validate().unwrap_err());
-    assert!(err.contains("is the seed of test world 0"), "{err}");
+    assert!(err.contains("is the seed of validation world 0"), "{err}");
     let mut bad = cfg.clone();
     bad.backbones.push(Backbone::Dinov2 {
         weights: "model.safetensors".into(),

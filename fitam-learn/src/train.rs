@@ -20,7 +20,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 pub use fitam_runtime::card::{
-    ClassWeighting, EpochStats, OptimizerConfig, TrainConfig, TrainReport,
+    ClassWeighting, EpochStats, OptimizerConfig, TrainConfig, TrainReport, ValidationSplit,
 };
 use fitam_runtime::model::{
     BackboneKind, ConvLayer, ModelError, ModelSpec, Network, SpecError, append_slices,
@@ -71,6 +71,21 @@ pub enum TrainError {
         bin: usize,
         /// Its samples.
         samples: usize,
+    },
+    /// A bin has no training or no validation samples once the held-out frames are set
+    /// apart ([`fitam_runtime::ValidationSplit`]).
+    #[error(
+        "dataset: bin {bin} has {train} training and {validation} validation samples after holding out whole frames of {frames}; it needs both (a longer drive, or another validation split)"
+    )]
+    EmptySplit {
+        /// Range bin.
+        bin: usize,
+        /// Its samples in training frames.
+        train: usize,
+        /// Its samples in held-out frames.
+        validation: usize,
+        /// Frames in the dataset.
+        frames: usize,
     },
     /// The validation loss became NaN or infinite.
     #[error(
@@ -131,8 +146,11 @@ impl<'a> From<&'a Dataset> for Labelled<'a> {
 
 /// Per-sample membership and loss factors.
 pub(crate) struct Plan {
-    /// `inbag[s · M + m]`: sample s trains member m (else validates it).
+    /// `inbag[s · M + m]`: sample s trains member m.
     pub inbag: Vec<bool>,
+    /// `validation[s]`: sample s is of a held-out frame and validates every member (and
+    /// trains none).
+    pub validation: Vec<bool>,
     /// γ\[bin\]\[member\]\[class\].
     gamma: Vec<Vec<Vec<f32>>>,
 }
@@ -148,7 +166,7 @@ pub fn train(
     let started = Instant::now();
     let samples_per_bin = check_inputs(ds, log, cfg)?;
     let spec = spec_of(ds, cfg, cfg.layers.clone(), BackboneKind::Patchify)?;
-    let plan = make_plan(&ds.into(), cfg);
+    let plan = make_plan(&ds.into(), cfg)?;
 
     let device = Device::Cpu;
     let vars: Vec<Var> = spec
@@ -340,16 +358,40 @@ pub(crate) fn fit(
     })
 }
 
-pub(crate) fn make_plan(ds: &Labelled<'_>, cfg: &TrainConfig) -> Plan {
+pub(crate) fn make_plan(ds: &Labelled<'_>, cfg: &TrainConfig) -> Result<Plan, TrainError> {
     let m_count = cfg.members;
+    let frames = ds
+        .samples
+        .iter()
+        .map(|s| s.frame as usize + 1)
+        .max()
+        .unwrap_or(0);
+    let held_out = cfg.validation.held_out(frames);
+    let validation: Vec<bool> = ds
+        .samples
+        .iter()
+        .map(|s| held_out[s.frame as usize])
+        .collect();
     let mut inbag = vec![false; ds.samples.len() * m_count];
     let mut gamma = vec![vec![vec![0.0f32; ds.classes]; m_count]; ds.bins];
     for (k, gamma_k) in gamma.iter_mut().enumerate() {
+        let in_bin = |s: &usize| ds.samples[*s].bin as usize == k;
         let idx: Vec<usize> = (0..ds.samples.len())
-            .filter(|&s| ds.samples[s].bin as usize == k)
+            .filter(|s| in_bin(s) && !validation[*s])
             .collect();
+        let held = (0..ds.samples.len())
+            .filter(|s| in_bin(s) && validation[*s])
+            .count();
+        if idx.is_empty() || held == 0 {
+            return Err(TrainError::EmptySplit {
+                bin: k,
+                train: idx.len(),
+                validation: held,
+                frames,
+            });
+        }
         let n_train =
-            ((idx.len() as f32 * cfg.bootstrap_fraction).round() as usize).clamp(1, idx.len() - 1);
+            ((idx.len() as f32 * cfg.bootstrap_fraction).round() as usize).clamp(1, idx.len());
         for m in 0..m_count {
             // The reference seeds each member's split with 42 + m.
             let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed + m as u64 + 1000 * k as u64);
@@ -372,7 +414,11 @@ pub(crate) fn make_plan(ds: &Labelled<'_>, cfg: &TrainConfig) -> Plan {
             }
         }
     }
-    Plan { inbag, gamma }
+    Ok(Plan {
+        inbag,
+        validation,
+        gamma,
+    })
 }
 
 /// Input tensor of a batch of samples.
@@ -423,7 +469,12 @@ fn weighted_nll_sum(
         let k = s.bin as usize;
         onehot[i * g + s.label as usize] = 1.0;
         for mm in 0..m {
-            if plan.inbag[si * m + mm] == train {
+            let used = if train {
+                plan.inbag[si * m + mm]
+            } else {
+                plan.validation[si]
+            };
+            if used {
                 mask[(i * b + k) * m + mm] = s.weight * plan.gamma[k][mm][s.label as usize];
                 count += 1;
             }
@@ -576,7 +627,7 @@ pub fn train_frozen(
     let features = Tensor::cat(&chunks, 0)?;
     drop(chunks);
 
-    let plan = make_plan(&ds.into(), cfg);
+    let plan = make_plan(&ds.into(), cfg)?;
     let vars: Vec<Var> = head_init(&spec, cfg.seed, &device)?
         .iter()
         .map(Var::from_tensor)
@@ -663,9 +714,10 @@ mod tests {
                 weight: 1.0,
             });
         }
+        // Bin 1's samples spread over the same 40 frames, as a drive's bins do.
         for i in 0..30u32 {
             v.push(Sample {
-                frame: 100 + i,
+                frame: i * 4 / 3,
                 column: 0,
                 bin: 1,
                 label: (i % 3) as u8,
@@ -676,8 +728,9 @@ mod tests {
     }
 
     /// The reference's per-member bootstrap subsets and class weights (paper §IV-C): each
-    /// member trains on round(ρ · n) of its bin's samples, seeded per member; γ_c = N / (G · n_c)
-    /// from the member's own subset, and γ = 0 for a class the subset lacks.
+    /// member trains on round(ρ · n) of its bin's n samples in training frames, seeded per
+    /// member; γ_c = N / (G · n_c) from the member's own subset, and γ = 0 for a class the
+    /// subset lacks.
     #[test]
     fn bootstrap_subsets_and_class_weights_follow_the_rule() {
         let s = samples();
@@ -690,10 +743,11 @@ mod tests {
             bins: 2,
             classes: 3,
         };
-        let plan = make_plan(&ds, &cfg);
+        let plan = make_plan(&ds, &cfg).unwrap();
         let m = cfg.members;
         let mut missing = 0;
-        for (bin, n) in [(0usize, 40usize), (1, 30)] {
+        // 40 frames: frames 2, 7, …, 37 held out (8 of bin 0's, 6 of bin 1's).
+        for (bin, n) in [(0usize, 32usize), (1, 24)] {
             let n_train = (n as f32 * cfg.bootstrap_fraction).round() as usize;
             let mut subsets = Vec::new();
             for member in 0..m {
@@ -730,7 +784,11 @@ mod tests {
         }
         // Class 2 of bin 0 is a single sample: out of some 80 % subsets, so γ = 0 there.
         assert!(missing > 0);
-        assert_eq!(make_plan(&ds, &cfg).inbag, plan.inbag, "the plan repeats");
+        assert_eq!(
+            make_plan(&ds, &cfg).unwrap().inbag,
+            plan.inbag,
+            "the plan repeats"
+        );
 
         // Without class weighting every present class weighs 1.
         let flat = make_plan(
@@ -739,9 +797,80 @@ mod tests {
                 class_weighting: ClassWeighting::None,
                 ..cfg.clone()
             },
-        );
+        )
+        .unwrap();
         for row in flat.gamma.iter().flatten() {
             assert!(row.iter().all(|&g| g == 0.0 || g == 1.0), "{row:?}");
         }
+    }
+
+    /// Validation is whole frames, the same for every member, in evenly spread blocks: no
+    /// member (so not the shared backbone) trains on a held-out frame's slices, and every
+    /// held-out sample validates.
+    #[test]
+    fn validation_holds_out_whole_frames_shared_by_every_member() {
+        let split = ValidationSplit::default();
+        // 3000 frames: 120 blocks of 25, every fifth held out from the third (24 blocks, 600
+        // frames).
+        let held = split.held_out(3000);
+        assert_eq!(held.iter().filter(|&&h| h).count(), 600);
+        assert!(held[50..75].iter().all(|&h| h) && held[..50].iter().all(|&h| !h));
+        assert!(held[175..200].iter().all(|&h| h) && held[75..175].iter().all(|&h| !h));
+        // Short logs shrink the blocks; one frame cannot be split.
+        assert_eq!(split.held_out(8).iter().filter(|&&h| h).count(), 2);
+        assert_eq!(split.held_out(3), vec![false, true, false]);
+        assert!(split.held_out(1).iter().all(|&h| !h));
+
+        let s = samples();
+        let cfg = TrainConfig {
+            members: 4,
+            ..TrainConfig::default()
+        };
+        let ds = Labelled {
+            samples: &s,
+            bins: 2,
+            classes: 3,
+        };
+        let plan = make_plan(&ds, &cfg).unwrap();
+        let held_frames: std::collections::BTreeSet<u32> = (0..s.len())
+            .filter(|&i| plan.validation[i])
+            .map(|i| s[i].frame)
+            .collect();
+        // 40 frames: blocks of one frame, every fifth from the third held out.
+        assert_eq!(held_frames, (0..8).map(|j| 5 * j + 2).collect());
+        for (i, x) in s.iter().enumerate() {
+            // A sample validates exactly when its frame is held out, and then trains nobody.
+            assert_eq!(plan.validation[i], held_frames.contains(&x.frame));
+            if plan.validation[i] {
+                assert!((0..4).all(|m| !plan.inbag[i * 4 + m]), "sample {i}");
+            }
+        }
+        // A bin without samples in the held-out frames is an error, not a silent no-op.
+        let early: Vec<Sample> = s
+            .iter()
+            .copied()
+            .filter(|x| x.bin == 0 || x.frame % 5 != 2)
+            .collect();
+        let err = make_plan(
+            &Labelled {
+                samples: &early,
+                bins: 2,
+                classes: 3,
+            },
+            &cfg,
+        )
+        .err()
+        .expect("bin 1 has no held-out samples");
+        assert!(
+            matches!(
+                err,
+                TrainError::EmptySplit {
+                    bin: 1,
+                    validation: 0,
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 }

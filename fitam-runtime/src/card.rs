@@ -295,6 +295,54 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Per-class loss weights γ.
     pub class_weighting: ClassWeighting,
+    /// The frames held out for early stopping.
+    pub validation: ValidationSplit,
+}
+
+/// Which frames validate (early stopping, the reported validation loss): whole frames, in
+/// blocks of consecutive frames spread evenly over the drive, the same for every member. The
+/// members share one backbone, so a per-member split (the reference's, whose members are
+/// separate networks) would let the backbone train on every member's validation samples; and
+/// a sample-level split would validate on slices of frames trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ValidationSplit {
+    /// Share of the frames held out, in (0, 1).
+    pub fraction: f32,
+    /// Consecutive frames per block (25 frames of a 2 m spacing are 50 m of drive); a short
+    /// log uses smaller blocks.
+    pub block_frames: usize,
+}
+
+impl Default for ValidationSplit {
+    fn default() -> Self {
+        Self {
+            fraction: 0.2,
+            block_frames: 25,
+        }
+    }
+}
+
+impl ValidationSplit {
+    /// Whether each of `frames` frames is held out. The frames form n blocks of
+    /// `min(block_frames, ⌊frames / 25⌋)` frames (at least 1, so that a short drive still
+    /// has 25 blocks to spread over); v = round(n · fraction) of them (at least 1, at most
+    /// n − 1) are held out, block round((j + ½)·n/v − ½) for j < v: evenly spread over the
+    /// drive.
+    pub fn held_out(&self, frames: usize) -> Vec<bool> {
+        let block = self.block_frames.min(frames / 25).max(1);
+        let n = frames.div_ceil(block);
+        if n < 2 {
+            return vec![false; frames];
+        }
+        let v = ((n as f32 * self.fraction).round() as usize).clamp(1, n - 1);
+        let mut held = vec![false; n];
+        for j in 0..v {
+            let b = ((j as f64 + 0.5) * n as f64 / v as f64 - 0.5).round() as usize;
+            held[b.min(n - 1)] = true;
+        }
+        (0..frames).map(|f| held[f / block]).collect()
+    }
 }
 
 /// How the loss weights classes.
@@ -330,6 +378,7 @@ impl Default for TrainConfig {
             patience: 10,
             seed: 42,
             class_weighting: ClassWeighting::Balanced,
+            validation: ValidationSplit::default(),
         }
     }
 }
@@ -388,6 +437,13 @@ impl TrainConfig {
         }
         if !(decay.is_finite() && decay >= 0.0) {
             return bad("optimizer.weight_decay", &decay, "finite and ≥ 0");
+        }
+        let v = &self.validation;
+        if !(v.fraction > 0.0 && v.fraction < 1.0) {
+            return bad("validation.fraction", &v.fraction, "in (0, 1)");
+        }
+        if v.block_frames == 0 {
+            return bad("validation.block_frames", &v.block_frames, "≥ 1");
         }
         Ok(())
     }

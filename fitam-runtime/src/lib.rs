@@ -13,7 +13,7 @@ pub mod slices;
 
 pub use card::{
     CameraMismatch, CardMismatch, ClassWeighting, EpochStats, ModelCard, ModelMetrics,
-    OptimizerConfig, TrainConfig, TrainConfigError, TrainReport,
+    OptimizerConfig, TrainConfig, TrainConfigError, TrainReport, ValidationSplit,
 };
 pub use ensemble::{FarFieldModel, ModelDirError};
 pub use image::{ImageError, RgbImage, RgbView};

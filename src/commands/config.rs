@@ -53,6 +53,24 @@ pub fn config() -> Result<()> {
     Ok(())
 }
 
+/// `--split`: the worlds an evaluation draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    /// Validation worlds, where tuning decisions are made.
+    Validation,
+    /// Test worlds, only reported (the default).
+    Test,
+}
+
+impl From<SplitArg> for fitam_sim::eval::Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::Validation => Self::Validation,
+            SplitArg::Test => Self::Test,
+        }
+    }
+}
+
 /// Which configuration a file holds.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum ConfigKind {

@@ -11,7 +11,7 @@ use fitam_runtime::FarFieldModel;
 use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
 use fitam_sim::render::PanoramaConfig;
 
-use super::config::read_json;
+use super::config::{SplitArg, read_json};
 
 /// Runs the evaluation of `cfg` (FITAM too with `model`) and writes its reports to `out`.
 fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
@@ -35,6 +35,13 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
         cfg.threads
     );
     let worlds = eval::prepare_worlds(&cfg)?;
+    log::info!(
+        "{} worlds of the {} split (seeds {}…{})",
+        cfg.worlds,
+        cfg.split.name(),
+        cfg.world_seed(0),
+        cfg.world_seed(cfg.worlds - 1)
+    );
     let mut policies = vec![Policy::NoFarField];
     if let Some(dir) = model {
         let m = FarFieldModel::load(dir)
@@ -56,7 +63,12 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
     let summaries = eval::summarize(&records, BASELINE);
     eval::write_results(out, &records, &summaries)?;
     eval::write_plots(out, &worlds, &records, &outcomes, &policies)?;
-    println!("{}", eval::markdown_table(&summaries, BASELINE));
+    println!(
+        "{} worlds ({} split):\n{}",
+        cfg.worlds,
+        cfg.split.name(),
+        eval::markdown_table(&summaries, BASELINE)
+    );
     println!(
         "{} trials in {:.1} s ({:.1} trials/min on {} threads; {:.1} s total with world generation)",
         records.len(),
@@ -92,6 +104,9 @@ pub struct EvalArgs {
     /// Also evaluate FITAM with this trained model folder.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Override the split: `validation` worlds for tuning, `test` worlds for reporting.
+    #[arg(long, value_enum)]
+    pub split: Option<SplitArg>,
     /// Output folder.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
@@ -106,6 +121,7 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         queries,
         threads,
         model,
+        split,
         out,
     } = args;
 
@@ -122,6 +138,9 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     }
     if let Some(t) = threads {
         cfg.threads = t;
+    }
+    if let Some(s) = split {
+        cfg.split = s.into();
     }
     // Everything that needs no world is checked before the first is generated, naming the file.
     cfg.validate().with_context(|| match &config {

@@ -28,6 +28,9 @@ pub struct DemoArgs {
     /// Override the number of test worlds.
     #[arg(long)]
     pub worlds: Option<usize>,
+    /// Evaluate on `validation` worlds (for tuning) instead of the `test` worlds reported.
+    #[arg(long, value_enum)]
+    pub split: Option<super::config::SplitArg>,
     /// Override the queries per test world.
     #[arg(long)]
     pub queries: Option<usize>,
@@ -70,6 +73,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         config,
         explore_seconds,
         worlds,
+        split,
         queries,
         epochs,
         relief,
@@ -93,6 +97,9 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     }
     if let Some(w) = worlds {
         cfg.eval.worlds = w;
+    }
+    if let Some(s) = split {
+        cfg.eval.split = s.into();
     }
     if let Some(q) = queries {
         cfg.eval.queries.count = q;

@@ -163,12 +163,13 @@ impl DemoConfig {
         if let Some(fw) = &self.forward {
             fw.validate()?;
         }
-        let (first, n) = (self.eval.seed, self.eval.worlds as u64);
         let seed = self.train_world.seed;
-        if seed.wrapping_sub(first) < n {
+        if let Some((split, i)) = self.eval.world_of_seed(seed) {
             anyhow::bail!(
-                "train_world.seed {seed} is the seed of test world {} (eval.seed {first} + i for {n} worlds): training and test worlds must differ",
-                seed.wrapping_sub(first)
+                "train_world.seed {seed} is the seed of {} world {i} (eval.seed {}, {} worlds): training, validation and test worlds must differ",
+                split.name(),
+                self.eval.seed,
+                self.eval.worlds
             );
         }
         Ok(())
@@ -416,7 +417,16 @@ pub fn run(cfg: &DemoConfig, out: Option<&Path>, progress: bool) -> Result<DemoR
     let (records, outcomes) = eval::run_trials(&cfg.eval, &worlds, &policies, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let summaries = eval::summarize(&records, BASELINE);
-    let table = eval::markdown_table(&summaries, BASELINE);
+    let e = &cfg.eval;
+    let table = format!(
+        "{} {} worlds (seeds {}…{}) × {} queries:\n{}",
+        e.worlds,
+        e.split.name(),
+        e.world_seed(0),
+        e.world_seed(e.worlds.saturating_sub(1)),
+        e.queries.count,
+        eval::markdown_table(&summaries, BASELINE)
+    );
     if let Some(out) = out {
         let dir = out.join("eval");
         std::fs::create_dir_all(&dir)?;

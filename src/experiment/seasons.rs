@@ -92,8 +92,9 @@ impl Backbone {
 #[serde(default, deny_unknown_fields)]
 pub struct SeasonsConfig {
     /// The training world, its exploration, the dataset, the training and the FITAM
-    /// configuration (`eval.trial.fitam`); `eval.world` and `eval.seed` give the held-out
-    /// worlds (test seeds `eval.seed + i`). Its queries, Hadsell and held-out poses are unused.
+    /// configuration (`eval.trial.fitam`); `eval.world`, `eval.seed` and `eval.split` give the
+    /// held-out worlds (world i: `eval.world_seed(i)`, the test split by default). Its
+    /// queries, Hadsell and held-out poses are unused.
     pub demo: DemoConfig,
     /// The season the training drive is rendered in.
     pub train_season: Season,
@@ -139,7 +140,7 @@ impl SeasonsConfig {
     pub fn heldout_world_configs(&self) -> Vec<WorldConfig> {
         (0..self.heldout_worlds)
             .map(|i| WorldConfig {
-                seed: self.demo.eval.seed.wrapping_add(i as u64),
+                seed: self.demo.eval.world_seed(i),
                 ..self.demo.eval.world.clone()
             })
             .collect()
@@ -165,9 +166,7 @@ impl SeasonsConfig {
             .iter()
             .position(|w| w.seed == train_seed)
         {
-            bail!(
-                "seasons config: held-out world {w} has the training world's seed {train_seed} (demo.eval.seed + {w})"
-            );
+            bail!("seasons config: held-out world {w} has the training world's seed {train_seed}");
         }
         for b in &self.backbones {
             match b {

@@ -34,12 +34,42 @@ use crate::worldgen::{WorldConfig, generate};
 /// Name of the baseline policy in reports.
 pub const BASELINE: &str = "No FF";
 
+/// Which worlds an evaluation draws. Every tuning decision is made on validation worlds;
+/// test worlds are only reported. Their seeds are disjoint (see [`EvalConfig::world_seed`]),
+/// and a training world must be neither (the demo checks it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// For tuning: world i has seed `seed + i` (the worlds the defaults were tuned on).
+    Validation,
+    /// For reporting: world i has seed `TEST_SEED_BASE + seed + i`.
+    #[default]
+    Test,
+}
+
+impl Split {
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Validation => "validation",
+            Split::Test => "test",
+        }
+    }
+}
+
+/// Test-world seeds start here: 2⁴⁰ above the validation seeds, so the two never meet for
+/// any seed and world count below 2⁴⁰.
+pub const TEST_SEED_BASE: u64 = 1 << 40;
+
 /// An evaluation: which worlds, which queries, how trials run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EvalConfig {
-    /// Seed of everything (world i uses seed + i, its queries seed + 1000 + i).
+    /// Seed of everything: world i of the split uses [`EvalConfig::world_seed`], its queries
+    /// that seed + 1000.
     pub seed: u64,
+    /// Validation worlds (tuning) or test worlds (reporting).
+    pub split: Split,
     /// Number of test worlds.
     pub worlds: usize,
     /// Generator settings of the test worlds (their seeds are replaced as above).
@@ -57,6 +87,7 @@ impl Default for EvalConfig {
     fn default() -> Self {
         Self {
             seed: 7,
+            split: Split::Test,
             worlds: 4,
             world: WorldConfig::square(600.0, 0),
             queries: QueryConfig {
@@ -82,6 +113,35 @@ impl EvalConfig {
         self.world.validate().map_err(EvalError::WorldConfig)?;
         TrialRunner::new(self.trial.clone())?;
         Ok(())
+    }
+
+    /// The seed of world `i` of this evaluation's split.
+    pub fn world_seed(&self, i: usize) -> u64 {
+        let base = match self.split {
+            Split::Validation => 0,
+            Split::Test => TEST_SEED_BASE,
+        };
+        self.seed.wrapping_add(base).wrapping_add(i as u64)
+    }
+
+    /// The seed of world `i`'s queries.
+    pub fn query_seed(&self, i: usize) -> u64 {
+        self.world_seed(i).wrapping_add(1000)
+    }
+
+    /// Which split's world `seed` is, and its index, for either split of this evaluation's
+    /// seed and world count (a training world must be neither).
+    pub fn world_of_seed(&self, seed: u64) -> Option<(Split, usize)> {
+        [Split::Validation, Split::Test]
+            .into_iter()
+            .find_map(|split| {
+                let cfg = EvalConfig {
+                    split,
+                    ..self.clone()
+                };
+                let i = seed.wrapping_sub(cfg.world_seed(0));
+                (i < self.worlds as u64).then_some((split, i as usize))
+            })
     }
 
     /// The paper's scale: 5 km worlds, queries ≥ 1 km apart, 100 per world.
@@ -194,18 +254,13 @@ pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
             .into_par_iter()
             .map(|i| {
                 let wc = WorldConfig {
-                    seed: cfg.seed.wrapping_add(i as u64),
+                    seed: cfg.world_seed(i),
                     ..cfg.world.clone()
                 };
                 let world =
                     generate(&wc).map_err(|source| EvalError::World { index: i, source })?;
-                let queries = sample_queries(
-                    &world,
-                    &cfg.queries,
-                    min_cost,
-                    cfg.seed.wrapping_add(1000 + i as u64),
-                )
-                .map_err(|source| EvalError::Queries { index: i, source })?;
+                let queries = sample_queries(&world, &cfg.queries, min_cost, cfg.query_seed(i))
+                    .map_err(|source| EvalError::Queries { index: i, source })?;
                 Ok(TestWorld { world, queries })
             })
             .collect()
@@ -395,4 +450,43 @@ pub fn write_results(
     let table = dir.join("table.md");
     std::fs::write(&table, markdown_table(summaries, BASELINE)).map_err(io(&table))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod split_tests {
+    use super::*;
+
+    /// Validation worlds keep the seeds the defaults were tuned on (seed + i, queries
+    /// + 1000); test worlds are disjoint from them for any count, and every seed of either
+    /// split is found back.
+    #[test]
+    fn validation_and_test_worlds_are_disjoint() {
+        let val = EvalConfig {
+            split: Split::Validation,
+            worlds: 50,
+            ..EvalConfig::default()
+        };
+        let test = EvalConfig {
+            split: Split::Test,
+            ..val.clone()
+        };
+        assert_eq!(val.world_seed(3), 10);
+        assert_eq!(val.query_seed(3), 1010);
+        assert_eq!(test.world_seed(3), TEST_SEED_BASE + 10);
+        let a: std::collections::BTreeSet<u64> = (0..50)
+            .flat_map(|i| [val.world_seed(i), val.query_seed(i)])
+            .collect();
+        assert!(
+            (0..50).all(|i| !a.contains(&test.world_seed(i)) && !a.contains(&test.query_seed(i)))
+        );
+        assert_eq!(val.world_of_seed(10), Some((Split::Validation, 3)));
+        assert_eq!(
+            val.world_of_seed(TEST_SEED_BASE + 56),
+            Some((Split::Test, 49))
+        );
+        assert_eq!(val.world_of_seed(57), None);
+        assert_eq!(val.world_of_seed(6), None);
+        // The default reports on test worlds.
+        assert_eq!(EvalConfig::default().split, Split::Test);
+    }
 }

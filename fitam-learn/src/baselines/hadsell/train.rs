@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::Sample;
 use crate::train::{
-    ClassWeighting, EpochStats, Labelled, TrainConfig, TrainError, fit, make_plan, select_rows,
+    ClassWeighting, EpochStats, Labelled, TrainConfig, TrainError, ValidationSplit, fit, make_plan,
+    select_rows,
 };
 
 use super::{DataError, HadsellConfig, HadsellError, PatchDataset, SpatialLabelNet};
@@ -82,15 +83,22 @@ pub fn train_net(
     let tc = TrainConfig {
         members: 1,
         layers: Vec::new(),
-        bootstrap_fraction: 1.0 - cfg.validation_fraction,
+        // Every training patch trains the one member; validation is blocks of consecutive
+        // patches (patches are in frame order, so these are blocks of the drive), as for
+        // FITAM's ensemble.
+        bootstrap_fraction: 1.0,
         batch_size: cfg.batch_size,
         optimizer: cfg.optimizer.clone(),
         max_epochs: cfg.max_epochs,
         patience: cfg.patience,
         seed: cfg.seed,
         class_weighting: ClassWeighting::Balanced,
+        validation: ValidationSplit {
+            fraction: cfg.validation_fraction,
+            block_frames: 25,
+        },
     };
-    let plan = make_plan(&labelled, &tc);
+    let plan = make_plan(&labelled, &tc)?;
     let device = Device::Cpu;
     let x = Tensor::from_slice(&ds.data, (ds.len(), ds.rows, ds.cols, 3), &device)?;
     let init = SpatialLabelNet::init(ds.rows, ds.cols, cfg.seed)?;
@@ -108,7 +116,7 @@ pub fn train_net(
     let fitted = fit(&labelled, &tc, &plan, vars, &logits_of, progress)?;
     let net = SpatialLabelNet::from_tensors(rows, cols, fitted.weights)?;
     // Held-out accuracy of the kept weights.
-    let val: Vec<usize> = (0..ds.len()).filter(|&i| !plan.inbag[i]).collect();
+    let val: Vec<usize> = (0..ds.len()).filter(|&i| plan.validation[i]).collect();
     let mut correct = 0usize;
     for chunk in val.chunks(cfg.batch_size) {
         let pred = net
