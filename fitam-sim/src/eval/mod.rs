@@ -456,9 +456,9 @@ pub fn write_results(
 mod split_tests {
     use super::*;
 
-    /// Validation worlds keep the seeds the defaults were tuned on (seed + i, queries
-    /// + 1000); test worlds are disjoint from them for any count, and every seed of either
-    /// split is found back.
+    /// Validation worlds keep the seeds the defaults were tuned on (seed + i, their queries
+    /// 1000 above); test worlds are disjoint from them, and every seed of either split is
+    /// found back.
     #[test]
     fn validation_and_test_worlds_are_disjoint() {
         let val = EvalConfig {
