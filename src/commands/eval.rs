@@ -1,4 +1,5 @@
-//! `fitam eval` and `fitam eval-config`: the simulated evaluation and its reports.
+//! `fitam eval` and `fitam eval-config`: the simulated evaluation and its reports, whole or
+//! one shard at a time (`eval --shard I/N`, then `eval merge`; fitam-sim's `eval::shard`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -8,13 +9,71 @@ use anyhow::{Context, Result, bail};
 use fitam::bar;
 use fitam::experiment::predictors::FitamFarField;
 use fitam_runtime::FarFieldModel;
-use fitam_sim::eval::{self, BASELINE, EvalConfig, GroundTruthFarField, Policy};
+use fitam_sim::eval::{
+    self, BASELINE, EvalConfig, GroundTruthFarField, Policy, RunIdentity, ShardRun, ShardSpec,
+};
 use fitam_sim::render::PanoramaConfig;
 
 use super::config::read_json;
 
-/// Runs the evaluation of `cfg` (FITAM too with `model`) and writes its reports to `out`.
-fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
+/// The evaluated policies in report order: No FF, FITAM (with `model`), GT FF, Perfect Vision;
+/// and the evaluation's identity, the model's files' SHA-256 in it.
+fn policies(cfg: &EvalConfig, model: Option<&Path>) -> Result<(Vec<Policy>, RunIdentity)> {
+    let mut policies = vec![Policy::NoFarField];
+    let mut model_sha256 = None;
+    if let Some(dir) = model {
+        let m = FarFieldModel::load(dir)
+            .with_context(|| format!("cannot load the model in {}", dir.display()))?;
+        policies.push(Policy::FarField(Arc::new(FitamFarField::new(
+            Arc::new(m),
+            PanoramaConfig::default(),
+            &cfg.trial.fitam,
+        )?)));
+        model_sha256 = Some(model_digest(dir)?);
+    }
+    policies.push(Policy::FarField(Arc::new(GroundTruthFarField)));
+    policies.push(Policy::PerfectVision);
+    let identity = RunIdentity::new(cfg, &policies, model_sha256);
+    Ok((policies, identity))
+}
+
+/// SHA-256 over the names and contents of the files of a model folder, in name order: shards
+/// of one evaluation must have evaluated the same weights.
+fn model_digest(dir: &Path) -> Result<String> {
+    use sha2::Digest;
+    use std::io::Read;
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list the model folder {}", dir.display()))?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<std::io::Result<_>>()
+        .with_context(|| format!("cannot list the model folder {}", dir.display()))?;
+    files.retain(|p| p.is_file());
+    files.sort();
+    let mut hasher = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    for path in files {
+        hasher.update(path.file_name().unwrap_or_default().as_encoded_bytes());
+        hasher.update([0]);
+        let mut f = std::fs::File::open(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        loop {
+            let n = f
+                .read(&mut buf)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&buf[..n]);
+        }
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+fn check_not_empty(cfg: &EvalConfig) -> Result<()> {
     if cfg.worlds == 0 || cfg.queries.count == 0 {
         bail!(
             "evaluation needs at least one world and one query (worlds = {}, queries = {})",
@@ -22,6 +81,12 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
             cfg.queries.count
         );
     }
+    Ok(())
+}
+
+/// Runs the evaluation of `cfg` (FITAM too with `model`) and writes its reports to `out`.
+fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
+    check_not_empty(&cfg)?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output folder {}", out.display()))?;
     std::fs::write(out.join("config.json"), serde_json::to_string_pretty(&cfg)?)?;
@@ -35,18 +100,7 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
         cfg.threads
     );
     let worlds = eval::prepare_worlds(&cfg)?;
-    let mut policies = vec![Policy::NoFarField];
-    if let Some(dir) = model {
-        let m = FarFieldModel::load(dir)
-            .with_context(|| format!("cannot load the model in {}", dir.display()))?;
-        policies.push(Policy::FarField(Arc::new(FitamFarField::new(
-            Arc::new(m),
-            PanoramaConfig::default(),
-            &cfg.trial.fitam,
-        )?)));
-    }
-    policies.push(Policy::FarField(Arc::new(GroundTruthFarField)));
-    policies.push(Policy::PerfectVision);
+    let (policies, _) = policies(&cfg, model)?;
     let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
     let pb = bar(total as u64, "trials");
     let t1 = Instant::now();
@@ -72,8 +126,57 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Runs shard `spec` of the evaluation of `cfg` (FITAM too with `model`) into
+/// `out/shard-I-of-N.jsonl`, unless it has finished before.
+fn run_shard(cfg: EvalConfig, model: Option<&Path>, spec: ShardSpec, out: &Path) -> Result<()> {
+    check_not_empty(&cfg)?;
+    let (policies, identity) = policies(&cfg, model)?;
+    let t0 = Instant::now();
+    let pb = bar(identity.jobs().shard(spec).len() as u64, "trials");
+    let run = eval::shard::run_shard(&identity, &policies, spec, out, &|done| {
+        pb.set_position(done as u64)
+    })?;
+    pb.finish_and_clear();
+    match run {
+        ShardRun::AlreadyFinished { path, trials } => println!(
+            "shard {spec} had finished: {} holds its {trials} trials of this evaluation; nothing to run",
+            path.display()
+        ),
+        ShardRun::Finished {
+            path,
+            ran,
+            kept,
+            failed,
+        } => println!(
+            "shard {spec}: {ran} trials in {:.1} s on {} threads ({kept} kept from an earlier run, {failed} failed) -> {}",
+            t0.elapsed().as_secs_f64(),
+            cfg.threads,
+            path.display()
+        ),
+    }
+    Ok(())
+}
+
+/// `fitam eval merge`.
+fn merge(args: MergeArgs) -> Result<()> {
+    let files = eval::shard::shard_files(&args.inputs)?;
+    let merged = eval::shard::merge_shards(&files)?;
+    let summaries = eval::shard::write_merged(&args.out, &merged)?;
+    println!("{}", eval::markdown_table(&summaries, BASELINE));
+    println!(
+        "{} trials of {} shards merged into {}: config.json, trials.jsonl, trials.csv, summary.json, table.md, scatter.png, paths.png",
+        merged.records.len(),
+        merged.shards,
+        args.out.display()
+    );
+    Ok(())
+}
+
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
     /// Evaluation config (JSON); default: the embedded small evaluation.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -95,11 +198,35 @@ pub struct EvalArgs {
     /// Output folder.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Run only shard I of N (0 ≤ I < N): a contiguous block of the (world, query, policy)
+    /// trials, written to OUT/shard-I-of-N.jsonl; `fitam eval merge` writes the reports. A
+    /// finished shard is not rerun, an unfinished one is completed.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<ShardSpec>,
+}
+
+#[derive(clap::Subcommand)]
+pub enum EvalCommand {
+    /// Merge the shards of an evaluation (`eval --shard I/N`) into its reports, byte for byte
+    /// those an unsharded run writes; refuses shards of another evaluation and missing or
+    /// duplicate shards.
+    Merge(MergeArgs),
+}
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    /// Shard folders (their shard-I-of-N.jsonl files) or shard files.
+    #[arg(required = true, value_name = "DIR")]
+    pub inputs: Vec<PathBuf>,
+    /// Folder for the reports.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `fitam eval`.
 pub fn eval(args: EvalArgs) -> Result<()> {
     let EvalArgs {
+        command,
         config,
         paper_scale,
         worlds,
@@ -107,7 +234,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         threads,
         model,
         out,
+        shard,
     } = args;
+    if let Some(EvalCommand::Merge(args)) = command {
+        return merge(args);
+    }
 
     let mut cfg = match (&config, paper_scale) {
         (Some(path), _) => read_json(path, "evaluation config")?,
@@ -128,8 +259,10 @@ pub fn eval(args: EvalArgs) -> Result<()> {
         Some(path) => format!("invalid evaluation config in {}", path.display()),
         None => "invalid evaluation settings".into(),
     })?;
-    run_eval(cfg, model.as_deref(), &out)?;
-    Ok(())
+    match shard {
+        Some(spec) => run_shard(cfg, model.as_deref(), spec, &out),
+        None => run_eval(cfg, model.as_deref(), &out),
+    }
 }
 
 /// `fitam eval-config`.

@@ -6,6 +6,7 @@ pub mod farfield;
 pub mod metrics;
 pub mod plot;
 pub mod queries;
+pub mod shard;
 pub mod trial;
 
 use std::io::Write;
@@ -24,6 +25,7 @@ pub use farfield::{
 pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use plot::PlotError;
 pub use queries::{PlannedQuery, QueryConfig, QueryConfigError, QueryError, sample_queries};
+pub use shard::{JobSpace, MergedShards, RunIdentity, ShardError, ShardRun, ShardSpec};
 pub use trial::{
     Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
 };
@@ -166,6 +168,12 @@ pub enum EvalError {
     /// The thread pool could not start.
     #[error("thread pool")]
     Threads(#[source] rayon::ThreadPoolBuildError),
+    /// A job names a world that was not prepared, or a query or policy that does not exist.
+    #[error("trial (world, query, policy) = {job:?} is not among the prepared worlds and policies")]
+    Job {
+        /// The job.
+        job: Job,
+    },
     /// Writing results failed.
     #[error("writing {path}")]
     Io {
@@ -178,6 +186,8 @@ pub enum EvalError {
 
 /// A generated test world with its queries.
 pub struct TestWorld {
+    /// Its index among the evaluation's worlds (what seeds it).
+    pub index: usize,
     /// The world.
     pub world: World,
     /// Its queries.
@@ -186,19 +196,29 @@ pub struct TestWorld {
 
 /// Generates the test worlds and their queries (in parallel, deterministically).
 pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
+    prepare_worlds_of(cfg, &(0..cfg.worlds).collect::<Vec<_>>())
+}
+
+/// Test world `i` of `cfg` alone, without its queries (the world of a report's path figure).
+pub fn test_world(cfg: &EvalConfig, i: usize) -> Result<World, EvalError> {
+    let wc = WorldConfig {
+        seed: cfg.seed.wrapping_add(i as u64),
+        ..cfg.world.clone()
+    };
+    generate(&wc).map_err(|source| EvalError::World { index: i, source })
+}
+
+/// [`prepare_worlds`] for the worlds `indices` only (a shard's), in that order; each is the
+/// same world with the same queries as in the whole evaluation.
+pub fn prepare_worlds_of(cfg: &EvalConfig, indices: &[usize]) -> Result<Vec<TestWorld>, EvalError> {
     cfg.validate()?;
     let min_cost = 1.0 / cfg.trial.fitam.robot_max_speed;
     let pool = pool(cfg.threads)?;
     pool.install(|| {
-        (0..cfg.worlds)
-            .into_par_iter()
-            .map(|i| {
-                let wc = WorldConfig {
-                    seed: cfg.seed.wrapping_add(i as u64),
-                    ..cfg.world.clone()
-                };
-                let world =
-                    generate(&wc).map_err(|source| EvalError::World { index: i, source })?;
+        indices
+            .par_iter()
+            .map(|&i| {
+                let world = test_world(cfg, i)?;
                 let queries = sample_queries(
                     &world,
                     &cfg.queries,
@@ -206,7 +226,11 @@ pub fn prepare_worlds(cfg: &EvalConfig) -> Result<Vec<TestWorld>, EvalError> {
                     cfg.seed.wrapping_add(1000 + i as u64),
                 )
                 .map_err(|source| EvalError::Queries { index: i, source })?;
-                Ok(TestWorld { world, queries })
+                Ok(TestWorld {
+                    index: i,
+                    world,
+                    queries,
+                })
             })
             .collect()
     })
@@ -225,6 +249,10 @@ fn pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
         .map_err(EvalError::Threads)
 }
 
+/// One trial: (world, query, policy) indices. An evaluation numbers its trials in this
+/// lexicographic order, the order of its reports ([`JobSpace`]).
+pub type Job = (usize, usize, usize);
+
 /// Runs every policy on every query of every world; `progress` is called after each trial.
 /// Records come back in (world, query, policy) order whatever the thread count.
 pub fn run_trials(
@@ -233,7 +261,39 @@ pub fn run_trials(
     policies: &[Policy],
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
+    let jobs: Vec<Job> = worlds
+        .iter()
+        .flat_map(|tw| {
+            (0..tw.queries.len())
+                .flat_map(move |q| (0..policies.len()).map(move |p| (tw.index, q, p)))
+        })
+        .collect();
+    run_jobs(cfg, worlds, policies, &jobs, &|_, _, _| progress())
+}
+
+/// Runs the trials `jobs`, whose worlds are among `worlds` (by [`TestWorld::index`]);
+/// `on_trial` is called after each, on the thread that ran it. Records come back in the order
+/// of `jobs` whatever the thread count. A trial that panics is recorded as failed
+/// ([`TrialFailure::Panic`]) and the others go on, so one bad trial costs a shard one record.
+pub fn run_jobs(
+    cfg: &EvalConfig,
+    worlds: &[TestWorld],
+    policies: &[Policy],
+    jobs: &[Job],
+    on_trial: &(dyn Fn(Job, &TrialRecord, &TrialOutcome) + Sync),
+) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
     cfg.validate()?;
+    // Each job's slot in `worlds`, checked before any trial runs.
+    let slots = jobs
+        .iter()
+        .map(|&(w, q, p)| {
+            worlds
+                .iter()
+                .position(|tw| tw.index == w)
+                .filter(|&i| q < worlds[i].queries.len() && p < policies.len())
+                .ok_or(EvalError::Job { job: (w, q, p) })
+        })
+        .collect::<Result<Vec<usize>, _>>()?;
     let runner = TrialRunner::new(cfg.trial.clone())?;
     let needs_scene = policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
@@ -251,27 +311,28 @@ pub fn run_trials(
     } else {
         worlds.iter().map(|_| None).collect()
     };
-    let jobs: Vec<(usize, usize, usize)> = worlds
-        .iter()
-        .enumerate()
-        .flat_map(|(w, tw)| {
-            (0..tw.queries.len()).flat_map(move |q| (0..policies.len()).map(move |p| (w, q, p)))
-        })
-        .collect();
     let results: Vec<(TrialRecord, TrialOutcome)> = pool(cfg.threads)?.install(|| {
         jobs.par_iter()
-            .map(|&(w, q, p)| {
-                let tw = &worlds[w];
+            .zip(&slots)
+            .map(|(&(w, q, p), &slot)| {
+                let tw = &worlds[slot];
                 let pq = tw.queries[q];
                 let seed = trial_seed(cfg, w, q);
-                let out = runner.run_with_scene(
-                    &tw.world,
-                    scenes[w].as_ref(),
-                    pq.query,
-                    &policies[p],
-                    seed,
-                );
-                progress();
+                let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    runner.run_with_scene(
+                        &tw.world,
+                        scenes[slot].as_ref(),
+                        pq.query,
+                        &policies[p],
+                        seed,
+                    )
+                }))
+                .unwrap_or_else(|panic| {
+                    TrialOutcome::failed(
+                        pq.query.start,
+                        TrialFailure::Panic(panic_message(&*panic)),
+                    )
+                });
                 let (s, g) = (pq.query.start, pq.query.goal);
                 let record = TrialRecord {
                     world: w,
@@ -288,11 +349,21 @@ pub fn run_trials(
                     iterations: out.iterations,
                     failure: out.failure.clone(),
                 };
+                on_trial((w, q, p), &record, &out);
                 (record, out)
             })
             .collect()
     });
     Ok(results.into_iter().unzip())
+}
+
+/// The message of a caught panic (`panic!`'s payload is a `&str` or a `String`).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
 }
 
 /// Writes `scatter.png` (each method's cost against No FF's) and `paths.png` (the first
@@ -305,25 +376,36 @@ pub fn write_plots(
     policies: &[Policy],
 ) -> Result<(), PlotError> {
     let names: Vec<String> = policies.iter().map(Policy::name).collect();
-    plot::scatter_png(&dir.join("scatter.png"), records, &names, BASELINE)?;
     let paths: Vec<_> = records
         .iter()
         .zip(outcomes)
         .filter(|(r, _)| r.world == 0 && r.query == 0)
         .map(|(r, o)| (r.policy.clone(), o.path.clone()))
         .collect();
-    let (Some(tw), Some(q)) = (
-        worlds.first(),
-        worlds.first().and_then(|w| w.queries.first()),
-    ) else {
+    let first = worlds
+        .first()
+        .and_then(|tw| Some((&tw.world, tw.queries.first()?.query)));
+    write_figures(dir, records, &names, first.map(|(w, q)| (w, q, &paths[..])))
+}
+
+/// [`write_plots`] from what a report keeps: the records, the method names in order, and the
+/// first trial's world, query and each policy's path (None: no `paths.png`).
+pub fn write_figures(
+    dir: &Path,
+    records: &[TrialRecord],
+    names: &[String],
+    first: Option<(&World, Query, &[(String, Vec<fitam_core::CellIndex>)])>,
+) -> Result<(), PlotError> {
+    plot::scatter_png(&dir.join("scatter.png"), records, names, BASELINE)?;
+    let Some((world, query, paths)) = first else {
         return Ok(());
     };
     plot::paths_png(
         &dir.join("paths.png"),
-        &tw.world,
-        &paths,
-        q.query.start,
-        q.query.goal,
+        world,
+        paths,
+        query.start,
+        query.goal,
     )
 }
 

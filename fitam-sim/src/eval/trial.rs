@@ -112,6 +112,8 @@ pub enum TrialFailure {
     Planner(String),
     /// The far-field predictor failed.
     Predictor(String),
+    /// The trial panicked (a bug: the message says where); the evaluation went on.
+    Panic(String),
 }
 
 /// The outcome of one trial.
@@ -130,6 +132,20 @@ pub struct TrialOutcome {
     /// Cells visited, in order (start first).
     #[serde(skip)]
     pub path: Vec<CellIndex>,
+}
+
+impl TrialOutcome {
+    /// A trial that ended at `start` before its first iteration, for `failure`.
+    pub fn failed(start: CellIndex, failure: TrialFailure) -> Self {
+        Self {
+            reached_goal: false,
+            cost_s: 0.0,
+            distance_m: 0.0,
+            iterations: 0,
+            failure: Some(failure),
+            path: vec![start],
+        }
+    }
 }
 
 /// Reusable per-thread state: sensors built once per configuration.

@@ -1,0 +1,133 @@
+#!/usr/bin/env bash
+# CI: a one-node SLURM cluster on 127.0.0.1 runs the tiny sharded evaluation ci-eval.json
+# through submit.sh (3 shards, 2 at once, then the merge job); its reports must equal a local
+# unsharded run's byte for byte. Installs Debian's munge and SLURM where missing, starts munged,
+# slurmctld and slurmd by hand (no systemd, no slurmdbd) on their own socket, ports and state
+# folder, and stops them on exit. Nothing leaves the machine. Fails after FITAM_CI_SLURM_TIMEOUT
+# seconds (default 300) with the daemons' and the jobs' logs.
+#
+#   deploy/slurm/ci-cluster.sh [FITAM]      (default: $CARGO_TARGET_DIR/debug/fitam, built first)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+limit=${FITAM_CI_SLURM_TIMEOUT:-300}
+deadline=$((SECONDS + limit))
+left() { echo $((deadline - SECONDS > 1 ? deadline - SECONDS : 1)); }
+
+if [ $# -ge 1 ]; then
+  fitam=$(realpath "$1")
+else
+  cargo build --quiet --bin fitam
+  fitam=$(realpath "${CARGO_TARGET_DIR:-target}/debug/fitam")
+fi
+
+if ! command -v munged >/dev/null || ! command -v slurmctld >/dev/null \
+  || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null; then
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive timeout "$(left)" apt-get install -y -qq --no-install-recommends \
+    munge slurmctld slurmd slurm-client >/dev/null
+fi
+
+work=$(mktemp -d /tmp/fitam-slurm.XXXXXX)
+pids=()
+ok=0
+cleanup() {
+  local rc=$?
+  for pid in "${pids[@]}"; do kill "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
+  if [ "$ok" = 1 ]; then
+    rm -rf "$work"
+  else
+    for f in "$work"/munged.out "$work"/slurmctld.out "$work"/slurmd.out "$work"/run/logs/*.out; do
+      [ -f "$f" ] && { echo "----- $f"; tail -40 "$f"; }
+    done
+    echo "slurm CI failed (rc=$rc); its files are in $work"
+  fi
+}
+trap cleanup EXIT
+
+# munged: own key, socket and pid file; the socket's folders must be searchable by all.
+chmod 711 "$work"
+mkdir -m 755 "$work/munge" "$work/state" "$work/spool"
+dd if=/dev/urandom of="$work/munge/munge.key" bs=1024 count=1 status=none
+chmod 600 "$work/munge/munge.key"
+sock=$work/munge/munge.sock
+munged -F --key-file="$work/munge/munge.key" --socket="$sock" --pid-file="$work/munge/munged.pid" \
+  --seed-file="$work/munge/munged.seed" >"$work/munged.out" 2>&1 &
+pids+=($!)
+
+# Two free ports on the loopback for slurmctld and slurmd.
+read -r ctld_port slurmd_port < <(python3 -c '
+import socket
+s = [socket.socket() for _ in range(2)]
+for x in s: x.bind(("127.0.0.1", 0))
+print(*[x.getsockname()[1] for x in s])')
+# The node as slurmd sees it (CPUs, sockets, cores, memory), so it is not drained for a mismatch.
+node=$(slurmd -C | head -1 | sed 's/^NodeName=[^ ]* //')
+host=$(hostname -s)
+export SLURM_CONF=$work/slurm.conf
+cat >"$SLURM_CONF" <<CONF
+ClusterName=fitamci
+SlurmctldHost=$host(127.0.0.1)
+SlurmctldPort=$ctld_port
+SlurmdPort=$slurmd_port
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$sock
+StateSaveLocation=$work/state
+SlurmdSpoolDir=$work/spool
+SlurmctldPidFile=$work/slurmctld.pid
+SlurmdPidFile=$work/slurmd.pid
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_CPU
+SchedulerType=sched/backfill
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+MpiDefault=none
+MailProg=/bin/true
+ReturnToService=2
+NodeName=ci NodeHostname=$host NodeAddr=127.0.0.1 $node State=UNKNOWN
+PartitionName=ci Nodes=ci Default=YES MaxTime=INFINITE State=UP
+CONF
+
+for _ in $(seq 50); do [ -S "$sock" ] && break; sleep 0.1; done
+[ -S "$sock" ] || { echo "munged did not create $sock"; exit 1; }
+slurmctld -D -f "$SLURM_CONF" >"$work/slurmctld.out" 2>&1 &
+pids+=($!)
+until timeout 5 scontrol ping 2>/dev/null | grep -q 'is UP'; do
+  [ "$SECONDS" -lt "$deadline" ] || { echo "slurmctld did not come up"; exit 1; }
+  sleep 0.5
+done
+slurmd -D -N ci -f "$SLURM_CONF" >"$work/slurmd.out" 2>&1 &
+pids+=($!)
+until [ "$(timeout 5 sinfo -h -n ci -o %T 2>/dev/null)" = idle ]; do
+  [ "$SECONDS" -lt "$deadline" ] || { echo "the node did not become idle"; exit 1; }
+  sleep 0.5
+done
+echo "one-node SLURM up on 127.0.0.1 (slurmctld :$ctld_port, slurmd :$slurmd_port; $node)"
+
+# 3 shards, 2 at once, 1 CPU each (the node's 2 CPUs), then the merge.
+config=deploy/slurm/ci-eval.json
+submitted=$(FITAM=$fitam FITAM_CPUS=1 timeout "$(left)" deploy/slurm/submit.sh "$config" 3 2 "$work/run")
+echo "$submitted"
+array=$(sed -E 's/^array ([0-9]+).*/\1/' <<<"$submitted")
+merge=$(sed -E 's/.*merge ([0-9]+):.*/\1/' <<<"$submitted")
+
+# The local unsharded run, while the cluster works.
+timeout "$(left)" "$fitam" --log-level warn eval --config "$config" --out "$work/local" >/dev/null
+
+while [ -n "$(timeout 5 squeue -h -j "$array,$merge" 2>/dev/null)" ]; do
+  [ "$SECONDS" -lt "$deadline" ] || { echo "the jobs did not finish in ${limit} s"; timeout 5 squeue || true; exit 1; }
+  sleep 1
+done
+state=$(timeout 5 scontrol show job "$merge" | grep -o 'JobState=[A-Z_]*' || true)
+[ "$state" = JobState=COMPLETED ] || { echo "merge job $merge: ${state:-gone}"; exit 1; }
+for f in trials.jsonl trials.csv summary.json table.md scatter.png paths.png; do
+  cmp "$work/local/$f" "$work/run/$f"
+done
+echo "SLURM array $array (3 shards) + merge $merge: reports identical to the unsharded run"
+cat "$work/run/table.md"
+ok=1
