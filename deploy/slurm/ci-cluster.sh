@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# CI: a one-node SLURM cluster on 127.0.0.1 runs the tiny sharded evaluation ci-eval.json
-# through submit.sh (3 shards, 2 at once, then the merge job); its reports must equal a local
-# unsharded run's byte for byte. Installs Debian's munge and SLURM where missing, starts munged,
-# slurmctld and slurmd by hand (no systemd, no slurmdbd) on their own socket, ports and state
-# folder, and stops them on exit. Nothing leaves the machine. Fails after FITAM_CI_SLURM_TIMEOUT
-# seconds (default 300) with the daemons' and the jobs' logs.
+# CI: a one-node SLURM cluster runs the tiny sharded evaluation ci-eval.json through submit.sh
+# (3 shards, 2 at once, then the merge job); its reports must equal a local unsharded run's
+# byte for byte. Installs Debian's munge and SLURM where missing, then starts munged, slurmctld
+# and slurmd by hand (no systemd, no slurmdbd) in a network namespace of their own whose only
+# interface is the loopback: controller and node on 127.0.0.1, nothing leaves the machine and
+# nothing reaches the daemons from outside. Their key, socket and state live in a fresh
+# /tmp/fitam-slurm.* folder; jobs are cancelled and daemons stopped on exit. Fails after
+# FITAM_CI_SLURM_TIMEOUT seconds (default 300), printing the daemons' and the jobs' logs.
 #
 #   deploy/slurm/ci-cluster.sh [FITAM]      (default: $CARGO_TARGET_DIR/debug/fitam, built first)
 set -euo pipefail
@@ -13,25 +15,41 @@ limit=${FITAM_CI_SLURM_TIMEOUT:-300}
 deadline=$((SECONDS + limit))
 left() { echo $((deadline - SECONDS > 1 ? deadline - SECONDS : 1)); }
 
-if [ $# -ge 1 ]; then
-  fitam=$(realpath "$1")
-else
-  cargo build --quiet --bin fitam
-  fitam=$(realpath "${CARGO_TARGET_DIR:-target}/debug/fitam")
+if [ "${1:-}" != --in-netns ]; then
+  if [ $# -ge 1 ]; then
+    fitam=$(realpath "$1")
+  else
+    cargo build --quiet --bin fitam
+    fitam=$(realpath "${CARGO_TARGET_DIR:-target}/debug/fitam")
+  fi
+  if ! command -v munged >/dev/null || ! command -v slurmctld >/dev/null \
+    || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null; then
+    timeout "$(left)" apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive timeout "$(left)" apt-get install -y -qq \
+      --no-install-recommends munge slurmctld slurmd slurm-client >/dev/null
+  fi
+  FITAM_CI_SLURM_TIMEOUT=$(left) exec unshare --net --fork --kill-child -- "$0" --in-netns "$fitam"
 fi
-
-if ! command -v munged >/dev/null || ! command -v slurmctld >/dev/null \
-  || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null; then
-  apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive timeout "$(left)" apt-get install -y -qq --no-install-recommends \
-    munge slurmctld slurmd slurm-client >/dev/null
-fi
+fitam=$2
+ip link set lo up
+# getaddrinfo(AI_ADDRCONFIG), with which SLURM resolves its listening address, finds IPv4 only
+# where an address outside 127/8 is configured: one on the loopback device itself.
+ip addr add 10.254.254.1/32 dev lo
 
 work=$(mktemp -d /tmp/fitam-slurm.XXXXXX)
 pids=()
 ok=0
+job_ids=()
 cleanup() {
   local rc=$?
+  # Jobs first: slurmstepd outlives slurmd, and a job left running would go on without it.
+  if [ ${#job_ids[@]} -gt 0 ]; then
+    timeout 5 scancel "${job_ids[@]}" 2>/dev/null || true
+    for _ in $(seq 20); do
+      [ -z "$(timeout 2 squeue -h -j "$(IFS=,; echo "${job_ids[*]}")" 2>/dev/null)" ] && break
+      sleep 0.5
+    done
+  fi
   for pid in "${pids[@]}"; do kill "$pid" 2>/dev/null || true; done
   for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
   if [ "$ok" = 1 ]; then
@@ -45,6 +63,16 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# Waits for `$2` (a command) while daemon `$1` (a pid) lives and time is left.
+await() {
+  local pid=$1 what=$3
+  until eval "$2"; do
+    kill -0 "$pid" 2>/dev/null || { echo "$what: its daemon exited"; exit 1; }
+    [ "$SECONDS" -lt "$deadline" ] || { echo "$what: timed out"; exit 1; }
+    sleep 0.5
+  done
+}
+
 # munged: own key, socket and pid file; the socket's folders must be searchable by all.
 chmod 711 "$work"
 mkdir -m 755 "$work/munge" "$work/state" "$work/spool"
@@ -55,12 +83,8 @@ munged -F --key-file="$work/munge/munge.key" --socket="$sock" --pid-file="$work/
   --seed-file="$work/munge/munged.seed" >"$work/munged.out" 2>&1 &
 pids+=($!)
 
-# Two free ports on the loopback for slurmctld and slurmd.
-read -r ctld_port slurmd_port < <(python3 -c '
-import socket
-s = [socket.socket() for _ in range(2)]
-for x in s: x.bind(("127.0.0.1", 0))
-print(*[x.getsockname()[1] for x in s])')
+# SLURM's own ports: this namespace's loopback is the cluster's alone.
+ctld_port=6817 slurmd_port=6818
 # The node as slurmd sees it (CPUs, sockets, cores, memory), so it is not drained for a mismatch.
 node=$(slurmd -C | head -1 | sed 's/^NodeName=[^ ]* //')
 host=$(hostname -s)
@@ -93,21 +117,14 @@ NodeName=ci NodeHostname=$host NodeAddr=127.0.0.1 $node State=UNKNOWN
 PartitionName=ci Nodes=ci Default=YES MaxTime=INFINITE State=UP
 CONF
 
-for _ in $(seq 50); do [ -S "$sock" ] && break; sleep 0.1; done
-[ -S "$sock" ] || { echo "munged did not create $sock"; exit 1; }
+await "${pids[0]}" '[ -S "$sock" ]' "munged creating $sock"
 slurmctld -D -f "$SLURM_CONF" >"$work/slurmctld.out" 2>&1 &
 pids+=($!)
-until timeout 5 scontrol ping 2>/dev/null | grep -q 'is UP'; do
-  [ "$SECONDS" -lt "$deadline" ] || { echo "slurmctld did not come up"; exit 1; }
-  sleep 0.5
-done
+await $! "timeout 5 scontrol ping 2>/dev/null | grep -q 'is UP'" "slurmctld coming up"
 slurmd -D -N ci -f "$SLURM_CONF" >"$work/slurmd.out" 2>&1 &
 pids+=($!)
-until [ "$(timeout 5 sinfo -h -n ci -o %T 2>/dev/null)" = idle ]; do
-  [ "$SECONDS" -lt "$deadline" ] || { echo "the node did not become idle"; exit 1; }
-  sleep 0.5
-done
-echo "one-node SLURM up on 127.0.0.1 (slurmctld :$ctld_port, slurmd :$slurmd_port; $node)"
+await $! '[ "$(timeout 5 sinfo -h -n ci -o %T 2>/dev/null)" = idle ]' "the node becoming idle"
+echo "one-node SLURM up on 127.0.0.1 in its own network namespace (slurmctld :$ctld_port, slurmd :$slurmd_port; $node)"
 
 # 3 shards, 2 at once, 1 CPU each (the node's 2 CPUs), then the merge.
 config=deploy/slurm/ci-eval.json
@@ -115,12 +132,13 @@ submitted=$(FITAM=$fitam FITAM_CPUS=1 timeout "$(left)" deploy/slurm/submit.sh "
 echo "$submitted"
 array=$(sed -E 's/^array ([0-9]+).*/\1/' <<<"$submitted")
 merge=$(sed -E 's/.*merge ([0-9]+):.*/\1/' <<<"$submitted")
+job_ids=("$array" "$merge")
 
 # The local unsharded run, while the cluster works.
 timeout "$(left)" "$fitam" --log-level warn eval --config "$config" --out "$work/local" >/dev/null
 
 while [ -n "$(timeout 5 squeue -h -j "$array,$merge" 2>/dev/null)" ]; do
-  [ "$SECONDS" -lt "$deadline" ] || { echo "the jobs did not finish in ${limit} s"; timeout 5 squeue || true; exit 1; }
+  [ "$SECONDS" -lt "$deadline" ] || { echo "the jobs did not finish before the deadline (FITAM_CI_SLURM_TIMEOUT)"; timeout 5 squeue || true; exit 1; }
   sleep 1
 done
 state=$(timeout 5 scontrol show job "$merge" | grep -o 'JobState=[A-Z_]*' || true)

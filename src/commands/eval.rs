@@ -16,11 +16,9 @@ use fitam_sim::render::PanoramaConfig;
 
 use super::config::read_json;
 
-/// The evaluated policies in report order: No FF, FITAM (with `model`), GT FF, Perfect Vision;
-/// and the evaluation's identity, the model's files' SHA-256 in it.
-fn policies(cfg: &EvalConfig, model: Option<&Path>) -> Result<(Vec<Policy>, RunIdentity)> {
+/// The evaluated policies in report order: No FF, FITAM (with `model`), GT FF, Perfect Vision.
+fn policies(cfg: &EvalConfig, model: Option<&Path>) -> Result<Vec<Policy>> {
     let mut policies = vec![Policy::NoFarField];
-    let mut model_sha256 = None;
     if let Some(dir) = model {
         let m = FarFieldModel::load(dir)
             .with_context(|| format!("cannot load the model in {}", dir.display()))?;
@@ -29,12 +27,10 @@ fn policies(cfg: &EvalConfig, model: Option<&Path>) -> Result<(Vec<Policy>, RunI
             PanoramaConfig::default(),
             &cfg.trial.fitam,
         )?)));
-        model_sha256 = Some(model_digest(dir)?);
     }
     policies.push(Policy::FarField(Arc::new(GroundTruthFarField)));
     policies.push(Policy::PerfectVision);
-    let identity = RunIdentity::new(cfg, &policies, model_sha256);
-    Ok((policies, identity))
+    Ok(policies)
 }
 
 /// SHA-256 over the names and contents of the files of a model folder, in name order: shards
@@ -100,7 +96,7 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
         cfg.threads
     );
     let worlds = eval::prepare_worlds(&cfg)?;
-    let (policies, _) = policies(&cfg, model)?;
+    let policies = policies(&cfg, model)?;
     let total = worlds.iter().map(|w| w.queries.len()).sum::<usize>() * policies.len();
     let pb = bar(total as u64, "trials");
     let t1 = Instant::now();
@@ -130,7 +126,8 @@ fn run_eval(cfg: EvalConfig, model: Option<&Path>, out: &Path) -> Result<()> {
 /// `out/shard-I-of-N.jsonl`, unless it has finished before.
 fn run_shard(cfg: EvalConfig, model: Option<&Path>, spec: ShardSpec, out: &Path) -> Result<()> {
     check_not_empty(&cfg)?;
-    let (policies, identity) = policies(&cfg, model)?;
+    let policies = policies(&cfg, model)?;
+    let identity = RunIdentity::new(&cfg, &policies, model.map(model_digest).transpose()?);
     let t0 = Instant::now();
     let pb = bar(identity.jobs().shard(spec).len() as u64, "trials");
     let run = eval::shard::run_shard(&identity, &policies, spec, out, &|done| {
@@ -148,7 +145,7 @@ fn run_shard(cfg: EvalConfig, model: Option<&Path>, spec: ShardSpec, out: &Path)
             kept,
             failed,
         } => println!(
-            "shard {spec}: {ran} trials in {:.1} s on {} threads ({kept} kept from an earlier run, {failed} failed) -> {}",
+            "shard {spec}: {ran} trials in {:.1} s with world generation on {} threads ({kept} kept from an earlier run, {failed} failed) -> {}",
             t0.elapsed().as_secs_f64(),
             cfg.threads,
             path.display()

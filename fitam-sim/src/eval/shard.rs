@@ -627,9 +627,28 @@ pub fn run_shard(
         });
     }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
+    // Opened without truncating and locked before it is read: a second run of the same shard
+    // (a requeued task while the first still runs) must neither clobber nor interleave.
+    let mut out = OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&partial_path)
+        .map_err(io(&partial_path))?;
+    match out.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            return Err(ShardError::Shard {
+                path: partial_path,
+                what: "is locked: another run of this shard is writing it".into(),
+            });
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(io(&partial_path)(e)),
+    }
     // A file killed before its header's newline holds nothing to keep.
     let resumable = std::fs::read(&partial_path).is_ok_and(|b| b.contains(&b'\n'));
-    let (out, kept) = if resumable {
+    let kept = if resumable {
         let file = read_shard(&partial_path, true)?;
         check_identity(&file, identity)?;
         if file.header.spec() != spec {
@@ -646,17 +665,12 @@ pub fn run_shard(
                 trials: file.trials.len(),
             });
         }
-        let mut out = OpenOptions::new()
-            .write(true)
-            .open(&partial_path)
-            .map_err(io(&partial_path))?;
         // Drop a line cut short, then append after the whole ones.
         out.set_len(file.whole_len as u64)
             .and_then(|()| std::io::Seek::seek(&mut out, std::io::SeekFrom::End(0)))
             .map_err(io(&partial_path))?;
-        (out, file.trials)
+        file.trials
     } else {
-        let mut out = File::create(&partial_path).map_err(io(&partial_path))?;
         let header = ShardHeader {
             format: SHARD_FORMAT.into(),
             fingerprint: identity.fingerprint(),
@@ -667,9 +681,10 @@ pub fn run_shard(
             end_job: range.end,
             identity: identity.clone(),
         };
-        out.write_all(line_of(&ShardLine::Header(Box::new(header))).as_bytes())
+        out.set_len(0)
+            .and_then(|()| out.write_all(line_of(&ShardLine::Header(Box::new(header))).as_bytes()))
             .map_err(io(&partial_path))?;
-        (out, Vec::new())
+        Vec::new()
     };
     let kept_jobs: std::collections::HashSet<usize> = kept.iter().map(|t| t.job).collect();
     let todo: Vec<usize> = range.clone().filter(|k| !kept_jobs.contains(k)).collect();
