@@ -117,12 +117,14 @@ NodeName=ci NodeHostname=$host NodeAddr=127.0.0.1 $node State=UNKNOWN
 PartitionName=ci Nodes=ci Default=YES MaxTime=INFINITE State=UP
 CONF
 
+# shellcheck disable=SC2016 # await evaluates its condition each time
 await "${pids[0]}" '[ -S "$sock" ]' "munged creating $sock"
 slurmctld -D -f "$SLURM_CONF" >"$work/slurmctld.out" 2>&1 &
 pids+=($!)
 await $! "timeout 5 scontrol ping 2>/dev/null | grep -q 'is UP'" "slurmctld coming up"
 slurmd -D -N ci -f "$SLURM_CONF" >"$work/slurmd.out" 2>&1 &
 pids+=($!)
+# shellcheck disable=SC2016
 await $! '[ "$(timeout 5 sinfo -h -n ci -o %T 2>/dev/null)" = idle ]' "the node becoming idle"
 echo "one-node SLURM up on 127.0.0.1 in its own network namespace (slurmctld :$ctld_port, slurmd :$slurmd_port; $node)"
 

@@ -382,30 +382,44 @@ pub fn write_plots(
         .filter(|(r, _)| r.world == 0 && r.query == 0)
         .map(|(r, o)| (r.policy.clone(), o.path.clone()))
         .collect();
-    let first = worlds
-        .first()
-        .and_then(|tw| Some((&tw.world, tw.queries.first()?.query)));
-    write_figures(dir, records, &names, first.map(|(w, q)| (w, q, &paths[..])))
+    let first = worlds.first().and_then(|tw| {
+        Some(PathFigure {
+            world: &tw.world,
+            query: tw.queries.first()?.query,
+            paths: &paths,
+        })
+    });
+    write_figures(dir, records, &names, first)
+}
+
+/// What `paths.png` draws: the first trial's world and query, each policy's path on it.
+pub struct PathFigure<'a> {
+    /// World 0.
+    pub world: &'a World,
+    /// Its query 0.
+    pub query: Query,
+    /// (policy, cells driven), in policy order.
+    pub paths: &'a [(String, Vec<fitam_core::CellIndex>)],
 }
 
 /// [`write_plots`] from what a report keeps: the records, the method names in order, and the
-/// first trial's world, query and each policy's path (None: no `paths.png`).
+/// path figure (None: no `paths.png`).
 pub fn write_figures(
     dir: &Path,
     records: &[TrialRecord],
     names: &[String],
-    first: Option<(&World, Query, &[(String, Vec<fitam_core::CellIndex>)])>,
+    first: Option<PathFigure<'_>>,
 ) -> Result<(), PlotError> {
     plot::scatter_png(&dir.join("scatter.png"), records, names, BASELINE)?;
-    let Some((world, query, paths)) = first else {
+    let Some(f) = first else {
         return Ok(());
     };
     plot::paths_png(
         &dir.join("paths.png"),
-        world,
-        paths,
-        query.start,
-        query.goal,
+        f.world,
+        f.paths,
+        f.query.start,
+        f.query.goal,
     )
 }
 

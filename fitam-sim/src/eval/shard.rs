@@ -37,8 +37,8 @@ use serde::{Deserialize, Serialize};
 use sha2::Digest;
 
 use super::{
-    BASELINE, EvalConfig, EvalError, Job, PlotError, Policy, Query, TrialRecord, prepare_worlds_of,
-    run_jobs, summarize, test_world, write_figures, write_results,
+    BASELINE, EvalConfig, EvalError, Job, PathFigure, PlotError, Policy, Query, TrialRecord,
+    prepare_worlds_of, run_jobs, summarize, test_world, write_figures, write_results,
 };
 
 /// Format tag of a shard file's header.
@@ -890,12 +890,13 @@ pub fn write_merged(
         .first()
         .filter(|r| r.world == 0 && r.query == 0);
     let world = first.map(|_| test_world(cfg, 0)).transpose()?;
-    let figure = first.zip(world.as_ref()).map(|(r, w)| {
-        let query = Query {
+    let figure = first.zip(world.as_ref()).map(|(r, world)| PathFigure {
+        world,
+        query: Query {
             start: CellIndex::new(r.start.0, r.start.1),
             goal: CellIndex::new(r.goal.0, r.goal.1),
-        };
-        (w, query, &merged.first_paths[..])
+        },
+        paths: &merged.first_paths,
     });
     write_figures(out, &merged.records, &merged.identity.policies, figure)?;
     Ok(summaries)
