@@ -25,7 +25,8 @@ pub use metrics::{Estimate, MethodSummary, markdown_table, summarize};
 pub use plot::PlotError;
 pub use queries::{PlannedQuery, QueryConfig, QueryConfigError, QueryError, sample_queries};
 pub use trial::{
-    Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
+    Policy, Query, StageClock, StageTimes, TrialConfig, TrialFailure, TrialOutcome, TrialRunner,
+    TrialSetupError,
 };
 
 use crate::world::World;

@@ -10,6 +10,7 @@
 
 use std::f32::consts::TAU;
 use std::sync::Arc;
+use std::time::Duration;
 
 use fitam_core::config::FitamConfig;
 use fitam_core::{CellIndex, ErrorChain, PolarGeometry, Pose};
@@ -132,6 +133,103 @@ pub struct TrialOutcome {
     pub path: Vec<CellIndex>,
 }
 
+/// Where a trial's time went, stage by stage of the loop, on the clock given to
+/// [`TrialRunner::run_profiled`] (e.g. the thread's CPU time). The stages partition the
+/// trial: their sum is its time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Building the planning grid, the planner and the loop's buffers; starting the belief.
+    pub setup: Duration,
+    /// Step 1: the far-field frame (prediction — rendering and inference, or the ground
+    /// truth's labels — and its fusion into the belief).
+    pub frame: Duration,
+    /// Step 2: the local observation and the cells it newly reveals.
+    pub local: Duration,
+    /// Step 3: the belief's local update and its planning-cost changes.
+    pub changes: Duration,
+    /// Handing the changed cells to the planner ([`DStarLite::update_cells`]).
+    pub update: Duration,
+    /// The first [`DStarLite::compute_path`].
+    pub first_plan: Duration,
+    /// Every later [`DStarLite::compute_path`].
+    pub replan: Duration,
+    /// Following the path ([`DStarLite::move_start`] per step).
+    pub travel: Duration,
+    /// Cells handed to the planner, summed over the iterations.
+    pub cells_updated: u64,
+    /// Vertex expansions of the first plan.
+    pub first_plan_expansions: u64,
+    /// Vertex expansions of the later plans, summed.
+    pub replan_expansions: u64,
+}
+
+impl StageTimes {
+    /// The stages' durations with their names, in loop order.
+    pub fn stages(&self) -> [(&'static str, Duration); 8] {
+        [
+            ("setup", self.setup),
+            ("frame", self.frame),
+            ("local", self.local),
+            ("changes", self.changes),
+            ("update_cells", self.update),
+            ("first plan", self.first_plan),
+            ("replans", self.replan),
+            ("travel", self.travel),
+        ]
+    }
+
+    /// The sum of the stages.
+    pub fn total(&self) -> Duration {
+        self.stages().iter().map(|(_, d)| *d).sum()
+    }
+
+    /// Adds `other`'s times and counts to these.
+    pub fn add(&mut self, other: &StageTimes) {
+        self.setup += other.setup;
+        self.frame += other.frame;
+        self.local += other.local;
+        self.changes += other.changes;
+        self.update += other.update;
+        self.first_plan += other.first_plan;
+        self.replan += other.replan;
+        self.travel += other.travel;
+        self.cells_updated += other.cells_updated;
+        self.first_plan_expansions += other.first_plan_expansions;
+        self.replan_expansions += other.replan_expansions;
+    }
+}
+
+/// A clock for [`TrialRunner::run_profiled`]: any monotonic reading (the thread's CPU time,
+/// wall time since some instant, …).
+pub type StageClock<'a> = &'a dyn Fn() -> Duration;
+
+/// The clock of unprofiled trials: always zero, so the loop's laps cost nothing.
+fn no_clock() -> Duration {
+    Duration::ZERO
+}
+
+/// A stopwatch over a [`StageClock`]: each lap adds the time since the last one to a stage.
+struct Laps<'a> {
+    clock: StageClock<'a>,
+    mark: Duration,
+}
+
+impl<'a> Laps<'a> {
+    fn start(clock: StageClock<'a>) -> Self {
+        Self {
+            clock,
+            mark: clock(),
+        }
+    }
+
+    #[inline]
+    fn lap(&mut self, stage: &mut Duration) {
+        let now = (self.clock)();
+        *stage += now.saturating_sub(self.mark);
+        self.mark = now;
+    }
+}
+
 /// Reusable per-thread state: sensors built once per configuration.
 pub struct TrialRunner {
     config: TrialConfig,
@@ -198,19 +296,44 @@ impl TrialRunner {
         policy: &Policy,
         seed: u64,
     ) -> TrialOutcome {
-        match policy {
-            Policy::NoFarField => self.run_loop(world, scene, query, &self.local, None, seed),
-            Policy::PerfectVision => self.run_loop(world, scene, query, &self.perfect, None, seed),
-            Policy::FarField(p) => {
-                let mut belief =
-                    KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion);
-                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
-            }
-            Policy::MostRecent(m) => {
-                let mut belief = MostRecentBelief::new(m.as_ref());
-                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
-            }
-        }
+        let mut times = StageTimes::default();
+        self.run_profiled(world, scene, query, policy, seed, &no_clock, &mut times)
+    }
+
+    /// [`TrialRunner::run_with_scene`], adding where the time went on `clock` to `times`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_profiled(
+        &self,
+        world: &World,
+        scene: Option<&Scene>,
+        query: Query,
+        policy: &Policy,
+        seed: u64,
+        clock: StageClock<'_>,
+        times: &mut StageTimes,
+    ) -> TrialOutcome {
+        let mut laps = Laps::start(clock);
+        let (sensor, mut kalman, mut recent) = match policy {
+            Policy::NoFarField => (&self.local, None, None),
+            Policy::PerfectVision => (&self.perfect, None, None),
+            Policy::FarField(p) => (
+                &self.local,
+                Some(KalmanBelief::new(
+                    p.as_ref(),
+                    self.geometry.clone(),
+                    self.config.fitam.fusion,
+                )),
+                None,
+            ),
+            Policy::MostRecent(m) => (&self.local, None, Some(MostRecentBelief::new(m.as_ref()))),
+        };
+        let belief: Option<&mut dyn FarFieldBelief> = match (&mut kalman, &mut recent) {
+            (Some(k), _) => Some(k),
+            (_, Some(r)) => Some(r),
+            _ => None,
+        };
+        laps.lap(&mut times.setup);
+        self.run_loop(world, scene, query, sensor, belief, seed, times, laps)
     }
 
     /// A far-field trial whose belief lives elsewhere (a perception node over IPC): the same
@@ -223,9 +346,20 @@ impl TrialRunner {
         belief: &mut dyn FarFieldBelief,
         seed: u64,
     ) -> TrialOutcome {
-        self.run_loop(world, scene, query, &self.local, Some(belief), seed)
+        let mut times = StageTimes::default();
+        self.run_loop(
+            world,
+            scene,
+            query,
+            &self.local,
+            Some(belief),
+            seed,
+            &mut times,
+            Laps::start(&no_clock),
+        )
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn run_loop(
         &self,
         world: &World,
@@ -234,6 +368,8 @@ impl TrialRunner {
         sensor: &LocalSensor,
         mut belief: Option<&mut dyn FarFieldBelief>,
         seed: u64,
+        times: &mut StageTimes,
+        mut laps: Laps<'_>,
     ) -> TrialOutcome {
         let cfg = &self.config.fitam;
         let res = cfg.map.resolution;
@@ -282,6 +418,7 @@ impl TrialRunner {
 
         let mut robot = query.start;
         let mut yaw = 0.0f32;
+        laps.lap(&mut times.setup);
         for iteration in 0..self.config.max_iterations {
             outcome.iterations = iteration + 1;
             changes.clear();
@@ -300,7 +437,9 @@ impl TrialRunner {
                     frame_seed: rng.random(),
                     scene,
                 };
-                if let Err(e) = b.frame(&ctx) {
+                let framed = b.frame(&ctx);
+                laps.lap(&mut times.frame);
+                if let Err(e) = framed {
                     return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
@@ -319,6 +458,7 @@ impl TrialRunner {
                     }
                 }
             }
+            laps.lap(&mut times.local);
 
             // 3. Far-field planning costs; locally known cells always win.
             if let Some(b) = belief.as_deref_mut() {
@@ -329,14 +469,18 @@ impl TrialRunner {
                     min_cost,
                     unknown_cost: unknown.max(min_cost),
                 };
-                if let Err(e) = b
+                let changed = b
                     .local(&observation)
-                    .and_then(|()| b.changes(&view, &mut changes))
-                {
+                    .and_then(|()| b.changes(&view, &mut changes));
+                laps.lap(&mut times.changes);
+                if let Err(e) = changed {
                     return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
-            if let Err(e) = planner.update_cells(changes.iter().copied()) {
+            let updated = planner.update_cells(changes.iter().copied());
+            laps.lap(&mut times.update);
+            times.cells_updated += changes.len() as u64;
+            if let Err(e) = updated {
                 return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
             }
 
@@ -345,7 +489,15 @@ impl TrialRunner {
                 return outcome;
             }
             // 4. Plan and move.
-            let path = match planner.compute_path() {
+            let planned = planner.compute_path();
+            if iteration == 0 {
+                laps.lap(&mut times.first_plan);
+                times.first_plan_expansions += planner.last_expansions();
+            } else {
+                laps.lap(&mut times.replan);
+                times.replan_expansions += planner.last_expansions();
+            }
+            let path = match planned {
                 Ok(p) => p,
                 Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
             };
@@ -367,6 +519,7 @@ impl TrialRunner {
                     return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
                 }
             }
+            laps.lap(&mut times.travel);
             if robot == query.goal {
                 outcome.reached_goal = true;
                 return outcome;
