@@ -1,12 +1,15 @@
 //! Start–goal queries (reference `sample_start_goal_pairs`, §7.3).
 
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
 use fitam_core::CellIndex;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::trial::Query;
-use crate::planner::{CostGrid, dijkstra, path_exists};
+use crate::planner::{CostGrid, path_exists};
 use crate::world::World;
 
 /// How queries are drawn.
@@ -114,12 +117,68 @@ fn clear(world: &World, c: CellIndex, radius: i32) -> bool {
     true
 }
 
+/// The optimal cost from `start` to `goal` on `grid` (seconds; the planner's edge model), or
+/// None when the goal cannot be reached or either cell is outside the grid: bit for bit
+/// [`dijkstra`](crate::planner::dijkstra)'s `Path::cost`, found by A* with the octile
+/// heuristic at the grid's minimum cost, shrunk by a relative 1e-9.
+///
+/// Why the bits agree: both relax `g(u) + c(u, v)` in the same `f64` arithmetic, so the value
+/// Dijkstra returns is the least fixpoint `F` of those relaxations (rounding is monotone).
+/// Every finite edge costs at least `min_cost · step`, so the heuristic undershoots the rest of
+/// any path by at least 1e-9 of its cost — about 10⁻¹⁰ s per cell at 0.2 s/m — which is
+/// orders of magnitude more than the rounding of the sums (≈ 10⁻¹² s per cell at 10⁴ s). While
+/// the goal's entry carries a value above `F(goal)`, the first cell of an `F`-optimal chain not
+/// yet expanded at its `F` therefore has a strictly smaller priority and is expanded first; so
+/// the goal is popped with `F(goal)`. The same holds for every cell, so a cell's first pop is
+/// final and later (stale) entries are skipped. `tests` checks all this against Dijkstra on
+/// random maps.
+pub(crate) fn optimal_cost(grid: &CostGrid, start: CellIndex, goal: CellIndex) -> Option<f64> {
+    let s = grid.index(start)?;
+    let t = grid.index(goal)?;
+    let n = grid.costs().len();
+    let w = grid.width();
+    let step = grid.step_lengths();
+    let costs = grid.costs();
+    let scale = grid.min_cost() as f64 * grid.resolution() as f64 * (1.0 - 1e-9);
+    let (gx, gy) = (goal.x as i64, goal.y as i64);
+    let h = |v: usize| {
+        let (dx, dy) = (((v % w) as i64 - gx).abs(), ((v / w) as i64 - gy).abs());
+        let (a, b) = (dx.max(dy) as f64, dx.min(dy) as f64);
+        (a + (std::f64::consts::SQRT_2 - 1.0) * b) * scale
+    };
+    let mut dist = vec![f64::INFINITY; n];
+    let mut closed = vec![false; n];
+    let mut heap = BinaryHeap::new();
+    dist[s] = 0.0;
+    // Priorities are non-negative, so their bit patterns order like their values.
+    heap.push(Reverse((h(s).to_bits(), s as u32)));
+    while let Some(Reverse((_, u))) = heap.pop() {
+        let u = u as usize;
+        if closed[u] {
+            continue;
+        }
+        if u == t {
+            return Some(dist[t]);
+        }
+        closed[u] = true;
+        let du = dist[u];
+        grid.for_each_neighbour(u, u % w, u / w, |v, d| {
+            let nd = du + costs[v] as f64 * step[d];
+            if nd < dist[v] {
+                dist[v] = nd;
+                heap.push(Reverse(((nd + h(v)).to_bits(), v as u32)));
+            }
+        });
+    }
+    None
+}
+
 /// A query with the cost of the optimal path on the true map (seconds).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlannedQuery {
     /// The pair.
     pub query: Query,
-    /// Optimal cost on the fully known map (Dijkstra), seconds.
+    /// Optimal cost on the fully known map (Dijkstra's value, found by A*), seconds.
     pub optimal_cost_s: f64,
 }
 
@@ -173,13 +232,76 @@ pub fn sample_queries(
         if d < cfg.min_distance_m || !path_exists(&truth, start, goal) {
             continue;
         }
-        let optimal = dijkstra(&truth, start, goal)
-            .map(|p| p.cost)
-            .unwrap_or(f64::INFINITY);
+        let optimal = optimal_cost(&truth, start, goal).unwrap_or(f64::INFINITY);
         out.push(PlannedQuery {
             query: Query { start, goal },
             optimal_cost_s: optimal,
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::dijkstra;
+
+    /// A* returns Dijkstra's cost bit for bit (and None where Dijkstra does) on random maps
+    /// with roads at the minimum cost (long exact ties), obstacles and mixed terrain, on
+    /// straight, diagonal and random queries.
+    #[test]
+    fn a_star_cost_is_dijkstras_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let min_cost = 0.2f32;
+        for round in 0..60 {
+            let (w, h) = (rng.random_range(2..70usize), rng.random_range(2..70usize));
+            let res = [1.0f32, 0.5, 2.0, 0.3][round % 4];
+            let roads = rng.random_bool(0.5);
+            let costs: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    if roads && (x % 9 == 3 || y % 7 == 2 || x == y) {
+                        return min_cost;
+                    }
+                    match rng.random_range(0..10) {
+                        0 => f32::INFINITY,
+                        1 => min_cost,
+                        2..5 => 0.5,
+                        5..7 => 1.0,
+                        _ => rng.random_range(min_cost..3.0),
+                    }
+                })
+                .collect();
+            let grid = CostGrid::new(w, h, res, min_cost, costs).unwrap();
+            for q in 0..25 {
+                let cell = |rng: &mut ChaCha8Rng| {
+                    CellIndex::new(
+                        rng.random_range(0..w as i32),
+                        rng.random_range(0..h as i32),
+                    )
+                };
+                let start = cell(&mut rng);
+                let goal = match q % 3 {
+                    0 => CellIndex::new(
+                        (start.x + 40).min(w as i32 - 1),
+                        (start.y + 40).min(h as i32 - 1),
+                    ),
+                    1 => CellIndex::new(w as i32 - 1 - start.x, start.y),
+                    _ => cell(&mut rng),
+                };
+                let want = dijkstra(&grid, start, goal).map(|p| p.cost.to_bits());
+                let got = optimal_cost(&grid, start, goal).map(f64::to_bits);
+                assert_eq!(got, want, "round {round} query {q}: {start:?} → {goal:?}");
+            }
+        }
+        let grid = CostGrid::filled(4, 4, 1.0, min_cost, 1.0).unwrap();
+        assert_eq!(
+            optimal_cost(&grid, CellIndex::new(0, 0), CellIndex::new(9, 0)),
+            None
+        );
+        assert_eq!(
+            optimal_cost(&grid, CellIndex::new(2, 2), CellIndex::new(2, 2)),
+            Some(0.0)
+        );
+    }
 }
