@@ -15,7 +15,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use belief::{
-    BeliefError, BeliefStep, BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief,
+    BeliefError, BeliefStep, BeliefView, FarFieldBelief, FarFieldMemory, KalmanBelief,
+    MostRecentBelief,
 };
 pub use farfield::{
     FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError,

@@ -275,10 +275,7 @@ mod tests {
             let grid = CostGrid::new(w, h, res, min_cost, costs).unwrap();
             for q in 0..25 {
                 let cell = |rng: &mut ChaCha8Rng| {
-                    CellIndex::new(
-                        rng.random_range(0..w as i32),
-                        rng.random_range(0..h as i32),
-                    )
+                    CellIndex::new(rng.random_range(0..w as i32), rng.random_range(0..h as i32))
                 };
                 let start = cell(&mut rng);
                 let goal = match q % 3 {

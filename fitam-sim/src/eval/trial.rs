@@ -18,7 +18,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use super::belief::{BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief};
+pub use super::belief::{
+    BeliefView, FarFieldBelief, FarFieldMemory, KalmanBelief, MostRecentBelief,
+};
 use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
 use crate::planner::{CostGrid, DStarLite, SearchBudget, step_length_m};
 use crate::render::Scene;
@@ -80,6 +82,11 @@ pub struct TrialConfig {
     pub occlusion: OcclusionModel,
     /// Vertex expansions allowed per replan; beyond it the trial fails.
     pub max_expansions_per_plan: u64,
+    /// What the far-field beliefs remember, the same for every method: `window` (default), the
+    /// robot's rolling 512-cell map that forgets beliefs 256–384 cells behind it, as the
+    /// perception node does; or `whole_map`, everything for the whole trial (the reference's
+    /// evaluation). See [`FarFieldMemory`].
+    pub far_field_memory: FarFieldMemory,
 }
 
 impl Default for TrialConfig {
@@ -90,6 +97,7 @@ impl Default for TrialConfig {
             max_iterations: 1000,
             occlusion: OcclusionModel::LineOfSight,
             max_expansions_per_plan: 50_000_000,
+            far_field_memory: FarFieldMemory::Window,
         }
     }
 }
@@ -318,14 +326,17 @@ impl TrialRunner {
             Policy::PerfectVision => (&self.perfect, None, None),
             Policy::FarField(p) => (
                 &self.local,
-                Some(KalmanBelief::new(
-                    p.as_ref(),
-                    self.geometry.clone(),
-                    self.config.fitam.fusion,
-                )),
+                Some(
+                    KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion)
+                        .with_memory(self.config.far_field_memory),
+                ),
                 None,
             ),
-            Policy::MostRecent(m) => (&self.local, None, Some(MostRecentBelief::new(m.as_ref()))),
+            Policy::MostRecent(m) => (
+                &self.local,
+                None,
+                Some(MostRecentBelief::new(m.as_ref()).with_memory(self.config.far_field_memory)),
+            ),
         };
         let belief: Option<&mut dyn FarFieldBelief> = match (&mut kalman, &mut recent) {
             (Some(k), _) => Some(k),
