@@ -238,6 +238,66 @@ impl Tiles {
     }
 }
 
+/// The candidates of one iteration, each listed once: stamps kept per slot of a window-sized
+/// ring (cell (x, y) in slot (x mod W, y mod W), so that the lookups of a frame's swaths stay in
+/// a few megabytes rather than spread over a world-sized array), with the rare second cell of
+/// a slot (cells a window apart) in a set.
+struct Listed {
+    /// The iteration being listed.
+    iteration: u32,
+    /// Per slot: the iteration that last listed a cell there, and that cell.
+    slots: Vec<(u32, CellIndex)>,
+    /// Cells listed this iteration whose slot another cell took first.
+    more: std::collections::HashSet<CellIndex>,
+}
+
+impl Listed {
+    fn new() -> Self {
+        Self {
+            iteration: 0,
+            slots: Vec::new(),
+            more: std::collections::HashSet::new(),
+        }
+    }
+
+    /// Forgets everything (a new trial).
+    fn reset(&mut self) {
+        self.iteration = 0;
+        self.slots.clear();
+        self.more.clear();
+    }
+
+    /// Starts a new iteration: nothing is listed.
+    fn next(&mut self) {
+        if self.slots.is_empty() || self.iteration == u32::MAX {
+            self.slots = vec![(0, CellIndex::new(0, 0)); MAP_WINDOW * MAP_WINDOW];
+            self.iteration = 0;
+        }
+        self.iteration += 1;
+        self.more.clear();
+    }
+
+    /// Lists `c` (a cell of `world`; others are never listed): true the first time this
+    /// iteration.
+    #[inline]
+    fn insert(&mut self, world: &World, c: CellIndex) -> bool {
+        if world.index(c).is_none() {
+            return false;
+        }
+        let w = MAP_WINDOW as i32;
+        let slot =
+            &mut self.slots[c.y.rem_euclid(w) as usize * MAP_WINDOW + c.x.rem_euclid(w) as usize];
+        if slot.0 != self.iteration {
+            *slot = (self.iteration, c);
+            true
+        } else if slot.1 == c {
+            false
+        } else {
+            self.more.insert(c)
+        }
+    }
+}
+
 /// Where a [`KalmanBelief`] keeps its grid ([`FarFieldMemory`]).
 enum Store {
     Window(Box<Grid>),
@@ -267,9 +327,8 @@ pub struct KalmanBelief<'p> {
     store: Option<Store>,
     /// The window's storage, kept between trials so that a new trial resets it in place.
     spare: Option<Box<Grid>>,
-    /// Per world cell, the iteration that listed it as a candidate (deduplication).
-    listed: Vec<u32>,
-    iteration: u32,
+    /// This iteration's candidates, each listed once.
+    listed: Listed,
     candidates: Vec<CellIndex>,
     confident: Vec<CellIndex>,
     measurements: Vec<Option<Measurement>>,
@@ -290,8 +349,7 @@ impl<'p> KalmanBelief<'p> {
             memory: FarFieldMemory::Window,
             store: None,
             spare: None,
-            listed: Vec::new(),
-            iteration: 0,
+            listed: Listed::new(),
             candidates: Vec::new(),
             confident: Vec::new(),
             measurements: Vec::new(),
@@ -302,21 +360,6 @@ impl<'p> KalmanBelief<'p> {
     pub fn with_memory(mut self, memory: FarFieldMemory) -> Self {
         self.memory = memory;
         self
-    }
-
-    fn list(
-        listed: &mut [u32],
-        iteration: u32,
-        world: &World,
-        c: CellIndex,
-        out: &mut Vec<CellIndex>,
-    ) {
-        if let Some(idx) = world.index(c)
-            && listed[idx] != iteration
-        {
-            listed[idx] = iteration;
-            out.push(c);
-        }
     }
 }
 
@@ -342,8 +385,7 @@ impl FarFieldBelief for KalmanBelief<'_> {
                 Store::Tiles(Tiles::new(self.fusion))
             }
         });
-        self.listed.clear();
-        self.iteration = 0;
+        self.listed.reset();
         self.candidates.clear();
         self.confident.clear();
         Ok(())
@@ -354,10 +396,7 @@ impl FarFieldBelief for KalmanBelief<'_> {
             .store
             .as_mut()
             .ok_or(BeliefError::NotStarted(BeliefStep::Frame))?;
-        if self.listed.len() != ctx.world.width * ctx.world.height {
-            self.listed = vec![u32::MAX; ctx.world.width * ctx.world.height];
-        }
-        self.iteration += 1;
+        self.listed.next();
         self.candidates.clear();
         if let Store::Window(grid) = store {
             grid.follow(ctx.robot);
@@ -388,13 +427,9 @@ impl FarFieldBelief for KalmanBelief<'_> {
                 Store::Tiles(tiles) => tiles.observe_swath(&swath, *m)?,
             }
             for c in swath.cells() {
-                Self::list(
-                    &mut self.listed,
-                    self.iteration,
-                    ctx.world,
-                    c,
-                    &mut self.candidates,
-                );
+                if self.listed.insert(ctx.world, c) {
+                    self.candidates.push(c);
+                }
             }
         }
         match store {
@@ -402,13 +437,9 @@ impl FarFieldBelief for KalmanBelief<'_> {
             Store::Tiles(tiles) => tiles.process_noise_step(),
         }
         for &c in &self.confident {
-            Self::list(
-                &mut self.listed,
-                self.iteration,
-                ctx.world,
-                c,
-                &mut self.candidates,
-            );
+            if self.listed.insert(ctx.world, c) {
+                self.candidates.push(c);
+            }
         }
         Ok(())
     }
@@ -541,9 +572,8 @@ pub struct MostRecentBelief<'p> {
     local: Vec<bool>,
     width: usize,
     height: usize,
-    /// Per world cell, the iteration that listed it as a candidate (deduplication).
-    listed: Vec<u32>,
-    iteration: u32,
+    /// This iteration's candidates, each listed once.
+    listed: Listed,
     writes: Vec<(CellIndex, f32)>,
     forgotten: Vec<CellIndex>,
     candidates: Vec<CellIndex>,
@@ -562,8 +592,7 @@ impl<'p> MostRecentBelief<'p> {
             local: Vec::new(),
             width: 0,
             height: 0,
-            listed: Vec::new(),
-            iteration: 0,
+            listed: Listed::new(),
             writes: Vec::new(),
             forgotten: Vec::new(),
             candidates: Vec::new(),
@@ -580,24 +609,14 @@ impl<'p> MostRecentBelief<'p> {
     fn index(&self, c: CellIndex) -> Option<usize> {
         crate::row_major_index(self.width, self.height, c)
     }
-
-    fn list(&mut self, c: CellIndex) {
-        if let Some(idx) = self.index(c)
-            && self.listed[idx] != self.iteration
-        {
-            self.listed[idx] = self.iteration;
-            self.candidates.push(c);
-        }
-    }
 }
 
 impl FarFieldBelief for MostRecentBelief<'_> {
     fn begin(&mut self, start: CellIndex) -> Result<(), BeliefError> {
         self.overlay = None;
         self.local.clear();
-        self.listed.clear();
+        self.listed.reset();
         self.candidates.clear();
-        self.iteration = 0;
         self.start = start;
         Ok(())
     }
@@ -607,7 +626,6 @@ impl FarFieldBelief for MostRecentBelief<'_> {
         if self.local.len() != n || self.overlay.is_none() {
             (self.width, self.height) = (ctx.world.width, ctx.world.height);
             self.local = vec![false; n];
-            self.listed = vec![u32::MAX; n];
             self.overlay = Some(match self.memory {
                 FarFieldMemory::WholeMap => Overlay::WholeMap(vec![f32::NAN; n]),
                 FarFieldMemory::Window => Overlay::Window {
@@ -616,7 +634,7 @@ impl FarFieldBelief for MostRecentBelief<'_> {
                 },
             });
         }
-        self.iteration += 1;
+        self.listed.next();
         self.candidates.clear();
         let mut forgotten = std::mem::take(&mut self.forgotten);
         forgotten.clear();
@@ -625,7 +643,9 @@ impl FarFieldBelief for MostRecentBelief<'_> {
             .expect("made above")
             .follow(ctx.robot, &mut forgotten);
         for &c in &forgotten {
-            self.list(c);
+            if self.listed.insert(ctx.world, c) {
+                self.candidates.push(c);
+            }
         }
         self.forgotten = forgotten;
         let local = &self.local;
@@ -646,8 +666,7 @@ impl FarFieldBelief for MostRecentBelief<'_> {
                 continue;
             };
             overlay.values()[slot] = cost;
-            if self.listed[idx] != self.iteration {
-                self.listed[idx] = self.iteration;
+            if self.listed.insert(ctx.world, c) {
                 self.candidates.push(c);
             }
         }
@@ -907,13 +926,11 @@ mod tests {
         let (mut seen, mut differ) = (0, 0);
         big.for_each_cell(|c, e| {
             let t = tiles.get(c).map(|g| g.estimate(c).unwrap());
-            let t = t.unwrap_or_else(|| {
-                // A tile never made holds the initial belief plus the noise of every step.
-                CellEstimate {
-                    mean: fusion.initial_mean,
-                    variance: fusion.initial_variance + fusion.process_noise * tiles.steps as f32,
-                    local: false,
-                }
+            // A tile never made holds the initial belief plus the noise of every step.
+            let t = t.unwrap_or(CellEstimate {
+                mean: fusion.initial_mean,
+                variance: fusion.initial_variance + fusion.process_noise * tiles.steps as f32,
+                local: false,
             });
             seen += 1;
             if (t.mean.to_bits(), t.variance.to_bits(), t.local)

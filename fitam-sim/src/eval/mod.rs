@@ -236,7 +236,9 @@ pub fn run_trials(
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<TrialRecord>, Vec<TrialOutcome>), EvalError> {
     cfg.validate()?;
-    let runner = TrialRunner::new(cfg.trial.clone())?;
+    // Each worker thread runs the policies of one query after another (jobs are in (world,
+    // query, policy) order), so one shared prior plan per thread, and one to spare, suffice.
+    let runner = TrialRunner::new(cfg.trial.clone())?.with_prior_plans(cfg.threads + 1);
     let needs_scene = policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
         pool(cfg.threads)?.install(|| {

@@ -8,8 +8,9 @@
 //! observed. The trial's cost is the true cost of the cells it traversed (destination cost ×
 //! step length, the planner's edge model).
 
+use std::collections::VecDeque;
 use std::f32::consts::TAU;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use fitam_core::config::FitamConfig;
@@ -146,8 +147,12 @@ pub struct TrialOutcome {
 /// trial: their sum is its time.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StageTimes {
-    /// Building the planning grid, the planner and the loop's buffers; starting the belief.
+    /// Building the loop's buffers and starting the belief.
     pub setup: Duration,
+    /// The planner's prior plan: its first search on the map before any observation, done once
+    /// per query and shared by its trials (see [`TrialRunner::with_prior_plans`]); a trial that
+    /// finds it made copies it.
+    pub prior_plan: Duration,
     /// Step 1: the far-field frame (prediction — rendering and inference, or the ground
     /// truth's labels — and its fusion into the belief).
     pub frame: Duration,
@@ -157,7 +162,8 @@ pub struct StageTimes {
     pub changes: Duration,
     /// Handing the changed cells to the planner ([`DStarLite::update_cells`]).
     pub update: Duration,
-    /// The first [`DStarLite::compute_path`].
+    /// The first [`DStarLite::compute_path`] of the trial (a repair of the prior plan when it
+    /// is shared).
     pub first_plan: Duration,
     /// Every later [`DStarLite::compute_path`].
     pub replan: Duration,
@@ -173,9 +179,10 @@ pub struct StageTimes {
 
 impl StageTimes {
     /// The stages' durations with their names, in loop order.
-    pub fn stages(&self) -> [(&'static str, Duration); 8] {
+    pub fn stages(&self) -> [(&'static str, Duration); 9] {
         [
             ("setup", self.setup),
+            ("prior plan", self.prior_plan),
             ("frame", self.frame),
             ("local", self.local),
             ("changes", self.changes),
@@ -194,6 +201,7 @@ impl StageTimes {
     /// Adds `other`'s times and counts to these.
     pub fn add(&mut self, other: &StageTimes) {
         self.setup += other.setup;
+        self.prior_plan += other.prior_plan;
         self.frame += other.frame;
         self.local += other.local;
         self.changes += other.changes;
@@ -238,12 +246,57 @@ impl<'a> Laps<'a> {
     }
 }
 
-/// Reusable per-thread state: sensors built once per configuration.
+/// What a prior plan depends on: the prior map (its shape, resolution, minimum and unknown
+/// cost), the query and the search budget — not the world, which the planner has not seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PriorKey {
+    width: usize,
+    height: usize,
+    resolution: u32,
+    min_cost: u32,
+    unknown: u32,
+    start: CellIndex,
+    goal: CellIndex,
+    budget: SearchBudget,
+}
+
+/// A prior plan being made or made: the planner after its first search on the prior map, or
+/// None where that search did not succeed (the trial then plans from scratch).
+type PriorSlot = Arc<OnceLock<Option<DStarLite>>>;
+
+/// The most recent prior plans, shared by the trials of a query (whatever policy, whatever
+/// thread); the least recently used goes first.
+struct PriorPlans {
+    capacity: usize,
+    slots: Mutex<VecDeque<(PriorKey, PriorSlot)>>,
+}
+
+impl PriorPlans {
+    fn slot(&self, key: PriorKey) -> Option<PriorSlot> {
+        if self.capacity == 0 {
+            return None;
+        }
+        let mut slots = self.slots.lock().unwrap_or_else(|e| e.into_inner());
+        let slot = match slots.iter().position(|(k, _)| *k == key) {
+            Some(i) => slots.remove(i).expect("found").1,
+            None => Arc::new(OnceLock::new()),
+        };
+        slots.push_back((key, slot.clone()));
+        while slots.len() > self.capacity {
+            slots.pop_front();
+        }
+        Some(slot)
+    }
+}
+
+/// Reusable state: sensors built once per configuration, and the prior plans of the queries
+/// being run.
 pub struct TrialRunner {
     config: TrialConfig,
     geometry: PolarGeometry,
     local: LocalSensor,
     perfect: LocalSensor,
+    priors: PriorPlans,
 }
 
 /// A configuration that cannot run.
@@ -281,7 +334,67 @@ impl TrialRunner {
             geometry,
             local,
             perfect,
+            priors: PriorPlans {
+                capacity: 0,
+                slots: Mutex::new(VecDeque::new()),
+            },
         })
+    }
+
+    /// Shares prior plans between the trials of a query: the planner's first search, on the
+    /// map before any observation (every cell at the unknown cost), depends on the query but
+    /// not on the policy, so it is made once, kept for the `capacity` most recent queries, and
+    /// each trial starts from a copy of it (its first plan then repairs it for what the trial
+    /// observed at the start). D* Lite's repairs reach the same costs-to-goal as a search from
+    /// scratch, so the paths, costs and records are the same; a query costs one first search
+    /// instead of one per policy. A copy holds the planner's whole state (about 28 bytes per
+    /// cell, 0.7 GB on a 5 km world), so memory grows by `capacity` planners. 0 (the default
+    /// of [`TrialRunner::new`]) plans every trial from scratch.
+    pub fn with_prior_plans(mut self, capacity: usize) -> Self {
+        self.priors.capacity = capacity;
+        self
+    }
+
+    /// The planner of a trial of `query` on a `width × height` world: a copy of the shared
+    /// prior plan where there is one, else a fresh planner; the error is the trial's failure.
+    fn planner(
+        &self,
+        width: usize,
+        height: usize,
+        query: Query,
+    ) -> Result<DStarLite, TrialFailure> {
+        let cfg = &self.config.fitam;
+        let (res, min_cost) = (cfg.map.resolution, 1.0 / cfg.robot_max_speed);
+        let unknown = cfg.fusion.unknown_cost.max(min_cost);
+        let budget = SearchBudget::new(self.config.max_expansions_per_plan);
+        let planner_failure =
+            |e: &dyn std::error::Error| TrialFailure::Planner(ErrorChain(e).to_string());
+        let fresh = || -> Result<DStarLite, TrialFailure> {
+            let grid = CostGrid::filled(width, height, res, min_cost, unknown)
+                .map_err(|e| planner_failure(&e))?;
+            DStarLite::new(grid, query.start, query.goal, budget).map_err(|e| planner_failure(&e))
+        };
+        let key = PriorKey {
+            width,
+            height,
+            resolution: res.to_bits(),
+            min_cost: min_cost.to_bits(),
+            unknown: unknown.to_bits(),
+            start: query.start,
+            goal: query.goal,
+            budget,
+        };
+        if let Some(slot) = self.priors.slot(key) {
+            let prior = slot.get_or_init(|| {
+                let mut p = fresh().ok()?;
+                // A start on the goal, a budget too small: the trial plans from scratch.
+                (query.start != query.goal && p.compute_path().is_ok()).then_some(p)
+            });
+            if let Some(p) = prior {
+                return Ok(p.clone());
+            }
+        }
+        fresh()
     }
 
     /// The configuration.
@@ -401,20 +514,12 @@ impl TrialRunner {
             o.failure = Some(f);
             o
         };
-        let grid = match CostGrid::filled(
-            world.width,
-            world.height,
-            res,
-            min_cost,
-            unknown.max(min_cost),
-        ) {
-            Ok(g) => g,
-            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
-        };
-        let budget = SearchBudget::new(self.config.max_expansions_per_plan);
-        let mut planner = match DStarLite::new(grid, query.start, query.goal, budget) {
+        laps.lap(&mut times.setup);
+        let planner = self.planner(world.width, world.height, query);
+        laps.lap(&mut times.prior_plan);
+        let mut planner = match planner {
             Ok(p) => p,
-            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
+            Err(f) => return fail(outcome, f),
         };
         if let Some(b) = belief.as_deref_mut()
             && let Err(e) = b.begin(query.start)
