@@ -154,7 +154,8 @@ fn main() -> Result<()> {
     };
     let scene = process_cpu() - c0;
 
-    let runner = TrialRunner::new(cfg.trial.clone())?;
+    // As `fitam eval` runs them: a query's trials share the planner's prior plan.
+    let runner = TrialRunner::new(cfg.trial.clone())?.with_prior_plans(1);
     let mut per_policy = vec![StageTimes::default(); policies.len()];
     let mut records = Vec::new();
     let c0 = process_cpu();
@@ -211,10 +212,14 @@ fn main() -> Result<()> {
         "CPU: {}",
         std::fs::read_to_string("/proc/cpuinfo")
             .ok()
-            .and_then(|s| s
-                .lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+            .and_then(
+                |s| s.lines().find(|l| l.starts_with("model name")).map(|l| l
+                    .split(':')
+                    .nth(1)
+                    .unwrap_or("")
+                    .trim()
+                    .to_string())
+            )
             .unwrap_or_else(|| "unknown".into())
     );
     println!(
@@ -232,6 +237,9 @@ fn main() -> Result<()> {
         queries
     );
     println!("  scene                  {:8.2}", secs(scene));
+    println!(
+        "  (a query's trials share the planner's prior plan: its first trial makes it, in its \"prior plan\" stage, the others copy it)"
+    );
     println!("\nper trial, mean over queries (core-seconds):");
     let mut json = serde_json::Map::new();
     for (p, (policy, timed)) in policies.iter().enumerate() {

@@ -239,12 +239,16 @@ impl Tiles {
 }
 
 /// The candidates of one iteration, each listed once: stamps kept per slot of a window-sized
-/// ring (cell (x, y) in slot (x mod W, y mod W), so that the lookups of a frame's swaths stay in
-/// a few megabytes rather than spread over a world-sized array), with the rare second cell of
-/// a slot (cells a window apart) in a set.
+/// ring (cell (x, y) in slot (x mod W, y mod H), W × H the window or the world where it is
+/// smaller, so that the lookups of a frame's swaths stay in a few megabytes rather than spread
+/// over a world-sized array), with the rare second cell of a slot (cells a window apart) in a
+/// set.
 struct Listed {
     /// The iteration being listed.
     iteration: u32,
+    /// The ring's columns and rows.
+    width: usize,
+    height: usize,
     /// Per slot: the iteration that last listed a cell there, and that cell.
     slots: Vec<(u32, CellIndex)>,
     /// Cells listed this iteration whose slot another cell took first.
@@ -255,6 +259,8 @@ impl Listed {
     fn new() -> Self {
         Self {
             iteration: 0,
+            width: 0,
+            height: 0,
             slots: Vec::new(),
             more: std::collections::HashSet::new(),
         }
@@ -267,10 +273,18 @@ impl Listed {
         self.more.clear();
     }
 
-    /// Starts a new iteration: nothing is listed.
-    fn next(&mut self) {
-        if self.slots.is_empty() || self.iteration == u32::MAX {
-            self.slots = vec![(0, CellIndex::new(0, 0)); MAP_WINDOW * MAP_WINDOW];
+    /// Starts a new iteration on `world`: nothing is listed.
+    fn next(&mut self, world: &World) {
+        let (w, h) = (
+            world.width.clamp(1, MAP_WINDOW),
+            world.height.clamp(1, MAP_WINDOW),
+        );
+        if self.slots.is_empty()
+            || self.iteration == u32::MAX
+            || (w, h) != (self.width, self.height)
+        {
+            (self.width, self.height) = (w, h);
+            self.slots = vec![(0, CellIndex::new(0, 0)); w * h];
             self.iteration = 0;
         }
         self.iteration += 1;
@@ -284,9 +298,9 @@ impl Listed {
         if world.index(c).is_none() {
             return false;
         }
-        let w = MAP_WINDOW as i32;
+        let (w, h) = (self.width as i32, self.height as i32);
         let slot =
-            &mut self.slots[c.y.rem_euclid(w) as usize * MAP_WINDOW + c.x.rem_euclid(w) as usize];
+            &mut self.slots[c.y.rem_euclid(h) as usize * self.width + c.x.rem_euclid(w) as usize];
         if slot.0 != self.iteration {
             *slot = (self.iteration, c);
             true
@@ -396,7 +410,7 @@ impl FarFieldBelief for KalmanBelief<'_> {
             .store
             .as_mut()
             .ok_or(BeliefError::NotStarted(BeliefStep::Frame))?;
-        self.listed.next();
+        self.listed.next(ctx.world);
         self.candidates.clear();
         if let Store::Window(grid) = store {
             grid.follow(ctx.robot);
@@ -634,7 +648,7 @@ impl FarFieldBelief for MostRecentBelief<'_> {
                 },
             });
         }
-        self.listed.next();
+        self.listed.next(ctx.world);
         self.candidates.clear();
         let mut forgotten = std::mem::take(&mut self.forgotten);
         forgotten.clear();
@@ -871,6 +885,34 @@ mod tests {
             }
             rig.planner.compute_path().unwrap();
         }
+    }
+
+    #[test]
+    fn candidates_are_listed_once_even_a_window_apart() {
+        let world = World::filled(1300, 700, 1.0, LandCover::Grass);
+        let mut listed = Listed::new();
+        for _ in 0..3 {
+            listed.next(&world);
+            let w = MAP_WINDOW as i32;
+            let cells = [
+                CellIndex::new(5, 7),
+                CellIndex::new(5 + w, 7),
+                CellIndex::new(5 + 2 * w, 7 + w),
+                CellIndex::new(6, 7),
+            ];
+            for c in cells {
+                assert!(listed.insert(&world, c), "{c:?}");
+            }
+            for c in cells {
+                assert!(!listed.insert(&world, c), "{c:?} twice");
+            }
+            assert!(!listed.insert(&world, CellIndex::new(-1, 3)), "outside the world");
+        }
+        // A world smaller than the window: one slot per cell.
+        let small = World::filled(40, 30, 1.0, LandCover::Grass);
+        listed.next(&small);
+        assert_eq!(listed.slots.len(), 1200);
+        assert!(listed.insert(&small, CellIndex::new(39, 29)));
     }
 
     /// The whole-map tiles hold exactly what one grid spanning the map would (every cell,
