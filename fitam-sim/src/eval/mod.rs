@@ -16,7 +16,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use belief::{
-    BeliefError, BeliefStep, BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief,
+    BeliefError, BeliefStep, BeliefView, FarFieldBelief, FarFieldMemory, KalmanBelief,
+    MostRecentBelief,
 };
 pub use farfield::{
     FarFieldPredictor, FrameContext, GroundTruthFarField, MostRecentFarField, PredictError,
@@ -27,7 +28,8 @@ pub use plot::PlotError;
 pub use queries::{PlannedQuery, QueryConfig, QueryConfigError, QueryError, sample_queries};
 pub use shard::{JobSpace, MergedShards, RunIdentity, ShardError, ShardRun, ShardSpec};
 pub use trial::{
-    Policy, Query, TrialConfig, TrialFailure, TrialOutcome, TrialRunner, TrialSetupError,
+    Policy, Query, StageClock, StageTimes, TrialConfig, TrialFailure, TrialOutcome, TrialRunner,
+    TrialSetupError,
 };
 
 use crate::world::World;
@@ -350,7 +352,9 @@ pub fn run_jobs(
                 .ok_or(EvalError::Job { job: (w, q, p) })
         })
         .collect::<Result<Vec<usize>, _>>()?;
-    let runner = TrialRunner::new(cfg.trial.clone())?;
+    // Each worker thread runs the policies of one query after another (jobs are in (world,
+    // query, policy) order), so one shared prior plan per thread, and one to spare, suffice.
+    let runner = TrialRunner::new(cfg.trial.clone())?.with_prior_plans(cfg.threads + 1);
     let needs_scene = policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
         pool(cfg.threads)?.install(|| {

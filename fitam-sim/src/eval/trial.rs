@@ -8,8 +8,10 @@
 //! observed. The trial's cost is the true cost of the cells it traversed (destination cost ×
 //! step length, the planner's edge model).
 
+use std::collections::VecDeque;
 use std::f32::consts::TAU;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Duration;
 
 use fitam_core::config::FitamConfig;
 use fitam_core::{CellIndex, ErrorChain, PolarGeometry, Pose};
@@ -17,7 +19,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use super::belief::{BeliefView, FarFieldBelief, KalmanBelief, MostRecentBelief};
+pub use super::belief::{
+    BeliefView, FarFieldBelief, FarFieldMemory, KalmanBelief, MostRecentBelief,
+};
 use super::farfield::{FarFieldPredictor, FrameContext, MostRecentFarField};
 use crate::planner::{CostGrid, DStarLite, SearchBudget, step_length_m};
 use crate::render::Scene;
@@ -79,6 +83,11 @@ pub struct TrialConfig {
     pub occlusion: OcclusionModel,
     /// Vertex expansions allowed per replan; beyond it the trial fails.
     pub max_expansions_per_plan: u64,
+    /// What the far-field beliefs remember, the same for every method: `window` (default), the
+    /// robot's rolling 512-cell map that forgets beliefs 256–384 cells behind it, as the
+    /// perception node does; or `whole_map`, everything for the whole trial (the reference's
+    /// evaluation). See [`FarFieldMemory`].
+    pub far_field_memory: FarFieldMemory,
 }
 
 impl Default for TrialConfig {
@@ -89,6 +98,7 @@ impl Default for TrialConfig {
             max_iterations: 1000,
             occlusion: OcclusionModel::LineOfSight,
             max_expansions_per_plan: 50_000_000,
+            far_field_memory: FarFieldMemory::Window,
         }
     }
 }
@@ -148,12 +158,161 @@ impl TrialOutcome {
     }
 }
 
-/// Reusable per-thread state: sensors built once per configuration.
+/// Where a trial's time went, stage by stage of the loop, on the clock given to
+/// [`TrialRunner::run_profiled`] (e.g. the thread's CPU time). The stages partition the
+/// trial: their sum is its time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Building the loop's buffers and starting the belief.
+    pub setup: Duration,
+    /// The planner's prior plan: its first search on the map before any observation, done once
+    /// per query and shared by its trials (see [`TrialRunner::with_prior_plans`]); a trial that
+    /// finds it made copies it.
+    pub prior_plan: Duration,
+    /// Step 1: the far-field frame (prediction — rendering and inference, or the ground
+    /// truth's labels — and its fusion into the belief).
+    pub frame: Duration,
+    /// Step 2: the local observation and the cells it newly reveals.
+    pub local: Duration,
+    /// Step 3: the belief's local update and its planning-cost changes.
+    pub changes: Duration,
+    /// Handing the changed cells to the planner ([`DStarLite::update_cells`]).
+    pub update: Duration,
+    /// The first [`DStarLite::compute_path`] of the trial (a repair of the prior plan when it
+    /// is shared).
+    pub first_plan: Duration,
+    /// Every later [`DStarLite::compute_path`].
+    pub replan: Duration,
+    /// Following the path ([`DStarLite::move_start`] per step).
+    pub travel: Duration,
+    /// Cells handed to the planner, summed over the iterations.
+    pub cells_updated: u64,
+    /// Vertex expansions of the first plan.
+    pub first_plan_expansions: u64,
+    /// Vertex expansions of the later plans, summed.
+    pub replan_expansions: u64,
+}
+
+impl StageTimes {
+    /// The stages' durations with their names, in loop order.
+    pub fn stages(&self) -> [(&'static str, Duration); 9] {
+        [
+            ("setup", self.setup),
+            ("prior plan", self.prior_plan),
+            ("frame", self.frame),
+            ("local", self.local),
+            ("changes", self.changes),
+            ("update_cells", self.update),
+            ("first plan", self.first_plan),
+            ("replans", self.replan),
+            ("travel", self.travel),
+        ]
+    }
+
+    /// The sum of the stages.
+    pub fn total(&self) -> Duration {
+        self.stages().iter().map(|(_, d)| *d).sum()
+    }
+
+    /// Adds `other`'s times and counts to these.
+    pub fn add(&mut self, other: &StageTimes) {
+        self.setup += other.setup;
+        self.prior_plan += other.prior_plan;
+        self.frame += other.frame;
+        self.local += other.local;
+        self.changes += other.changes;
+        self.update += other.update;
+        self.first_plan += other.first_plan;
+        self.replan += other.replan;
+        self.travel += other.travel;
+        self.cells_updated += other.cells_updated;
+        self.first_plan_expansions += other.first_plan_expansions;
+        self.replan_expansions += other.replan_expansions;
+    }
+}
+
+/// A clock for [`TrialRunner::run_profiled`]: any monotonic reading (the thread's CPU time,
+/// wall time since some instant, …).
+pub type StageClock<'a> = &'a dyn Fn() -> Duration;
+
+/// The clock of unprofiled trials: always zero, so the loop's laps cost nothing.
+fn no_clock() -> Duration {
+    Duration::ZERO
+}
+
+/// A stopwatch over a [`StageClock`]: each lap adds the time since the last one to a stage.
+struct Laps<'a> {
+    clock: StageClock<'a>,
+    mark: Duration,
+}
+
+impl<'a> Laps<'a> {
+    fn start(clock: StageClock<'a>) -> Self {
+        Self {
+            clock,
+            mark: clock(),
+        }
+    }
+
+    #[inline]
+    fn lap(&mut self, stage: &mut Duration) {
+        let now = (self.clock)();
+        *stage += now.saturating_sub(self.mark);
+        self.mark = now;
+    }
+}
+
+/// What a prior plan depends on: the prior map (its shape, resolution, minimum and unknown
+/// cost), the query and the search budget — not the world, which the planner has not seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PriorKey {
+    width: usize,
+    height: usize,
+    resolution: u32,
+    min_cost: u32,
+    unknown: u32,
+    start: CellIndex,
+    goal: CellIndex,
+    budget: SearchBudget,
+}
+
+/// A prior plan being made or made: the planner after its first search on the prior map, or
+/// None where that search did not succeed (the trial then plans from scratch).
+type PriorSlot = Arc<OnceLock<Option<DStarLite>>>;
+
+/// The most recent prior plans, shared by the trials of a query (whatever policy, whatever
+/// thread); the least recently used goes first.
+struct PriorPlans {
+    capacity: usize,
+    slots: Mutex<VecDeque<(PriorKey, PriorSlot)>>,
+}
+
+impl PriorPlans {
+    fn slot(&self, key: PriorKey) -> Option<PriorSlot> {
+        if self.capacity == 0 {
+            return None;
+        }
+        let mut slots = self.slots.lock().unwrap_or_else(|e| e.into_inner());
+        let slot = match slots.iter().position(|(k, _)| *k == key) {
+            Some(i) => slots.remove(i).expect("found").1,
+            None => Arc::new(OnceLock::new()),
+        };
+        slots.push_back((key, slot.clone()));
+        while slots.len() > self.capacity {
+            slots.pop_front();
+        }
+        Some(slot)
+    }
+}
+
+/// Reusable state: sensors built once per configuration, and the prior plans of the queries
+/// being run.
 pub struct TrialRunner {
     config: TrialConfig,
     geometry: PolarGeometry,
     local: LocalSensor,
     perfect: LocalSensor,
+    priors: PriorPlans,
 }
 
 /// A configuration that cannot run.
@@ -191,7 +350,67 @@ impl TrialRunner {
             geometry,
             local,
             perfect,
+            priors: PriorPlans {
+                capacity: 0,
+                slots: Mutex::new(VecDeque::new()),
+            },
         })
+    }
+
+    /// Shares prior plans between the trials of a query: the planner's first search, on the
+    /// map before any observation (every cell at the unknown cost), depends on the query but
+    /// not on the policy, so it is made once, kept for the `capacity` most recent queries, and
+    /// each trial starts from a copy of it (its first plan then repairs it for what the trial
+    /// observed at the start). D* Lite's repairs reach the same costs-to-goal as a search from
+    /// scratch, so the paths, costs and records are the same; a query costs one first search
+    /// instead of one per policy. A copy holds the planner's whole state (about 28 bytes per
+    /// cell, 0.7 GB on a 5 km world), so memory grows by `capacity` planners. 0 (the default
+    /// of [`TrialRunner::new`]) plans every trial from scratch.
+    pub fn with_prior_plans(mut self, capacity: usize) -> Self {
+        self.priors.capacity = capacity;
+        self
+    }
+
+    /// The planner of a trial of `query` on a `width × height` world: a copy of the shared
+    /// prior plan where there is one, else a fresh planner; the error is the trial's failure.
+    fn planner(
+        &self,
+        width: usize,
+        height: usize,
+        query: Query,
+    ) -> Result<DStarLite, TrialFailure> {
+        let cfg = &self.config.fitam;
+        let (res, min_cost) = (cfg.map.resolution, 1.0 / cfg.robot_max_speed);
+        let unknown = cfg.fusion.unknown_cost.max(min_cost);
+        let budget = SearchBudget::new(self.config.max_expansions_per_plan);
+        let planner_failure =
+            |e: &dyn std::error::Error| TrialFailure::Planner(ErrorChain(e).to_string());
+        let fresh = || -> Result<DStarLite, TrialFailure> {
+            let grid = CostGrid::filled(width, height, res, min_cost, unknown)
+                .map_err(|e| planner_failure(&e))?;
+            DStarLite::new(grid, query.start, query.goal, budget).map_err(|e| planner_failure(&e))
+        };
+        let key = PriorKey {
+            width,
+            height,
+            resolution: res.to_bits(),
+            min_cost: min_cost.to_bits(),
+            unknown: unknown.to_bits(),
+            start: query.start,
+            goal: query.goal,
+            budget,
+        };
+        if let Some(slot) = self.priors.slot(key) {
+            let prior = slot.get_or_init(|| {
+                let mut p = fresh().ok()?;
+                // A start on the goal, a budget too small: the trial plans from scratch.
+                (query.start != query.goal && p.compute_path().is_ok()).then_some(p)
+            });
+            if let Some(p) = prior {
+                return Ok(p.clone());
+            }
+        }
+        fresh()
     }
 
     /// The configuration.
@@ -214,19 +433,47 @@ impl TrialRunner {
         policy: &Policy,
         seed: u64,
     ) -> TrialOutcome {
-        match policy {
-            Policy::NoFarField => self.run_loop(world, scene, query, &self.local, None, seed),
-            Policy::PerfectVision => self.run_loop(world, scene, query, &self.perfect, None, seed),
-            Policy::FarField(p) => {
-                let mut belief =
-                    KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion);
-                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
-            }
-            Policy::MostRecent(m) => {
-                let mut belief = MostRecentBelief::new(m.as_ref());
-                self.run_loop(world, scene, query, &self.local, Some(&mut belief), seed)
-            }
-        }
+        let mut times = StageTimes::default();
+        self.run_profiled(world, scene, query, policy, seed, &no_clock, &mut times)
+    }
+
+    /// [`TrialRunner::run_with_scene`], adding where the time went on `clock` to `times`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_profiled(
+        &self,
+        world: &World,
+        scene: Option<&Scene>,
+        query: Query,
+        policy: &Policy,
+        seed: u64,
+        clock: StageClock<'_>,
+        times: &mut StageTimes,
+    ) -> TrialOutcome {
+        let mut laps = Laps::start(clock);
+        let (sensor, mut kalman, mut recent) = match policy {
+            Policy::NoFarField => (&self.local, None, None),
+            Policy::PerfectVision => (&self.perfect, None, None),
+            Policy::FarField(p) => (
+                &self.local,
+                Some(
+                    KalmanBelief::new(p.as_ref(), self.geometry.clone(), self.config.fitam.fusion)
+                        .with_memory(self.config.far_field_memory),
+                ),
+                None,
+            ),
+            Policy::MostRecent(m) => (
+                &self.local,
+                None,
+                Some(MostRecentBelief::new(m.as_ref()).with_memory(self.config.far_field_memory)),
+            ),
+        };
+        let belief: Option<&mut dyn FarFieldBelief> = match (&mut kalman, &mut recent) {
+            (Some(k), _) => Some(k),
+            (_, Some(r)) => Some(r),
+            _ => None,
+        };
+        laps.lap(&mut times.setup);
+        self.run_loop(world, scene, query, sensor, belief, seed, times, laps)
     }
 
     /// A far-field trial whose belief lives elsewhere (a perception node over IPC): the same
@@ -239,9 +486,20 @@ impl TrialRunner {
         belief: &mut dyn FarFieldBelief,
         seed: u64,
     ) -> TrialOutcome {
-        self.run_loop(world, scene, query, &self.local, Some(belief), seed)
+        let mut times = StageTimes::default();
+        self.run_loop(
+            world,
+            scene,
+            query,
+            &self.local,
+            Some(belief),
+            seed,
+            &mut times,
+            Laps::start(&no_clock),
+        )
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn run_loop(
         &self,
         world: &World,
@@ -250,6 +508,8 @@ impl TrialRunner {
         sensor: &LocalSensor,
         mut belief: Option<&mut dyn FarFieldBelief>,
         seed: u64,
+        times: &mut StageTimes,
+        mut laps: Laps<'_>,
     ) -> TrialOutcome {
         let cfg = &self.config.fitam;
         let res = cfg.map.resolution;
@@ -270,20 +530,12 @@ impl TrialRunner {
             o.failure = Some(f);
             o
         };
-        let grid = match CostGrid::filled(
-            world.width,
-            world.height,
-            res,
-            min_cost,
-            unknown.max(min_cost),
-        ) {
-            Ok(g) => g,
-            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
-        };
-        let budget = SearchBudget::new(self.config.max_expansions_per_plan);
-        let mut planner = match DStarLite::new(grid, query.start, query.goal, budget) {
+        laps.lap(&mut times.setup);
+        let planner = self.planner(world.width, world.height, query);
+        laps.lap(&mut times.prior_plan);
+        let mut planner = match planner {
             Ok(p) => p,
-            Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
+            Err(f) => return fail(outcome, f),
         };
         if let Some(b) = belief.as_deref_mut()
             && let Err(e) = b.begin(query.start)
@@ -298,6 +550,7 @@ impl TrialRunner {
 
         let mut robot = query.start;
         let mut yaw = 0.0f32;
+        laps.lap(&mut times.setup);
         for iteration in 0..self.config.max_iterations {
             outcome.iterations = iteration + 1;
             changes.clear();
@@ -316,7 +569,9 @@ impl TrialRunner {
                     frame_seed: rng.random(),
                     scene,
                 };
-                if let Err(e) = b.frame(&ctx) {
+                let framed = b.frame(&ctx);
+                laps.lap(&mut times.frame);
+                if let Err(e) = framed {
                     return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
@@ -335,6 +590,7 @@ impl TrialRunner {
                     }
                 }
             }
+            laps.lap(&mut times.local);
 
             // 3. Far-field planning costs; locally known cells always win.
             if let Some(b) = belief.as_deref_mut() {
@@ -345,14 +601,18 @@ impl TrialRunner {
                     min_cost,
                     unknown_cost: unknown.max(min_cost),
                 };
-                if let Err(e) = b
+                let changed = b
                     .local(&observation)
-                    .and_then(|()| b.changes(&view, &mut changes))
-                {
+                    .and_then(|()| b.changes(&view, &mut changes));
+                laps.lap(&mut times.changes);
+                if let Err(e) = changed {
                     return fail(outcome, TrialFailure::Predictor(ErrorChain(&e).to_string()));
                 }
             }
-            if let Err(e) = planner.update_cells(changes.iter().copied()) {
+            let updated = planner.update_cells(changes.iter().copied());
+            laps.lap(&mut times.update);
+            times.cells_updated += changes.len() as u64;
+            if let Err(e) = updated {
                 return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
             }
 
@@ -361,7 +621,15 @@ impl TrialRunner {
                 return outcome;
             }
             // 4. Plan and move.
-            let path = match planner.compute_path() {
+            let planned = planner.compute_path();
+            if iteration == 0 {
+                laps.lap(&mut times.first_plan);
+                times.first_plan_expansions += planner.last_expansions();
+            } else {
+                laps.lap(&mut times.replan);
+                times.replan_expansions += planner.last_expansions();
+            }
+            let path = match planned {
                 Ok(p) => p,
                 Err(e) => return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string())),
             };
@@ -383,6 +651,7 @@ impl TrialRunner {
                     return fail(outcome, TrialFailure::Planner(ErrorChain(&e).to_string()));
                 }
             }
+            laps.lap(&mut times.travel);
             if robot == query.goal {
                 outcome.reached_goal = true;
                 return outcome;
