@@ -308,8 +308,41 @@ fn read_workload(path: &str) -> io::Result<Workload> {
     })
 }
 
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
+/// Wall and thread-CPU clocks at the start of a timed span.
+#[derive(Clone, Copy)]
+struct Clocks {
+    wall: Instant,
+    cpu: f64,
+}
+
+/// The calling thread's CPU time in ms (`CLOCK_THREAD_CPUTIME_ID`): time this thread was
+/// scheduled, so other processes on a loaded machine inflate it far less than wall time.
+fn thread_cpu_ms() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant Linux supports.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+}
+
+impl Clocks {
+    fn now() -> Self {
+        Self {
+            wall: Instant::now(),
+            cpu: thread_cpu_ms(),
+        }
+    }
+
+    /// `(wall ms, CPU ms)` since `self`.
+    fn ms(self) -> (f64, f64) {
+        (
+            self.wall.elapsed().as_secs_f64() * 1e3,
+            thread_cpu_ms() - self.cpu,
+        )
+    }
 }
 
 fn path_json(p: &Path) -> String {
@@ -323,28 +356,28 @@ fn path_json(p: &Path) -> String {
 
 /// One repetition: the first plan and every cycle, timed; one JSON line.
 fn run_once(w: &Workload, with_paths: bool) -> String {
-    let t = Instant::now();
+    let t = Clocks::now();
     let grid = CostGrid::new(w.width, w.height, w.resolution, w.min_cost, w.costs.clone())
         .expect("valid map");
     let mut planner =
         DStarLite::new(grid, w.start, w.goal, SearchBudget::UNLIMITED).expect("in grid");
     let first = planner.compute_path().expect("a path exists");
-    let first_ms = ms(t);
+    let (first_ms, first_cpu_ms) = t.ms();
     let first_expansions = planner.last_expansions();
     let mut paths = vec![first];
     let mut cycles = Vec::new();
     for (start, changes) in &w.cycles {
-        let t = Instant::now();
+        let t = Clocks::now();
         planner.move_start(*start).expect("in grid");
         let changed = planner
             .update_cells(std::hint::black_box(changes).iter().copied())
             .expect("valid costs");
-        let update_ms = ms(t);
-        let t = Instant::now();
+        let (update_ms, update_cpu_ms) = t.ms();
+        let t = Clocks::now();
         let p = planner.compute_path().expect("a path exists");
-        let replan_ms = ms(t);
+        let (replan_ms, replan_cpu_ms) = t.ms();
         cycles.push(format!(
-            "{{\"update_ms\":{update_ms:.4},\"replan_ms\":{replan_ms:.4},\"changed\":{changed},\"expansions\":{}}}",
+            "{{\"update_ms\":{update_ms:.4},\"replan_ms\":{replan_ms:.4},\"update_cpu_ms\":{update_cpu_ms:.4},\"replan_cpu_ms\":{replan_cpu_ms:.4},\"changed\":{changed},\"expansions\":{}}}",
             planner.last_expansions()
         ));
         paths.push(p);
@@ -356,7 +389,7 @@ fn run_once(w: &Workload, with_paths: bool) -> String {
         String::new()
     };
     format!(
-        "{{\"first_ms\":{first_ms:.4},\"first_expansions\":{first_expansions},\"cycles\":[{}]{paths}}}",
+        "{{\"first_ms\":{first_ms:.4},\"first_cpu_ms\":{first_cpu_ms:.4},\"first_expansions\":{first_expansions},\"cycles\":[{}]{paths}}}",
         cycles.join(",")
     )
 }
@@ -388,6 +421,28 @@ fn main() -> io::Result<()> {
             let mut out = io::stdout().lock();
             for rep in 0..reps {
                 writeln!(out, "{}", run_once(&w, rep == 0))?;
+            }
+        }
+        Some("profile-cycles") => {
+            // For a profiler: one first plan, then REPS × (a copy of its state, 5 cycles).
+            let Some(file) = args.get(2) else { usage() };
+            let reps: usize = args
+                .get(3)
+                .map_or(1, |s| s.parse().unwrap_or_else(|_| usage()));
+            let w = read_workload(file)?;
+            let grid = CostGrid::new(w.width, w.height, w.resolution, w.min_cost, w.costs.clone())
+                .expect("valid map");
+            let mut planned =
+                DStarLite::new(grid, w.start, w.goal, SearchBudget::UNLIMITED).expect("in grid");
+            planned.compute_path().expect("a path exists");
+            for _ in 0..reps {
+                let mut p = planned.clone();
+                for (start, changes) in &w.cycles {
+                    p.move_start(*start).expect("in grid");
+                    p.update_cells(changes.iter().copied())
+                        .expect("valid costs");
+                    std::hint::black_box(p.compute_path().expect("a path exists"));
+                }
             }
         }
         _ => usage(),

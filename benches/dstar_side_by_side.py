@@ -67,8 +67,14 @@ def build_before(ref, work):
     with open(manifest) as f:
         text = f.read()
     if EXAMPLE not in text:
-        with open(manifest, "a") as f:
-            f.write(f'\n[[example]]\nname = "{EXAMPLE}"\npath = "../benches/{EXAMPLE}.rs"\n')
+        # The harness reads the thread's CPU clock through libc (a workspace dependency).
+        if "[dev-dependencies]" in text:
+            text = text.replace("[dev-dependencies]", "[dev-dependencies]\nlibc = { workspace = true }", 1)
+        else:
+            text += "\n[dev-dependencies]\nlibc = { workspace = true }\n"
+        text += f'\n[[example]]\nname = "{EXAMPLE}"\npath = "../benches/{EXAMPLE}.rs"\n'
+        with open(manifest, "w") as f:
+            f.write(text)
     return build_ours(src, os.path.join(work, "target"))
 
 
@@ -125,6 +131,15 @@ def quiet_stdout():
         os.close(saved)
 
 
+def clocks():
+    return time.perf_counter(), time.thread_time()
+
+
+def since(t):
+    """(wall ms, thread-CPU ms) since `clocks()` gave `t`."""
+    return (time.perf_counter() - t[0]) * 1e3, (time.thread_time() - t[1]) * 1e3
+
+
 def run_peer(dstar_lite, wl, reps):
     """REPS repetitions of the workload on the peer, in the schema of our harness's lines."""
     scaled = wl["costs"].astype(np.float64) * PEER_SCALE  # inf stays inf
@@ -139,27 +154,28 @@ def run_peer(dstar_lite, wl, reps):
         paths = []
         cyc = []
         with quiet_stdout():
-            t = time.perf_counter()
+            t = clocks()
             d = dstar_lite.Dstar(scaled, 10**12, True)
             d.init(sy, sx, gy, gx)
             ok = d.replan()
             path = d.getPath()
-            first_ms = (time.perf_counter() - t) * 1e3
+            first_ms, first_cpu_ms = since(t)
             assert ok, "peer found no path"
             paths.append(path)
             for (cx, cy), idx, val in cycles:
-                t = time.perf_counter()
+                t = clocks()
                 d.updateStart(cy, cx)
                 d.updateCells(idx, val)
-                update_ms = (time.perf_counter() - t) * 1e3
-                t = time.perf_counter()
+                update_ms, update_cpu_ms = since(t)
+                t = clocks()
                 ok = d.replan()
                 path = d.getPath()
-                replan_ms = (time.perf_counter() - t) * 1e3
+                replan_ms, replan_cpu_ms = since(t)
                 assert ok, "peer found no path"
                 paths.append(path)
-                cyc.append(dict(update_ms=update_ms, replan_ms=replan_ms))
-        line = dict(first_ms=first_ms, cycles=cyc)
+                cyc.append(dict(update_ms=update_ms, replan_ms=replan_ms,
+                                update_cpu_ms=update_cpu_ms, replan_cpu_ms=replan_cpu_ms))
+        line = dict(first_ms=first_ms, first_cpu_ms=first_cpu_ms, cycles=cyc)
         if rep == 0:
             line["paths"] = [dict(cells=[[j, i] for i, j in p]) for p in paths]
         out.append(line)
@@ -214,10 +230,12 @@ def compare(name, ref, other, maps, res):
     return same == n
 
 
-def medians(lines):
-    first = [l["first_ms"] for l in lines]
-    per = lambda key: [statistics.mean(c[key] for c in l["cycles"]) for l in lines]
-    upd, rep = per("update_ms"), per("replan_ms")
+def medians(lines, cpu=False):
+    """Medians over repetitions: the first plan, and the mean cycle of each repetition."""
+    sfx = "_cpu_ms" if cpu else "_ms"
+    first = [l["first" + sfx] for l in lines]
+    per = lambda key: [statistics.mean(c[key + sfx] for c in l["cycles"]) for l in lines]
+    upd, rep = per("update"), per("replan")
     tot = [u + r for u, r in zip(upd, rep)]
     return dict(first=statistics.median(first), cycle=statistics.median(tot),
                 update=statistics.median(upd), replan=statistics.median(rep))
@@ -258,11 +276,19 @@ def main():
     wl = read_workload(workload)
 
     runs = {"before": [], "ours": [], "peer": []}
+    first_lines = {}
     for r in range(args.rounds):
+        # One extra repetition per round and implementation, dropped: a process's (or, for
+        # the peer, a fresh planner's) first touch of its memory pays page faults that later
+        # repetitions, reusing freed memory, do not (large in a VM).
+        got = {}
         if before:
-            runs["before"] += run_ours(before, workload, args.reps)
-        runs["ours"] += run_ours(ours, workload, args.reps)
-        runs["peer"] += run_peer(dstar_lite, wl, args.reps)
+            got["before"] = run_ours(before, workload, args.reps + 1)
+        got["ours"] = run_ours(ours, workload, args.reps + 1)
+        got["peer"] = run_peer(dstar_lite, wl, args.reps + 1)
+        for k, v in got.items():
+            first_lines.setdefault(k, v[0])
+            runs[k] += v[1:]
         m = {k: medians(v[-args.reps:]) for k, v in runs.items() if v}
         print(f"round {r + 1}: " + "; ".join(
             f"{k} first {v['first']:.1f} ms, cycle {v['cycle']:.2f} ms" for k, v in m.items()),
@@ -270,32 +296,34 @@ def main():
 
     maps = path_costs(wl)
     print("\nidentity (first repetition's paths, against ours):")
-    ok = compare("peer", runs["ours"][0], runs["peer"][0], maps, wl["res"])
+    ok = compare("peer", first_lines["ours"], first_lines["peer"], maps, wl["res"])
     if before:
-        ok &= compare("ours before", runs["ours"][0], runs["before"][0], maps, wl["res"])
-    exp = runs["ours"][0]
+        ok &= compare("ours before", first_lines["ours"], first_lines["before"], maps, wl["res"])
+    exp = first_lines["ours"]
     print(f"  ours: first plan {exp['first_expansions']} expansions; cycles "
           + ", ".join(f"{c['changed']} cells / {c['expansions']} expansions" for c in exp["cycles"]))
 
     name, avx512, avx2 = cpu_name()
     n = args.rounds * args.reps
-    print(f"\n{name} ({'AVX-512' if avx512 else 'AVX2' if avx2 else 'no AVX2'}), "
-          f"single-threaded, medians of {n} repetitions, ms "
+    print(f"\n{name} ({'AVX-512' if avx512 else 'AVX2' if avx2 else 'no AVX2'}), {os.cpu_count()} CPUs, "
+          f"single-threaded, medians of {n} repetitions in {args.rounds} interleaved rounds, ms "
           f"(load average {os.getloadavg()[0]:.1f} at the end)")
-    m = {k: medians(v) for k, v in runs.items() if v}
     rows = [("first plan", "first"), ("per cycle", "cycle"),
             ("  cell updates", "update"), ("  replan", "replan")]
-    cols = [k for k in ("before", "ours", "peer") if k in m]
-    head = "".join(f"{c:>12}" for c in cols) + f"{'peer/ours':>11}"
-    if before:
-        head += f"{'before/ours':>13}"
-    print(f"{'':16}{head}")
-    for label, key in rows:
-        line = f"{label:16}" + "".join(f"{m[c][key]:12.2f}" for c in cols)
-        line += f"{m['peer'][key] / m['ours'][key]:10.1f}×"
+    cols = [k for k in ("before", "ours", "peer") if runs[k]]
+    for cpu in (False, True):
+        m = {k: medians(runs[k], cpu) for k in cols}
+        print("\nthread CPU time" if cpu else "\nwall time")
+        head = "".join(f"{c:>10}" for c in cols) + f"{'peer/ours':>11}"
         if before:
-            line += f"{m['before'][key] / m['ours'][key]:12.1f}×"
-        print(line)
+            head += f"{'before/ours':>13}"
+        print(f"{'':16}{head}")
+        for label, key in rows:
+            line = f"{label:16}" + "".join(f"{m[c][key]:10.2f}" for c in cols)
+            line += f"{m['peer'][key] / m['ours'][key]:10.1f}×"
+            if before:
+                line += f"{m['before'][key] / m['ours'][key]:12.1f}×"
+            print(line)
     if not ok:
         sys.exit("paths differ (see above)")
 

@@ -6,12 +6,19 @@
 //! the heuristic is the octile distance times `min_cost`, admissible and consistent because every
 //! finite cost is `≥ min_cost` (enforced on every write).
 //!
-//! Data layout, chosen for the 1000 × 1000 replanning budget: one flat `Vec<Node>` (g, rhs and
-//! the queue bookkeeping of a cell share a cache line), and an open list with lazy deletion
-//! ([`OpenList`], a bucket queue): a node carries a version, an entry is live only while its
-//! version matches and the node is marked queued, so "update key" and "remove" are O(1) and
-//! stale entries are dropped when they surface. g and rhs are `f64` (costs stay `f32`), so
-//! path costs agree with a Dijkstra oracle to rounding after any number of repairs.
+//! Data layout, chosen for the 1000 × 1000 replanning budget: the node state is a structure of
+//! arrays (`g`, `rhs`: `f64`; a 32-bit queue tag per cell), so that the eight neighbours of a
+//! cell are three short runs of each array, compared without branches; the open list
+//! ([`OpenList`], a fine bucket queue) uses lazy deletion: a cell's tag holds a version bumped on
+//! every push and a queued bit, an entry is live only while its tag is the cell's, so "update
+//! key" and "remove" are O(1) and stale entries are dropped when their bucket is served. g and
+//! rhs are `f64` (costs stay `f32`), so path costs agree with a Dijkstra oracle to rounding after
+//! any number of repairs.
+//!
+//! `rhs(s) = min over successors s' of c(s, s') + g(s')` holds exactly (the same float
+//! expression, and `min` is exact) for every cell but the goal after every operation, which is
+//! what lets [`DStarLite::update_cells`] repair only the cells an edge change can affect (the
+//! paper's per-edge rule) instead of recomputing every neighbour of a changed cell.
 
 use std::fmt;
 
@@ -101,30 +108,17 @@ pub enum PlanError {
     },
 }
 
-/// Per-cell search state.
-#[derive(Debug, Clone, Copy)]
-struct Node {
-    /// Cost-to-goal estimate.
-    g: f64,
-    /// One-step lookahead `min_s' c(s, s') + g(s')` (0 at the goal).
-    rhs: f64,
-    /// Bumped on every push, so older heap entries of this node are recognised as stale.
-    version: u32,
-    /// In the open list (with the entry of the current `version`).
-    queued: bool,
-    /// Scratch mark for [`DStarLite::update_cells`] (collects each affected cell once).
-    dirty: bool,
-}
+/// A cell's queue tag: bit 0 set while the cell is in the open list, bits 1–2 scratch marks
+/// of [`DStarLite::update_cells`] (clear outside it), the rest a version bumped on every push.
+const QUEUED: u32 = 1;
+/// Scratch: the cell is on the list of cells whose `rhs` a batch of changes altered.
+const TOUCHED: u32 = 2;
+/// Scratch: the cell's `rhs` must be recomputed over all successors at the end of the batch.
+const RECOMPUTE: u32 = 4;
+/// One version step.
+const VERSION: u32 = 8;
 
-const FRESH: Node = Node {
-    g: f64::INFINITY,
-    rhs: f64::INFINITY,
-    version: 0,
-    queued: false,
-    dirty: false,
-};
-
-/// What a key needs besides the node: the heuristic's origin and scale, and `km`.
+/// What a key needs besides the cell: the heuristic's origin and scale, and `km`.
 #[derive(Debug, Clone, Copy)]
 struct KeyCtx {
     sx: i64,
@@ -142,15 +136,15 @@ impl KeyCtx {
 
     /// The paper's `CalculateKey`: `[min(g, rhs) + h(start, s) + km; min(g, rhs)]`.
     #[inline(always)]
-    fn key(&self, n: &Node, x: usize, y: usize) -> Key {
-        let m = n.g.min(n.rhs);
+    fn key(&self, g: f64, rhs: f64, x: usize, y: usize) -> Key {
+        let m = g.min(rhs);
         Key::new(m + self.h(x, y) + self.km, m)
     }
 
     /// The start's key (`h(start, start) = 0`).
     #[inline(always)]
-    fn start_key(&self, n: &Node) -> Key {
-        let m = n.g.min(n.rhs);
+    fn start_key(&self, g: f64, rhs: f64) -> Key {
+        let m = g.min(rhs);
         Key::new(m + self.km, m)
     }
 }
@@ -162,38 +156,119 @@ fn octile(dx: i64, dy: i64) -> f64 {
     a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)
 }
 
-/// Marks a node's new state in the open list: (re)queued with a fresh entry when inconsistent,
-/// lazily removed when consistent (the paper's `UpdateVertex`).
-#[inline(always)]
-fn update_vertex(n: &mut Node, queue: &mut OpenList, ctx: &KeyCtx, i: usize, x: usize, y: usize) {
-    if n.g != n.rhs {
-        n.version = n.version.wrapping_add(1);
-        n.queued = true;
-        queue.push(Entry::new(ctx.key(n, x, y), i, n.version));
-    } else {
-        n.queued = false;
+/// One cell's search state and cost, 24 bytes: what an expansion or a relaxation reads of a
+/// cell is one cache line (the search is bound by memory latency on a 1000 × 1000 grid).
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    /// Cost-to-goal estimate.
+    g: f64,
+    /// One-step lookahead `min_s' c(s, s') + g(s')` (0 at the goal).
+    rhs: f64,
+    /// Queue tag (see [`QUEUED`]).
+    tag: u32,
+    /// The cell's cost, s/m (a copy of the grid's, kept equal by `update_cells`).
+    cost: f32,
+}
+
+/// The per-cell search state, indexed by row-major cell index.
+#[derive(Clone)]
+struct Nodes(Vec<Node>);
+
+impl Nodes {
+    fn new(costs: &[f32]) -> Self {
+        Self(
+            costs
+                .iter()
+                .map(|&cost| Node {
+                    g: f64::INFINITY,
+                    rhs: f64::INFINITY,
+                    tag: 0,
+                    cost,
+                })
+                .collect(),
+        )
+    }
+
+    /// Whether an open-list entry is still the cell's current one.
+    #[inline(always)]
+    fn live(&self, e: &Entry) -> bool {
+        self.0[e.idx as usize].tag == e.tag
+    }
+
+    /// Marks cell `i`'s new state in the open list: (re)queued with a fresh entry when
+    /// inconsistent, lazily removed when consistent (the paper's `UpdateVertex`). `old_min` is
+    /// `min(g, rhs)` before the caller's change.
+    ///
+    /// A queued cell whose `min(g, rhs)` did not change keeps its entry: its key is the
+    /// current one, or one computed before the start last moved, which is a lower bound of the
+    /// current one (the property `km` exists for) and is refreshed when popped, as for any cell
+    /// left in the queue between searches. (The reference's port skips such pushes too.)
+    #[inline(always)]
+    fn update_vertex(
+        &mut self,
+        queue: &mut OpenList,
+        ctx: &KeyCtx,
+        i: usize,
+        x: usize,
+        y: usize,
+        old_min: f64,
+    ) {
+        let n = &mut self.0[i];
+        if n.g != n.rhs {
+            if n.tag & QUEUED != 0 && n.g.min(n.rhs) == old_min {
+                return;
+            }
+            n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED;
+            queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag));
+        } else {
+            n.tag &= !QUEUED;
+        }
+    }
+
+    /// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
+    #[inline(always)]
+    fn min_successor(&self, topo: &Topology, i: usize, x: usize, y: usize) -> f64 {
+        let nodes = &self.0[..];
+        let via = |n: &Node, step: f64| n.cost as f64 * step + n.g;
+        if topo.interior(x, y) {
+            let w = topo.width;
+            let (a, d) = (topo.step[0], topo.step[4]);
+            // Rows y + 1, y and y − 1 of the 3 × 3 block around `i`: (west, centre, east).
+            let up = &nodes[i + w - 1..i + w + 2];
+            let mid = &nodes[i - 1..i + 2];
+            let dn = &nodes[i - w - 1..i - w + 2];
+            let diag = via(&up[0], d)
+                .min(via(&up[2], d))
+                .min(via(&dn[0], d))
+                .min(via(&dn[2], d));
+            let axis = via(&up[1], a)
+                .min(via(&mid[0], a))
+                .min(via(&mid[2], a))
+                .min(via(&dn[1], a));
+            return diag.min(axis);
+        }
+        let mut best = f64::INFINITY;
+        for d in 0..8 {
+            if let Some(j) = topo.neighbour(i, x, y, d, false) {
+                best = best.min(via(&nodes[j], topo.step[d]));
+            }
+        }
+        best
     }
 }
 
-/// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
+/// Asks the cache for the line holding `*p` (a hint: no effect on results, none where the
+/// target has no prefetch instruction).
 #[inline(always)]
-fn min_successor(
-    topo: &Topology,
-    costs: &[f32],
-    nodes: &[Node],
-    i: usize,
-    x: usize,
-    y: usize,
-) -> f64 {
-    let interior = topo.interior(x, y);
-    let mut best = f64::INFINITY;
-    for d in 0..8 {
-        if let Some(j) = topo.neighbour(i, x, y, d, interior) {
-            let v = costs[j] as f64 * topo.step[d] + nodes[j].g;
-            best = best.min(v);
-        }
+fn prefetch<T>(p: &T) {
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    // SAFETY: a prefetch never faults and has no architectural effect; `p` is a valid reference.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>((p as *const T).cast());
     }
-    best
+    #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+    let _ = p;
 }
 
 /// `(x + dx, y + dy)` for direction `d`, for a neighbour known to be in the grid.
@@ -210,7 +285,8 @@ fn shifted(x: usize, y: usize, d: usize) -> (usize, usize) {
 struct Candidate {
     /// `c(cur, n) + g(n)`.
     value: f64,
-    /// `|n − goal| + |start − n|` (Euclidean, cells), the tie-break.
+    /// `|n − goal| + |start − n|` (Euclidean, cells), the tie-break; computed when first
+    /// needed (NaN until then).
     tie: f64,
     index: usize,
     /// `c(cur, n)`.
@@ -233,14 +309,17 @@ pub struct DStarLite {
     /// The start the current `km` refers to (the paper's `s_last`).
     last_start: CellIndex,
     km: f64,
-    nodes: Vec<Node>,
+    nodes: Nodes,
     queue: OpenList,
+    /// Open-list entries held after the last compaction (see `compute_shortest_path`).
+    compacted_len: usize,
     budget: SearchBudget,
     h_scale: f64,
     /// Validated changes of the batch being applied (kept to reuse its allocation).
     pending: Vec<(u32, f32)>,
-    /// Cells whose `rhs` a batch of changes may alter.
-    dirty: Vec<u32>,
+    /// Cells whose `rhs` a batch of changes altered or must recompute, with their `rhs`
+    /// before the batch.
+    touched: Vec<(u32, f64)>,
     last_expansions: u64,
 }
 
@@ -282,31 +361,32 @@ impl DStarLite {
         // make the heuristic exceed an edge cost (keeps it consistent in floating point).
         let min_edge = grid.min_cost() as f64 * grid.resolution() as f64;
         let h_scale = min_edge * (1.0 - 1e-9);
+        let n = grid.costs().len();
         let mut planner = Self {
             topo: grid.topology(),
-            nodes: vec![FRESH; grid.costs().len()],
+            nodes: Nodes::new(grid.costs()),
+            queue: OpenList::new(min_edge, n),
+            compacted_len: 0,
             grid,
             start,
             goal,
             last_start: start,
             km: 0.0,
-            queue: OpenList::new(min_edge),
             budget,
             h_scale,
             pending: Vec::new(),
-            dirty: Vec::new(),
+            touched: Vec::new(),
             last_expansions: 0,
         };
         let ctx = planner.key_ctx();
-        let n = &mut planner.nodes[goal_i];
-        n.rhs = 0.0;
-        update_vertex(
-            n,
+        planner.nodes.0[goal_i].rhs = 0.0;
+        planner.nodes.update_vertex(
             &mut planner.queue,
             &ctx,
             goal_i,
             goal.x as usize,
             goal.y as usize,
+            f64::INFINITY,
         );
         Ok(planner)
     }
@@ -363,6 +443,12 @@ impl DStarLite {
     /// given its current value is a cheap no-op, and a cell listed twice takes its last value.
     /// The batch is validated first and applied only if every entry is valid, so an error
     /// leaves the planner untouched.
+    ///
+    /// Per changed cell `v` and each neighbour `u` (the edge `u → v` costs `v`'s cost times
+    /// the step), the paper's rule: a cheaper edge lowers `rhs(u)` to the edge's new value if
+    /// that is smaller; a dearer one makes `u` recompute its `rhs` (once, at the end of the
+    /// batch) only if the edge was `u`'s best one. A cell not yet reached (`g(v) = +inf`)
+    /// changes nobody's `rhs`.
     pub fn update_cells(
         &mut self,
         changes: impl IntoIterator<Item = (CellIndex, f32)>,
@@ -390,52 +476,71 @@ impl DStarLite {
             grid,
             topo,
             nodes,
-            queue,
             pending,
-            dirty,
+            touched,
             ..
         } = self;
         let topo: &Topology = topo;
-        dirty.clear();
+        let costs = grid.costs_mut();
+        let nodes = &mut nodes.0;
+        touched.clear();
         let mut changed = 0;
-        {
-            let costs = grid.costs_mut();
-            for &(i, cost) in pending.iter() {
-                let i = i as usize;
-                // `==` so that +inf → +inf is a no-op; NaN never gets here.
-                if costs[i] == cost {
+        for &(v, cost) in pending.iter() {
+            let v = v as usize;
+            let old = nodes[v].cost;
+            // `==` so that +inf → +inf is a no-op; NaN never gets here.
+            if old == cost {
+                continue;
+            }
+            nodes[v].cost = cost;
+            costs[v] = cost;
+            changed += 1;
+            let gv = nodes[v].g;
+            if gv == f64::INFINITY {
+                continue; // every edge into v was and stays worth +inf
+            }
+            let (x, y) = topo.coords(v);
+            let interior = topo.interior(x, y);
+            let cheaper = cost < old;
+            for d in 0..8 {
+                let Some(u) = topo.neighbour(v, x, y, d, interior) else {
+                    continue;
+                };
+                let n = &mut nodes[u];
+                if u == goal_i || n.tag & RECOMPUTE != 0 {
                     continue;
                 }
-                costs[i] = cost;
-                changed += 1;
-                // The edges into `i` changed, so the rhs of every neighbour may have.
-                let (x, y) = topo.coords(i);
-                let interior = topo.interior(x, y);
-                for d in 0..8 {
-                    if let Some(j) = topo.neighbour(i, x, y, d, interior) {
-                        let n = &mut nodes[j];
-                        if !n.dirty {
-                            n.dirty = true;
-                            dirty.push(j as u32);
+                // The edge u → v runs opposite to d: same step length.
+                let step = topo.step[d];
+                if cheaper {
+                    let cand = cost as f64 * step + gv;
+                    if cand < n.rhs {
+                        if n.tag & TOUCHED == 0 {
+                            touched.push((u as u32, n.rhs));
                         }
+                        n.tag |= TOUCHED;
+                        n.rhs = cand;
                     }
+                } else if n.rhs == old as f64 * step + gv {
+                    if n.tag & TOUCHED == 0 {
+                        touched.push((u as u32, n.rhs));
+                    }
+                    n.tag |= TOUCHED | RECOMPUTE;
                 }
             }
         }
-        let costs = grid.costs();
-        for &j in dirty.iter() {
-            let j = j as usize;
-            let (x, y) = topo.coords(j);
-            let rhs = if j == goal_i {
-                0.0
-            } else {
-                min_successor(topo, costs, nodes, j, x, y)
-            };
-            let n = &mut nodes[j];
-            n.dirty = false;
-            if n.rhs != rhs {
-                n.rhs = rhs;
-                update_vertex(n, queue, &ctx, j, x, y);
+        let nodes = &mut self.nodes;
+        for &(u, before) in self.touched.iter() {
+            let u = u as usize;
+            let (x, y) = self.topo.coords(u);
+            let t = nodes.0[u].tag;
+            nodes.0[u].tag = t & !(TOUCHED | RECOMPUTE);
+            if t & RECOMPUTE != 0 {
+                nodes.0[u].rhs = nodes.min_successor(&self.topo, u, x, y);
+            }
+            if nodes.0[u].rhs != before {
+                let old_min = nodes.0[u].g.min(before);
+                nodes.update_vertex(&mut self.queue, &ctx, u, x, y, old_min);
             }
         }
         Ok(changed)
@@ -470,7 +575,7 @@ impl DStarLite {
         };
         searched?;
         let start_i = self.start_index();
-        if self.nodes[start_i].g == f64::INFINITY {
+        if self.nodes.0[start_i].g == f64::INFINITY {
             return Err(PlanError::NoPath {
                 start: self.start,
                 goal: self.goal,
@@ -516,69 +621,110 @@ impl DStarLite {
         let start_i = self.start_index();
         let goal_i = self.goal_index();
         let max = self.budget.max_expansions();
+        // Stale entries beyond the frontiers of earlier searches are only dropped when a search
+        // reaches them; compact when they outnumber what the last compaction kept (amortised
+        // O(1) per push).
+        if self.queue.len() > 2 * self.compacted_len + (self.nodes.0.len() / 4).max(1 << 16) {
+            let nodes = &self.nodes;
+            self.queue.compact(|e| nodes.live(e));
+            self.compacted_len = self.queue.len();
+        }
         let Self {
-            grid,
-            topo,
-            nodes,
-            queue,
-            ..
+            topo, nodes, queue, ..
         } = self;
-        let costs = grid.costs();
         let topo: &Topology = topo;
-        queue.rebase();
+        let w = topo.width;
+        let (axis, diag) = (topo.step[0], topo.step[4]);
         let mut expanded = 0u64;
-        while let Some(top) = queue.pop() {
-            let u = top.idx as usize;
-            let nu = nodes[u];
-            if !(nu.queued && nu.version == top.version) {
-                continue; // stale entry
-            }
-            let s = &nodes[start_i];
-            if top.key() >= ctx.start_key(s) && s.rhs == s.g {
-                queue.push(top);
+        while let Some(top) = queue.pop(|e| nodes.live(e)) {
+            let s = &nodes.0[start_i];
+            if top.key() >= ctx.start_key(s.g, s.rhs) && s.g == s.rhs {
+                queue.unpop(top);
                 return Ok(expanded);
             }
+            let u = top.idx as usize;
+            if let Some(next) = queue.peek_hint() {
+                // The search is bound by memory latency: fetch the next cell's 3 × 3 block
+                // while this one is expanded.
+                let v = next.idx as usize;
+                let all = &nodes.0[..];
+                prefetch(&all[v]);
+                if v >= w + 1 && v + w + 1 < all.len() {
+                    prefetch(&all[v - w - 1]);
+                    prefetch(&all[v - w + 1]);
+                    prefetch(&all[v + w - 1]);
+                    prefetch(&all[v + w + 1]);
+                }
+            }
             let (x, y) = topo.coords(u);
-            let k_new = ctx.key(&nu, x, y);
+            let Node {
+                g: gu,
+                rhs: ru,
+                cost,
+                ..
+            } = nodes.0[u];
+            let k_new = ctx.key(gu, ru, x, y);
             if top.key() < k_new {
                 // Key grew since it was queued (the start moved): requeue, not an expansion.
-                queue.push(Entry::new(k_new, u, nu.version));
+                queue.push(Entry::new(k_new, u, top.tag));
                 continue;
             }
             if expanded >= max {
-                queue.push(top);
+                queue.unpop(top);
                 return Err(PlanError::BudgetExhausted { expanded });
             }
             expanded += 1;
-            let cu = costs[u] as f64;
+            let cu = cost as f64;
             let interior = topo.interior(x, y);
-            if nu.g > nu.rhs {
-                // Overconsistent: settle g and relax the predecessors.
-                let n = &mut nodes[u];
-                n.g = n.rhs;
-                n.queued = false;
-                let gu = n.g;
+            if gu > ru {
+                // Overconsistent: settle g and relax the predecessors. Every edge into u costs
+                // c(u) times the step, so a predecessor's candidate is one of two values. The
+                // goal (rhs 0) never takes a candidate: they are all positive.
+                let n = &mut nodes.0[u];
+                n.g = ru;
+                n.tag &= !QUEUED;
                 if cu == f64::INFINITY {
                     continue; // no finite edge enters u
                 }
-                for d in 0..8 {
-                    let Some(j) = topo.neighbour(u, x, y, d, interior) else {
-                        continue;
-                    };
-                    let cand = cu * topo.step[d] + gu;
-                    let n = &mut nodes[j];
-                    if cand < n.rhs && j != goal_i {
-                        n.rhs = cand;
-                        let (jx, jy) = shifted(x, y, d);
-                        update_vertex(n, queue, &ctx, j, jx, jy);
+                let (a, dg) = (cu * axis + ru, cu * diag + ru);
+                let mut better = 0u32;
+                if interior {
+                    // Compare all eight first (no branches), then visit the improved ones.
+                    let all = &nodes.0[..];
+                    let up = &all[u + w - 1..u + w + 2];
+                    let mid = &all[u - 1..u + 2];
+                    let dn = &all[u - w - 1..u - w + 2];
+                    better |= (a < mid[2].rhs) as u32;
+                    better |= ((a < mid[0].rhs) as u32) << 1;
+                    better |= ((a < up[1].rhs) as u32) << 2;
+                    better |= ((a < dn[1].rhs) as u32) << 3;
+                    better |= ((dg < up[2].rhs) as u32) << 4;
+                    better |= ((dg < dn[2].rhs) as u32) << 5;
+                    better |= ((dg < up[0].rhs) as u32) << 6;
+                    better |= ((dg < dn[0].rhs) as u32) << 7;
+                } else {
+                    for d in 0..8 {
+                        if let Some(j) = topo.neighbour(u, x, y, d, false) {
+                            let cand = if d < 4 { a } else { dg };
+                            better |= ((cand < nodes.0[j].rhs) as u32) << d;
+                        }
                     }
+                }
+                while better != 0 {
+                    let d = better.trailing_zeros() as usize;
+                    better &= better - 1;
+                    let j = topo.offset(u, d);
+                    debug_assert_ne!(j, goal_i);
+                    let n = &mut nodes.0[j];
+                    let old_min = n.g.min(n.rhs);
+                    n.rhs = if d < 4 { a } else { dg };
+                    let (jx, jy) = shifted(x, y, d);
+                    nodes.update_vertex(queue, &ctx, j, jx, jy, old_min);
                 }
             } else {
                 // Underconsistent: raise g to +inf and repair whoever relied on the old value.
-                let g_old = nu.g;
-                let n = &mut nodes[u];
-                n.g = f64::INFINITY;
-                update_vertex(n, queue, &ctx, u, x, y);
+                nodes.0[u].g = f64::INFINITY;
+                nodes.update_vertex(queue, &ctx, u, x, y, gu.min(ru));
                 if cu == f64::INFINITY {
                     continue; // nobody's rhs came through u
                 }
@@ -586,14 +732,13 @@ impl DStarLite {
                     let Some(j) = topo.neighbour(u, x, y, d, interior) else {
                         continue;
                     };
-                    if j == goal_i || nodes[j].rhs != cu * topo.step[d] + g_old {
+                    if j == goal_i || nodes.0[j].rhs != cu * topo.step[d] + gu {
                         continue;
                     }
                     let (jx, jy) = shifted(x, y, d);
-                    let rhs = min_successor(topo, costs, nodes, j, jx, jy);
-                    let n = &mut nodes[j];
-                    n.rhs = rhs;
-                    update_vertex(n, queue, &ctx, j, jx, jy);
+                    let old_min = nodes.0[j].g.min(nodes.0[j].rhs);
+                    nodes.0[j].rhs = nodes.min_successor(topo, j, jx, jy);
+                    nodes.update_vertex(queue, &ctx, j, jx, jy, old_min);
                 }
             }
         }
@@ -603,17 +748,21 @@ impl DStarLite {
     /// Greedy descent of `c + g` from the start (see [`compute_path`](Self::compute_path)).
     fn extract_path(&self, start_i: usize) -> Result<Path, PlanError> {
         let topo = &self.topo;
-        let costs = self.grid.costs();
+        let nodes = &self.nodes.0;
         let goal_i = self.goal_index();
         let (sx, sy) = (self.start.x as f64, self.start.y as f64);
         let (gx, gy) = (self.goal.x as f64, self.goal.y as f64);
+        let tie_of = |jx: usize, jy: usize| {
+            let (fx, fy) = (jx as f64, jy as f64);
+            (fx - gx).hypot(fy - gy) + (fx - sx).hypot(fy - sy)
+        };
         let mut cells = vec![self.start];
         let mut total = 0.0;
         let mut cur = start_i;
         while cur != goal_i {
             let (x, y) = topo.coords(cur);
             let here = CellIndex::new(x as i32, y as i32);
-            if cells.len() > costs.len() {
+            if cells.len() > nodes.len() {
                 return Err(PlanError::ExtractionFailed { at: here });
             }
             let interior = topo.interior(x, y);
@@ -622,18 +771,22 @@ impl DStarLite {
                 let Some(j) = topo.neighbour(cur, x, y, d, interior) else {
                     continue;
                 };
-                let c = costs[j] as f64 * topo.step[d];
-                let val = c + self.nodes[j].g;
+                let c = nodes[j].cost as f64 * topo.step[d];
+                let val = c + nodes[j].g;
                 if !val.is_finite() {
                     continue;
                 }
                 let (jx, jy) = shifted(x, y, d);
-                let (fx, fy) = (jx as f64, jy as f64);
-                let tie = (fx - gx).hypot(fy - gy) + (fx - sx).hypot(fy - sy);
-                let better = match &best {
+                let mut tie = f64::NAN;
+                let better = match &mut best {
                     None => true,
                     Some(b) => {
                         if (val - b.value).abs() <= 1e-9 * val.max(b.value) {
+                            if b.tie.is_nan() {
+                                let (bx, by) = (b.cell.x as usize, b.cell.y as usize);
+                                b.tie = tie_of(bx, by);
+                            }
+                            tie = tie_of(jx, jy);
                             tie < b.tie
                         } else {
                             val < b.value
@@ -658,9 +811,9 @@ impl DStarLite {
             cur = next.index;
         }
         debug_assert!(
-            (total - self.nodes[start_i].g).abs() <= 1e-6 * total.max(1.0),
+            (total - nodes[start_i].g).abs() <= 1e-6 * total.max(1.0),
             "extracted cost {total} differs from g(start) {}",
-            self.nodes[start_i].g
+            nodes[start_i].g
         );
         Ok(Path { cells, cost: total })
     }

@@ -372,6 +372,12 @@ impl Topology {
         x > 0 && y > 0 && x + 1 < self.width && y + 1 < self.height
     }
 
+    /// The neighbour of cell `i` in direction `d`, for a neighbour known to be in the grid.
+    #[inline(always)]
+    pub(crate) fn offset(&self, i: usize, d: usize) -> usize {
+        i.wrapping_add_signed(self.offsets[d])
+    }
+
     /// The neighbour of cell `i` at `(x, y)` in direction `d`, or None outside the grid;
     /// `interior` is [`Topology::interior`] of the cell, hoisted out of the direction loop.
     #[inline(always)]

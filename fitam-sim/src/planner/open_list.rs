@@ -1,16 +1,25 @@
-//! D* Lite's open list: a bucket queue over `k1` with an exact heap inside the current bucket.
+//! D* Lite's open list: a bucket queue over `k1` with fine buckets, exact order inside the
+//! bucket being served, and lazy deletion.
 //!
-//! Profiling the 1000 × 1000 first plan with one `std::collections::BinaryHeap` showed the
-//! heap at about 40 % of the instructions. Within one search the keys D* Lite pops are
-//! non-decreasing (LPA*'s monotonicity, for a consistent heuristic), and a relaxation raises a
-//! key by at most a few edge costs, so entries are binned by `k1` into buckets of one minimal
-//! edge cost: pushes into later buckets are O(1), and only the current bucket (~400 entries
-//! on the 1000 × 1000 benchmark) is heap-ordered. Bucketing is a monotone function of `k1`, so the pop order is
-//! exactly the key order. Keys below the current bucket (cost decreases between searches,
-//! rounding) go to a fallback heap that is always served first; [`OpenList::rebase`] re-bins
-//! everything when a new search starts below where the last one stopped.
+//! Within one search the keys D* Lite pops are non-decreasing (LPA*'s monotonicity, for a
+//! consistent heuristic), and a relaxation raises a key by at most a few edge costs. Entries
+//! are therefore binned by `k1` into buckets of 1/64 of the smallest edge cost (about 8
+//! entries each on the 1000 × 1000 benchmarks), kept as singly linked lists in one slot arena
+//! (a push is O(1) and allocation-free once the arena has grown), with a bitmap of the
+//! non-empty buckets. The bucket being served is taken out of its list, stripped of stale
+//! entries, and sorted; the rare entries pushed into it while it is served are inserted in
+//! order. Bucketing is a monotone function of `k1`, so the pop order is exactly the key order.
+//!
+//! Keys below the bucket being served (cost decreases between searches, rounding) are linked
+//! into their own buckets and the cursor moves back to them at the next pop, so a new search
+//! never re-bins the queue. Keys beyond the window wait unsorted in `far`, keys below its base
+//! in `under`; either is re-binned into a fresh window when it is reached.
+//!
+//! Stale entries (an entry whose node was pushed again or left the queue since) are dropped
+//! when their bucket is served; [`OpenList::compact`] drops the rest when they pile up beyond
+//! the last search's frontier over many replans.
 
-use std::cmp::Ordering;
+use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 /// A priority `(k1, k2)`, packed as `k1_bits · 2^64 + k2_bits` where both are bit patterns of
@@ -30,25 +39,25 @@ impl Key {
     }
 }
 
-/// An open-list entry: a key and the cell it belongs to, with the cell's version at push time
-/// (the planner drops entries whose version is no longer current: lazy deletion).
+/// An open-list entry: a key and the cell it belongs to, with the cell's queue tag at push
+/// time (the entry is live while the cell's tag still equals it: lazy deletion).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Entry {
     /// The key split in two words so that an entry is 24 bytes (a `u128` would align it to 32).
     k1: u64,
     k2: u64,
     pub(crate) idx: u32,
-    pub(crate) version: u32,
+    pub(crate) tag: u32,
 }
 
 impl Entry {
     #[inline(always)]
-    pub(crate) fn new(key: Key, idx: usize, version: u32) -> Self {
+    pub(crate) fn new(key: Key, idx: usize, tag: u32) -> Self {
         Self {
             k1: (key.0 >> 64) as u64,
             k2: key.0 as u64,
             idx: idx as u32,
-            version,
+            tag,
         }
     }
 
@@ -63,72 +72,73 @@ impl Entry {
     }
 }
 
-/// Buckets in the window; keys beyond it wait unsorted in `far` until the window moves.
-const WINDOW: usize = 1 << 12;
+/// End of a slot list.
+const NIL: u32 = u32::MAX;
+/// Buckets per smallest edge cost.
+const FINE: f64 = 64.0;
+/// Above this many entries the served bucket takes insertions in a heap instead of in order.
+const SORTED_INSERT_MAX: usize = 64;
 
-/// [`Entry`] ordered (and compared) by key only, reversed so that `BinaryHeap` (a max-heap)
-/// pops the smallest key.
+/// One arena slot: an entry and the next slot of its bucket (or of the free list).
 #[derive(Debug, Clone, Copy)]
-struct MinFirst(Entry);
-
-impl PartialEq for MinFirst {
-    fn eq(&self, other: &Self) -> bool {
-        self.0.key() == other.0.key()
-    }
-}
-
-impl Eq for MinFirst {}
-
-impl Ord for MinFirst {
-    #[inline(always)]
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.0.key().cmp(&self.0.key())
-    }
-}
-
-impl PartialOrd for MinFirst {
-    #[inline(always)]
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
+struct Slot {
+    entry: Entry,
+    next: u32,
 }
 
 /// The open list (see the module docs). Ties pop in no particular order.
 #[derive(Debug, Clone)]
 pub(crate) struct OpenList {
-    /// The narrowest bucket: the smallest possible edge cost.
-    min_width: f64,
+    /// The finest bucket width (the smallest edge cost / [`FINE`]).
+    fine: f64,
     /// `1 / bucket width`.
     inv_width: f64,
     /// `k1` at the start of bucket 0.
     base: f64,
-    /// The bucket being served; its entries live in `current`.
+    /// The bucket being served; its live entries are in `current` (sorted, smallest key last)
+    /// and `spill`, never in its list.
     at: usize,
-    current: BinaryHeap<MinFirst>,
-    /// Buckets `at + 1 .. WINDOW`, unsorted (lower indices are empty); stored as `MinFirst`
-    /// so that a bucket becomes the current heap in place.
-    buckets: Vec<Vec<MinFirst>>,
-    /// Keys at or beyond bucket `WINDOW`, unsorted.
-    far: Vec<MinFirst>,
-    /// Keys below bucket `at`, served before everything else.
-    below: BinaryHeap<MinFirst>,
+    current: Vec<Entry>,
+    /// Insertions into a large served bucket (a min-heap by key).
+    spill: BinaryHeap<Reverse<(Key, u32, u32)>>,
+    /// Head slot of each bucket's list.
+    heads: Vec<u32>,
+    /// Bit `b` set when bucket `b`'s list is non-empty.
+    occupied: Vec<u64>,
+    /// The smallest non-empty bucket below `at` (`usize::MAX` when none).
+    lowest: usize,
+    slots: Vec<Slot>,
+    /// Head of the free-slot list.
+    free: u32,
+    /// Keys at or beyond the last bucket, unsorted.
+    far: Vec<Entry>,
+    /// Keys below `base`, unsorted.
+    under: Vec<Entry>,
+    /// Entries held, stale ones included.
     len: usize,
 }
 
 impl OpenList {
-    /// An empty list binning `k1` in buckets of at least `min_width` (> 0; the smallest edge
-    /// cost, so that one relaxation moves a key by about a bucket or more).
-    pub(crate) fn new(min_width: f64) -> Self {
-        debug_assert!(min_width > 0.0 && min_width.is_finite());
+    /// An empty list with buckets of `min_edge / 64` (`min_edge` > 0: the smallest edge cost,
+    /// so that one relaxation moves a key by many buckets) and about `cells / 4` buckets.
+    pub(crate) fn new(min_edge: f64, cells: usize) -> Self {
+        debug_assert!(min_edge > 0.0 && min_edge.is_finite());
+        let buckets = (cells / 4).next_power_of_two().clamp(1 << 10, 1 << 18);
+        let fine = min_edge / FINE;
         Self {
-            min_width,
-            inv_width: 1.0 / min_width,
+            fine,
+            inv_width: 1.0 / fine,
             base: 0.0,
             at: 0,
-            current: BinaryHeap::new(),
-            buckets: vec![Vec::new(); WINDOW],
+            current: Vec::new(),
+            spill: BinaryHeap::new(),
+            heads: vec![NIL; buckets],
+            occupied: vec![0; buckets / 64],
+            lowest: usize::MAX,
+            slots: Vec::new(),
+            free: NIL,
             far: Vec::new(),
-            below: BinaryHeap::new(),
+            under: Vec::new(),
             len: 0,
         }
     }
@@ -145,92 +155,264 @@ impl OpenList {
     pub(crate) fn push(&mut self, e: Entry) {
         self.len += 1;
         let t = (e.k1() - self.base) * self.inv_width;
-        let b = t as usize; // saturating; negative t gives 0, caught by the first test
-        if t < 0.0 || b < self.at {
-            self.below.push(MinFirst(e));
-        } else if b == self.at {
-            self.current.push(MinFirst(e));
-        } else if b < WINDOW {
-            self.buckets[b].push(MinFirst(e));
-        } else {
-            self.far.push(MinFirst(e));
-        }
-    }
-
-    /// Removes and returns an entry with the smallest key.
-    #[inline]
-    pub(crate) fn pop(&mut self) -> Option<Entry> {
-        if let Some(MinFirst(e)) = self.below.pop() {
-            self.len -= 1;
-            return Some(e);
-        }
-        loop {
-            if let Some(MinFirst(e)) = self.current.pop() {
-                self.len -= 1;
-                return Some(e);
-            }
-            if self.len == 0 {
-                return None;
-            }
-            self.advance();
-        }
-    }
-
-    /// Moves `current` to the next non-empty bucket, or the window to the far keys.
-    #[cold]
-    fn advance(&mut self) {
-        let mut b = self.at + 1;
-        while b < WINDOW && self.buckets[b].is_empty() {
-            b += 1;
-        }
-        if b < WINDOW {
-            self.at = b;
-            let bucket = std::mem::take(&mut self.buckets[b]);
-            let spent = std::mem::replace(&mut self.current, BinaryHeap::from(bucket));
-            // Hand the spent (empty) heap's allocation to the bucket just emptied.
-            self.buckets[b] = spent.into_vec();
-        } else {
-            let far = std::mem::take(&mut self.far);
-            self.rebin(far);
-        }
-    }
-
-    /// Re-bins `entries` (everything held) into a window starting at their smallest `k1`,
-    /// with buckets wide enough that they all fit in its first half: a window is never
-    /// exhausted faster than the keys double their spread, so re-binning stays amortised
-    /// O(1) per entry even for a tiny `min_width`.
-    fn rebin(&mut self, mut entries: Vec<MinFirst>) {
-        let (lo, hi) = entries.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), m| {
-            (lo.min(m.0.k1()), hi.max(m.0.k1()))
-        });
-        self.base = if lo.is_finite() { lo } else { 0.0 };
-        let spread = (hi - self.base).max(0.0);
-        let width = self.min_width.max(spread * 2.0 / WINDOW as f64);
-        self.inv_width = if width.is_finite() { 1.0 / width } else { 0.0 };
-        self.at = 0;
-        self.len = 0;
-        for m in entries.drain(..) {
-            self.push(m.0);
-        }
-        if self.far.is_empty() {
-            self.far = entries; // keep the allocation
-        }
-    }
-
-    /// Re-bins everything when entries wait below the current bucket, so that a new search
-    /// (which starts lower than the last one stopped after cost decreases) is served from the
-    /// buckets again. O(len + WINDOW); a no-op otherwise.
-    pub(crate) fn rebase(&mut self) {
-        if self.below.is_empty() {
+        if t < 0.0 {
+            self.under.push(e);
             return;
         }
-        let mut all = std::mem::take(&mut self.far);
-        all.extend(self.below.drain());
-        all.extend(self.current.drain());
-        for b in self.at + 1..WINDOW {
-            all.append(&mut self.buckets[b]);
+        let b = t as usize; // saturating
+        if b == self.at {
+            self.insert_current(e);
+        } else if b < self.heads.len() {
+            self.link(b, e);
+            if b < self.at {
+                self.lowest = self.lowest.min(b);
+            }
+        } else {
+            self.far.push(e);
         }
-        self.rebin(all);
+    }
+
+    #[inline(always)]
+    fn link(&mut self, b: usize, entry: Entry) {
+        let next = self.heads[b];
+        let s = if self.free != NIL {
+            let s = self.free;
+            self.free = self.slots[s as usize].next;
+            self.slots[s as usize] = Slot { entry, next };
+            s
+        } else {
+            self.slots.push(Slot { entry, next });
+            (self.slots.len() - 1) as u32
+        };
+        self.heads[b] = s;
+        self.occupied[b / 64] |= 1 << (b % 64);
+    }
+
+    /// Into the served bucket: in order while it is small, else into the spill heap.
+    #[cold]
+    fn insert_current(&mut self, e: Entry) {
+        if self.current.len() < SORTED_INSERT_MAX {
+            let k = e.key();
+            let at = self.current.partition_point(|x| x.key() > k);
+            self.current.insert(at, e);
+        } else {
+            self.spill.push(Reverse((e.key(), e.idx, e.tag)));
+        }
+    }
+
+    /// Removes and returns a live entry with the smallest key (`live` tells stale entries,
+    /// which are dropped on the way).
+    #[inline]
+    pub(crate) fn pop(&mut self, live: impl Fn(&Entry) -> bool) -> Option<Entry> {
+        loop {
+            if self.lowest < self.at || !self.under.is_empty() {
+                self.retreat(&live);
+            }
+            let e = match (self.current.last(), self.spill.peek()) {
+                (Some(c), Some(Reverse((k, _, _)))) if *k < c.key() => self.pop_spill(),
+                (Some(_), _) => self.current.pop(),
+                (None, Some(_)) => self.pop_spill(),
+                (None, None) => {
+                    if self.len == 0 {
+                        return None;
+                    }
+                    self.advance(&live);
+                    continue;
+                }
+            };
+            let e = e.expect("checked non-empty");
+            self.len -= 1;
+            if live(&e) {
+                return Some(e);
+            }
+        }
+    }
+
+    fn pop_spill(&mut self) -> Option<Entry> {
+        self.spill.pop().map(|Reverse((k, idx, tag))| Entry {
+            k1: (k.0 >> 64) as u64,
+            k2: k.0 as u64,
+            idx,
+            tag,
+        })
+    }
+
+    /// The entry the next [`pop`](Self::pop) will most likely return (stale or not), as a
+    /// prefetch hint.
+    #[inline(always)]
+    pub(crate) fn peek_hint(&self) -> Option<&Entry> {
+        self.current.last()
+    }
+
+    /// Puts back the entry [`pop`](Self::pop) just returned (the search stops before it).
+    #[inline]
+    pub(crate) fn unpop(&mut self, e: Entry) {
+        self.len += 1;
+        self.current.push(e);
+    }
+
+    /// Serves the next non-empty bucket after `at`, or re-bins the far keys when the window is
+    /// exhausted (`current` and `spill` are empty).
+    #[cold]
+    fn advance(&mut self, live: &impl Fn(&Entry) -> bool) {
+        match self.next_occupied(self.at + 1) {
+            Some(b) => self.serve(b, live),
+            None => {
+                debug_assert!(self.under.is_empty() && self.lowest == usize::MAX);
+                let far = std::mem::take(&mut self.far);
+                self.rebuild(far, live);
+            }
+        }
+    }
+
+    /// The first non-empty bucket at or after `from`.
+    #[inline]
+    fn next_occupied(&self, from: usize) -> Option<usize> {
+        let mut w = from / 64;
+        if w >= self.occupied.len() {
+            return None;
+        }
+        let mut bits = self.occupied[w] & (!0u64 << (from % 64));
+        loop {
+            if bits != 0 {
+                return Some(w * 64 + bits.trailing_zeros() as usize);
+            }
+            w += 1;
+            if w == self.occupied.len() {
+                return None;
+            }
+            bits = self.occupied[w];
+        }
+    }
+
+    /// Makes bucket `b` (with an empty `current` and `spill`) the served one: its live entries,
+    /// sorted, into `current`.
+    fn serve(&mut self, b: usize, live: &impl Fn(&Entry) -> bool) {
+        debug_assert!(self.current.is_empty() && self.spill.is_empty());
+        self.at = b;
+        let mut s = std::mem::replace(&mut self.heads[b], NIL);
+        self.occupied[b / 64] &= !(1 << (b % 64));
+        while s != NIL {
+            let slot = self.slots[s as usize];
+            self.slots[s as usize].next = self.free;
+            self.free = s;
+            s = slot.next;
+            if live(&slot.entry) {
+                self.current.push(slot.entry);
+            } else {
+                self.len -= 1;
+            }
+        }
+        if self.current.len() <= 16 {
+            // Insertion sort, descending: a served bucket holds a handful of entries.
+            for i in 1..self.current.len() {
+                let e = self.current[i];
+                let k = e.key();
+                let mut j = i;
+                while j > 0 && self.current[j - 1].key() < k {
+                    self.current[j] = self.current[j - 1];
+                    j -= 1;
+                }
+                self.current[j] = e;
+            }
+        } else {
+            self.current
+                .sort_unstable_by_key(|e| std::cmp::Reverse(e.key()));
+        }
+    }
+
+    /// Moves the cursor back to the lowest non-empty bucket below it (keys pushed below the
+    /// served bucket), or re-bins everything when keys wait below the window's base.
+    #[cold]
+    fn retreat(&mut self, live: &impl Fn(&Entry) -> bool) {
+        if !self.under.is_empty() {
+            let all = self.drain_all();
+            self.rebuild(all, live);
+            return;
+        }
+        let b = std::mem::replace(&mut self.lowest, usize::MAX);
+        let held: Vec<Entry> = self
+            .current
+            .drain(..)
+            .chain(
+                std::mem::take(&mut self.spill)
+                    .into_iter()
+                    .map(|Reverse((k, idx, tag))| Entry {
+                        k1: (k.0 >> 64) as u64,
+                        k2: k.0 as u64,
+                        idx,
+                        tag,
+                    }),
+            )
+            .collect();
+        let at = self.at;
+        for e in held {
+            self.link(at, e);
+        }
+        self.serve(b, live);
+    }
+
+    /// Every entry held, the structure left empty (the arena and the buckets keep their
+    /// allocations).
+    fn drain_all(&mut self) -> Vec<Entry> {
+        let mut all = std::mem::take(&mut self.far);
+        all.append(&mut self.under);
+        all.append(&mut self.current);
+        all.extend(self.spill.drain().map(|Reverse((k, idx, tag))| Entry {
+            k1: (k.0 >> 64) as u64,
+            k2: k.0 as u64,
+            idx,
+            tag,
+        }));
+        let mut b = 0;
+        while let Some(found) = self.next_occupied(b) {
+            let mut s = std::mem::replace(&mut self.heads[found], NIL);
+            while s != NIL {
+                all.push(self.slots[s as usize].entry);
+                s = self.slots[s as usize].next;
+            }
+            b = found + 1;
+        }
+        self.occupied.fill(0);
+        self.slots.clear();
+        self.free = NIL;
+        self.lowest = usize::MAX;
+        self.len = 0;
+        all
+    }
+
+    /// Re-bins the live ones of `entries`, with nothing else held, into a window whose base
+    /// lies a quarter-window below their smallest `k1` (room for the lower keys of later
+    /// searches) and whose buckets are wide enough that they all fit in its first half: a
+    /// window is never exhausted faster than the keys double their spread, so re-binning stays
+    /// amortised O(1) per entry even for a tiny smallest edge cost.
+    fn rebuild(&mut self, mut entries: Vec<Entry>, live: &impl Fn(&Entry) -> bool) {
+        debug_assert!(self.current.is_empty() && self.spill.is_empty() && self.under.is_empty());
+        debug_assert!(self.next_occupied(0).is_none() && self.far.is_empty());
+        entries.retain(|e| live(e));
+        let (lo, hi) = entries.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), e| {
+            (lo.min(e.k1()), hi.max(e.k1()))
+        });
+        let lo = if lo.is_finite() { lo } else { 0.0 };
+        let n = self.heads.len() as f64;
+        let width = self.fine.max((hi - lo).max(0.0) * 2.0 / n);
+        self.inv_width = 1.0 / width;
+        self.base = lo - width * (n / 4.0);
+        self.at = 0;
+        self.lowest = usize::MAX;
+        self.slots.clear();
+        self.free = NIL;
+        self.len = 0;
+        for e in entries {
+            self.push(e);
+        }
+    }
+
+    /// Drops every stale entry (O(entries held)); for the planner to call between searches
+    /// when stale entries beyond the frontier pile up.
+    pub(crate) fn compact(&mut self, live: impl Fn(&Entry) -> bool) {
+        let all = self.drain_all();
+        self.rebuild(all, &live);
     }
 }
 
@@ -241,17 +423,23 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// Random interleavings of pushes (mostly above the last pop, some below, some far beyond
-    /// the window, many ties) and pops, with rebases, against a sorted reference.
+    /// the window, many ties), pops, stale marks, put-backs and compactions, against a sorted
+    /// reference.
     #[test]
     fn planner_open_list_pops_in_key_order() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        for round in 0..200 {
-            let mut q = OpenList::new([0.2, 1.0, 0.05, 1e-12][round % 4]);
+        for round in 0..300 {
+            let mut q = OpenList::new(
+                [0.2, 1.0, 0.05, 1e-12][round % 4],
+                [16, 5000, 1 << 22][round % 3],
+            );
+            // (key, serial); serials marked stale are dropped by `live`.
             let mut reference: Vec<(u128, u32)> = Vec::new();
+            let mut stale = std::collections::HashSet::new();
             let mut floor = 0.0f64;
             let mut serial = 0u32;
-            for _ in 0..rng.random_range(1..400) {
-                match rng.random_range(0..10) {
+            for _ in 0..rng.random_range(1..600) {
+                match rng.random_range(0..12) {
                     0..6 => {
                         let k1 = if rng.random_bool(0.15) {
                             (floor - rng.random_range(0.0..5.0)).max(0.0)
@@ -269,8 +457,9 @@ mod tests {
                         serial += 1;
                     }
                     6..9 => {
+                        reference.retain(|(_, id)| !stale.contains(id));
                         reference.sort();
-                        let got = q.pop();
+                        let got = q.pop(|e: &Entry| !stale.contains(&e.idx));
                         match reference.first().copied() {
                             None => assert_eq!(got, None),
                             Some((k, _)) => {
@@ -282,12 +471,37 @@ mod tests {
                                     .expect("popped entry was pushed");
                                 reference.remove(at);
                                 floor = f64::from_bits((k >> 64) as u64);
+                                if rng.random_bool(0.2) {
+                                    q.unpop(got);
+                                    reference.push((k, got.idx));
+                                }
                             }
                         }
                     }
-                    _ => q.rebase(),
+                    9 => {
+                        if let Some(&(_, id)) =
+                            reference.get(rng.random_range(0..reference.len().max(1)))
+                        {
+                            stale.insert(id);
+                        }
+                    }
+                    10 => q.compact(|e: &Entry| !stale.contains(&e.idx)),
+                    _ => {
+                        // A burst of keys in the served bucket (exercises the in-order insert
+                        // and the spill heap).
+                        for _ in 0..rng.random_range(0..100) {
+                            let key = Key::new(floor, rng.random_range(0.0..3.0));
+                            q.push(Entry::new(key, serial as usize, 0));
+                            reference.push((key.0, serial));
+                            serial += 1;
+                        }
+                    }
                 }
-                assert_eq!(q.len(), reference.len());
+                let held = reference
+                    .iter()
+                    .filter(|(_, id)| !stale.contains(id))
+                    .count();
+                assert!(q.len() >= held, "round {round}: {} < {held}", q.len());
             }
         }
     }
