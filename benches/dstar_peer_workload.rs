@@ -435,8 +435,9 @@ fn main() -> io::Result<()> {
             let mut planned =
                 DStarLite::new(grid, w.start, w.goal, SearchBudget::UNLIMITED).expect("in grid");
             planned.compute_path().expect("a path exists");
+            let mut p = planned.clone();
             for _ in 0..reps {
-                let mut p = planned.clone();
+                p.clone_from(&planned);
                 for (start, changes) in &w.cycles {
                     p.move_start(*start).expect("in grid");
                     p.update_cells(changes.iter().copied())

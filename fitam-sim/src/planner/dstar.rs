@@ -108,15 +108,13 @@ pub enum PlanError {
     },
 }
 
-/// A cell's queue tag: bit 0 set while the cell is in the open list, bits 1–2 scratch marks
-/// of [`DStarLite::update_cells`] (clear outside it), the rest a version bumped on every push.
+/// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 a scratch mark of
+/// [`DStarLite::update_cells`] (clear outside it), the rest a version bumped on every push.
 const QUEUED: u32 = 1;
-/// Scratch: the cell is on the list of cells whose `rhs` a batch of changes altered.
+/// Scratch: the cell is on the list of cells whose `rhs` a batch of changes may alter.
 const TOUCHED: u32 = 2;
-/// Scratch: the cell's `rhs` must be recomputed over all successors at the end of the batch.
-const RECOMPUTE: u32 = 4;
 /// One version step.
-const VERSION: u32 = 8;
+const VERSION: u32 = 4;
 
 /// What a key needs besides the cell: the heuristic's origin and scale, and `km`.
 #[derive(Debug, Clone, Copy)]
@@ -149,11 +147,12 @@ impl KeyCtx {
     }
 }
 
-/// Octile distance in cells: `max + (√2 − 1)·min` of the absolute offsets (branch-free).
+/// Octile distance in cells: `max + (√2 − 1)·min` of the absolute offsets (max and min taken
+/// on the integers, then converted exactly).
 #[inline(always)]
 fn octile(dx: i64, dy: i64) -> f64 {
-    let (a, b) = ((dx as f64).abs(), (dy as f64).abs());
-    a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)
+    let (a, b) = (dx.abs(), dy.abs());
+    a.max(b) as f64 + (std::f64::consts::SQRT_2 - 1.0) * a.min(b) as f64
 }
 
 /// One cell's search state and cost, 24 bytes: what an expansion or a relaxation reads of a
@@ -170,91 +169,82 @@ struct Node {
     cost: f32,
 }
 
-/// The per-cell search state, indexed by row-major cell index.
-#[derive(Clone)]
-struct Nodes(Vec<Node>);
+/// The per-cell search state of a grid's cells, row-major.
+fn fresh_nodes(costs: &[f32]) -> Vec<Node> {
+    costs
+        .iter()
+        .map(|&cost| Node {
+            g: f64::INFINITY,
+            rhs: f64::INFINITY,
+            tag: 0,
+            cost,
+        })
+        .collect()
+}
 
-impl Nodes {
-    fn new(costs: &[f32]) -> Self {
-        Self(
-            costs
-                .iter()
-                .map(|&cost| Node {
-                    g: f64::INFINITY,
-                    rhs: f64::INFINITY,
-                    tag: 0,
-                    cost,
-                })
-                .collect(),
-        )
+/// Whether an open-list entry is still its cell's current one.
+#[inline(always)]
+fn live(nodes: &[Node], e: &Entry) -> bool {
+    nodes[e.idx as usize].tag == e.tag
+}
+
+/// Marks cell `i`'s new state in the open list: (re)queued with a fresh entry when
+/// inconsistent, lazily removed when consistent (the paper's `UpdateVertex`). `old_min` is
+/// `min(g, rhs)` before the caller's change.
+///
+/// A queued cell whose `min(g, rhs)` did not change keeps its entry: its key is the current
+/// one, or one computed before the start last moved, which is a lower bound of the current one
+/// (the property `km` exists for) and is refreshed when popped, as for any cell left in the
+/// queue between searches. (The reference's port skips such pushes too.)
+#[inline(always)]
+fn update_vertex(
+    nodes: &mut [Node],
+    queue: &mut OpenList,
+    ctx: &KeyCtx,
+    i: usize,
+    (x, y): (usize, usize),
+    old_min: f64,
+) {
+    let n = &mut nodes[i];
+    if n.g != n.rhs {
+        if n.tag & QUEUED != 0 && n.g.min(n.rhs) == old_min {
+            return;
+        }
+        n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED;
+        queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag));
+    } else {
+        n.tag &= !QUEUED;
     }
+}
 
-    /// Whether an open-list entry is still the cell's current one.
-    #[inline(always)]
-    fn live(&self, e: &Entry) -> bool {
-        self.0[e.idx as usize].tag == e.tag
+/// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
+#[inline(always)]
+fn min_successor(nodes: &[Node], topo: &Topology, i: usize, (x, y): (usize, usize)) -> f64 {
+    let via = |n: &Node, step: f64| n.cost as f64 * step + n.g;
+    if topo.interior(x, y) {
+        let w = topo.width;
+        let (a, d) = (topo.step[0], topo.step[4]);
+        // Rows y + 1, y and y − 1 of the 3 × 3 block around `i`: (west, centre, east).
+        let up = &nodes[i + w - 1..i + w + 2];
+        let mid = &nodes[i - 1..i + 2];
+        let dn = &nodes[i - w - 1..i - w + 2];
+        let diag = via(&up[0], d)
+            .min(via(&up[2], d))
+            .min(via(&dn[0], d))
+            .min(via(&dn[2], d));
+        let axis = via(&up[1], a)
+            .min(via(&mid[0], a))
+            .min(via(&mid[2], a))
+            .min(via(&dn[1], a));
+        return diag.min(axis);
     }
-
-    /// Marks cell `i`'s new state in the open list: (re)queued with a fresh entry when
-    /// inconsistent, lazily removed when consistent (the paper's `UpdateVertex`). `old_min` is
-    /// `min(g, rhs)` before the caller's change.
-    ///
-    /// A queued cell whose `min(g, rhs)` did not change keeps its entry: its key is the
-    /// current one, or one computed before the start last moved, which is a lower bound of the
-    /// current one (the property `km` exists for) and is refreshed when popped, as for any cell
-    /// left in the queue between searches. (The reference's port skips such pushes too.)
-    #[inline(always)]
-    fn update_vertex(
-        &mut self,
-        queue: &mut OpenList,
-        ctx: &KeyCtx,
-        i: usize,
-        x: usize,
-        y: usize,
-        old_min: f64,
-    ) {
-        let n = &mut self.0[i];
-        if n.g != n.rhs {
-            if n.tag & QUEUED != 0 && n.g.min(n.rhs) == old_min {
-                return;
-            }
-            n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED;
-            queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag));
-        } else {
-            n.tag &= !QUEUED;
+    let mut best = f64::INFINITY;
+    for d in 0..8 {
+        if let Some(j) = topo.neighbour(i, x, y, d, false) {
+            best = best.min(via(&nodes[j], topo.step[d]));
         }
     }
-
-    /// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
-    #[inline(always)]
-    fn min_successor(&self, topo: &Topology, i: usize, x: usize, y: usize) -> f64 {
-        let nodes = &self.0[..];
-        let via = |n: &Node, step: f64| n.cost as f64 * step + n.g;
-        if topo.interior(x, y) {
-            let w = topo.width;
-            let (a, d) = (topo.step[0], topo.step[4]);
-            // Rows y + 1, y and y − 1 of the 3 × 3 block around `i`: (west, centre, east).
-            let up = &nodes[i + w - 1..i + w + 2];
-            let mid = &nodes[i - 1..i + 2];
-            let dn = &nodes[i - w - 1..i - w + 2];
-            let diag = via(&up[0], d)
-                .min(via(&up[2], d))
-                .min(via(&dn[0], d))
-                .min(via(&dn[2], d));
-            let axis = via(&up[1], a)
-                .min(via(&mid[0], a))
-                .min(via(&mid[2], a))
-                .min(via(&dn[1], a));
-            return diag.min(axis);
-        }
-        let mut best = f64::INFINITY;
-        for d in 0..8 {
-            if let Some(j) = topo.neighbour(i, x, y, d, false) {
-                best = best.min(via(&nodes[j], topo.step[d]));
-            }
-        }
-        best
-    }
+    best
 }
 
 /// Asks the cache for the line holding `*p` (a hint: no effect on results, none where the
@@ -309,16 +299,18 @@ pub struct DStarLite {
     /// The start the current `km` refers to (the paper's `s_last`).
     last_start: CellIndex,
     km: f64,
-    nodes: Nodes,
+    nodes: Vec<Node>,
     queue: OpenList,
     /// Open-list entries held after the last compaction (see `compute_shortest_path`).
     compacted_len: usize,
+    /// Whether some queued key may be older than the last start move (and so lag its
+    /// current value); false until the start first moves.
+    keys_may_lag: bool,
     budget: SearchBudget,
     h_scale: f64,
     /// Validated changes of the batch being applied (kept to reuse its allocation).
     pending: Vec<(u32, f32)>,
-    /// Cells whose `rhs` a batch of changes altered or must recompute, with their `rhs`
-    /// before the batch.
+    /// Cells whose `rhs` a batch of changes may alter, with their `rhs` before the batch.
     touched: Vec<(u32, f64)>,
     last_expansions: u64,
 }
@@ -364,9 +356,10 @@ impl DStarLite {
         let n = grid.costs().len();
         let mut planner = Self {
             topo: grid.topology(),
-            nodes: Nodes::new(grid.costs()),
+            nodes: fresh_nodes(grid.costs()),
             queue: OpenList::new(min_edge, n),
             compacted_len: 0,
+            keys_may_lag: false,
             grid,
             start,
             goal,
@@ -379,13 +372,13 @@ impl DStarLite {
             last_expansions: 0,
         };
         let ctx = planner.key_ctx();
-        planner.nodes.0[goal_i].rhs = 0.0;
-        planner.nodes.update_vertex(
+        planner.nodes[goal_i].rhs = 0.0;
+        update_vertex(
+            &mut planner.nodes,
             &mut planner.queue,
             &ctx,
             goal_i,
-            goal.x as usize,
-            goal.y as usize,
+            (goal.x as usize, goal.y as usize),
             f64::INFINITY,
         );
         Ok(planner)
@@ -444,17 +437,19 @@ impl DStarLite {
     /// The batch is validated first and applied only if every entry is valid, so an error
     /// leaves the planner untouched.
     ///
-    /// Per changed cell `v` and each neighbour `u` (the edge `u → v` costs `v`'s cost times
-    /// the step), the paper's rule: a cheaper edge lowers `rhs(u)` to the edge's new value if
-    /// that is smaller; a dearer one makes `u` recompute its `rhs` (once, at the end of the
-    /// batch) only if the edge was `u`'s best one. A cell not yet reached (`g(v) = +inf`)
-    /// changes nobody's `rhs`.
+    /// A changed cell `v` changes the edges into it, so the `rhs` of each of its neighbours
+    /// may change: each such neighbour is collected once and its `rhs` recomputed over all
+    /// its successors after the batch (one pass over a 3 × 3 block, cheaper than the paper's
+    /// per-edge rule when, as for a far-field frame, most of a cell's neighbours changed
+    /// together). A changed cell not yet reached (`g(v) = +inf`) changes nobody's `rhs`.
     pub fn update_cells(
         &mut self,
         changes: impl IntoIterator<Item = (CellIndex, f32)>,
     ) -> Result<usize, CellCostError> {
         let min_cost = self.grid.min_cost();
+        let changes = changes.into_iter();
         self.pending.clear();
+        self.pending.reserve(changes.size_hint().0);
         for (cell, cost) in changes {
             let i = self
                 .grid
@@ -476,71 +471,71 @@ impl DStarLite {
             grid,
             topo,
             nodes,
+            queue,
             pending,
             touched,
             ..
         } = self;
-        let topo: &Topology = topo;
+        let topo: Topology = *topo;
         let costs = grid.costs_mut();
-        let nodes = &mut nodes.0;
+        let nodes: &mut [Node] = nodes;
+        let w = topo.width;
         touched.clear();
         let mut changed = 0;
+        let mut mark = |nodes: &mut [Node], u: usize| {
+            let n = &mut nodes[u];
+            if n.tag & TOUCHED == 0 {
+                n.tag |= TOUCHED;
+                touched.push((u as u32, n.rhs));
+            }
+        };
         for &(v, cost) in pending.iter() {
             let v = v as usize;
-            let old = nodes[v].cost;
+            let n = &mut nodes[v];
             // `==` so that +inf → +inf is a no-op; NaN never gets here.
-            if old == cost {
+            if n.cost == cost {
                 continue;
             }
-            nodes[v].cost = cost;
+            n.cost = cost;
             costs[v] = cost;
             changed += 1;
-            let gv = nodes[v].g;
-            if gv == f64::INFINITY {
+            if n.g == f64::INFINITY {
                 continue; // every edge into v was and stays worth +inf
             }
             let (x, y) = topo.coords(v);
-            let interior = topo.interior(x, y);
-            let cheaper = cost < old;
-            for d in 0..8 {
-                let Some(u) = topo.neighbour(v, x, y, d, interior) else {
-                    continue;
-                };
-                let n = &mut nodes[u];
-                if u == goal_i || n.tag & RECOMPUTE != 0 {
-                    continue;
+            if topo.interior(x, y) {
+                for u in [
+                    v - w - 1,
+                    v - w,
+                    v - w + 1,
+                    v - 1,
+                    v + 1,
+                    v + w - 1,
+                    v + w,
+                    v + w + 1,
+                ] {
+                    mark(nodes, u);
                 }
-                // The edge u → v runs opposite to d: same step length.
-                let step = topo.step[d];
-                if cheaper {
-                    let cand = cost as f64 * step + gv;
-                    if cand < n.rhs {
-                        if n.tag & TOUCHED == 0 {
-                            touched.push((u as u32, n.rhs));
-                        }
-                        n.tag |= TOUCHED;
-                        n.rhs = cand;
+            } else {
+                for d in 0..8 {
+                    if let Some(u) = topo.neighbour(v, x, y, d, false) {
+                        mark(nodes, u);
                     }
-                } else if n.rhs == old as f64 * step + gv {
-                    if n.tag & TOUCHED == 0 {
-                        touched.push((u as u32, n.rhs));
-                    }
-                    n.tag |= TOUCHED | RECOMPUTE;
                 }
             }
         }
-        let nodes = &mut self.nodes;
-        for &(u, before) in self.touched.iter() {
+        for &(u, before) in touched.iter() {
             let u = u as usize;
-            let (x, y) = self.topo.coords(u);
-            let t = nodes.0[u].tag;
-            nodes.0[u].tag = t & !(TOUCHED | RECOMPUTE);
-            if t & RECOMPUTE != 0 {
-                nodes.0[u].rhs = nodes.min_successor(&self.topo, u, x, y);
+            nodes[u].tag &= !TOUCHED;
+            if u == goal_i {
+                continue; // rhs(goal) = 0 whatever the costs
             }
-            if nodes.0[u].rhs != before {
-                let old_min = nodes.0[u].g.min(before);
-                nodes.update_vertex(&mut self.queue, &ctx, u, x, y, old_min);
+            let xy = topo.coords(u);
+            let rhs = min_successor(nodes, &topo, u, xy);
+            if rhs != before {
+                let old_min = nodes[u].g.min(before);
+                nodes[u].rhs = rhs;
+                update_vertex(nodes, queue, &ctx, u, xy, old_min);
             }
         }
         Ok(changed)
@@ -575,7 +570,7 @@ impl DStarLite {
         };
         searched?;
         let start_i = self.start_index();
-        if self.nodes.0[start_i].g == f64::INFINITY {
+        if self.nodes[start_i].g == f64::INFINITY {
             return Err(PlanError::NoPath {
                 start: self.start,
                 goal: self.goal,
@@ -588,6 +583,7 @@ impl DStarLite {
     /// before any key is computed is equivalent and keeps `move_start` trivially cheap).
     fn sync_start(&mut self) {
         if self.start != self.last_start {
+            self.keys_may_lag = true;
             self.km += octile(
                 (self.start.x - self.last_start.x) as i64,
                 (self.start.y - self.last_start.y) as i64,
@@ -624,21 +620,27 @@ impl DStarLite {
         // Stale entries beyond the frontiers of earlier searches are only dropped when a search
         // reaches them; compact when they outnumber what the last compaction kept (amortised
         // O(1) per push).
-        if self.queue.len() > 2 * self.compacted_len + (self.nodes.0.len() / 4).max(1 << 16) {
-            let nodes = &self.nodes;
-            self.queue.compact(|e| nodes.live(e));
+        if self.queue.len() > 2 * self.compacted_len + (self.nodes.len() / 4).max(1 << 16) {
+            let nodes = &self.nodes[..];
+            self.queue.compact(|e| live(nodes, e));
             self.compacted_len = self.queue.len();
         }
+        if self.queue.len() == 0 {
+            self.keys_may_lag = false;
+        }
+        let keys_may_lag = self.keys_may_lag;
         let Self {
             topo, nodes, queue, ..
         } = self;
-        let topo: &Topology = topo;
+        // Locals, so that the hot loop keeps them in registers.
+        let topo: Topology = *topo;
+        let nodes: &mut [Node] = nodes;
         let w = topo.width;
         let (axis, diag) = (topo.step[0], topo.step[4]);
         let mut expanded = 0u64;
-        while let Some(top) = queue.pop(|e| nodes.live(e)) {
-            let s = &nodes.0[start_i];
-            if top.key() >= ctx.start_key(s.g, s.rhs) && s.g == s.rhs {
+        while let Some(top) = queue.pop(|e| live(nodes, e)) {
+            let s = &nodes[start_i];
+            if s.g == s.rhs && top.key() >= ctx.start_key(s.g, s.rhs) {
                 queue.unpop(top);
                 return Ok(expanded);
             }
@@ -647,13 +649,12 @@ impl DStarLite {
                 // The search is bound by memory latency: fetch the next cell's 3 × 3 block
                 // while this one is expanded.
                 let v = next.idx as usize;
-                let all = &nodes.0[..];
-                prefetch(&all[v]);
-                if v >= w + 1 && v + w + 1 < all.len() {
-                    prefetch(&all[v - w - 1]);
-                    prefetch(&all[v - w + 1]);
-                    prefetch(&all[v + w - 1]);
-                    prefetch(&all[v + w + 1]);
+                prefetch(&nodes[v]);
+                if v > w && v + w + 1 < nodes.len() {
+                    prefetch(&nodes[v - w - 1]);
+                    prefetch(&nodes[v - w + 1]);
+                    prefetch(&nodes[v + w - 1]);
+                    prefetch(&nodes[v + w + 1]);
                 }
             }
             let (x, y) = topo.coords(u);
@@ -662,12 +663,16 @@ impl DStarLite {
                 rhs: ru,
                 cost,
                 ..
-            } = nodes.0[u];
-            let k_new = ctx.key(gu, ru, x, y);
-            if top.key() < k_new {
-                // Key grew since it was queued (the start moved): requeue, not an expansion.
-                queue.push(Entry::new(k_new, u, top.tag));
-                continue;
+            } = nodes[u];
+            if keys_may_lag {
+                let k_new = ctx.key(gu, ru, x, y);
+                if top.key() < k_new {
+                    // Key grew since it was queued (the start moved): requeue, not an
+                    // expansion. (A live entry's key differs from the current one only then:
+                    // its min(g, rhs) is the cell's, see `update_vertex`.)
+                    queue.push(Entry::new(k_new, u, top.tag));
+                    continue;
+                }
             }
             if expanded >= max {
                 queue.unpop(top);
@@ -680,7 +685,7 @@ impl DStarLite {
                 // Overconsistent: settle g and relax the predecessors. Every edge into u costs
                 // c(u) times the step, so a predecessor's candidate is one of two values. The
                 // goal (rhs 0) never takes a candidate: they are all positive.
-                let n = &mut nodes.0[u];
+                let n = &mut nodes[u];
                 n.g = ru;
                 n.tag &= !QUEUED;
                 if cu == f64::INFINITY {
@@ -690,10 +695,9 @@ impl DStarLite {
                 let mut better = 0u32;
                 if interior {
                     // Compare all eight first (no branches), then visit the improved ones.
-                    let all = &nodes.0[..];
-                    let up = &all[u + w - 1..u + w + 2];
-                    let mid = &all[u - 1..u + 2];
-                    let dn = &all[u - w - 1..u - w + 2];
+                    let up = &nodes[u + w - 1..u + w + 2];
+                    let mid = &nodes[u - 1..u + 2];
+                    let dn = &nodes[u - w - 1..u - w + 2];
                     better |= (a < mid[2].rhs) as u32;
                     better |= ((a < mid[0].rhs) as u32) << 1;
                     better |= ((a < up[1].rhs) as u32) << 2;
@@ -706,7 +710,7 @@ impl DStarLite {
                     for d in 0..8 {
                         if let Some(j) = topo.neighbour(u, x, y, d, false) {
                             let cand = if d < 4 { a } else { dg };
-                            better |= ((cand < nodes.0[j].rhs) as u32) << d;
+                            better |= ((cand < nodes[j].rhs) as u32) << d;
                         }
                     }
                 }
@@ -715,16 +719,15 @@ impl DStarLite {
                     better &= better - 1;
                     let j = topo.offset(u, d);
                     debug_assert_ne!(j, goal_i);
-                    let n = &mut nodes.0[j];
+                    let n = &mut nodes[j];
                     let old_min = n.g.min(n.rhs);
                     n.rhs = if d < 4 { a } else { dg };
-                    let (jx, jy) = shifted(x, y, d);
-                    nodes.update_vertex(queue, &ctx, j, jx, jy, old_min);
+                    update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
                 }
             } else {
                 // Underconsistent: raise g to +inf and repair whoever relied on the old value.
-                nodes.0[u].g = f64::INFINITY;
-                nodes.update_vertex(queue, &ctx, u, x, y, gu.min(ru));
+                nodes[u].g = f64::INFINITY;
+                update_vertex(nodes, queue, &ctx, u, (x, y), gu.min(ru));
                 if cu == f64::INFINITY {
                     continue; // nobody's rhs came through u
                 }
@@ -732,13 +735,13 @@ impl DStarLite {
                     let Some(j) = topo.neighbour(u, x, y, d, interior) else {
                         continue;
                     };
-                    if j == goal_i || nodes.0[j].rhs != cu * topo.step[d] + gu {
+                    if j == goal_i || nodes[j].rhs != cu * topo.step[d] + gu {
                         continue;
                     }
-                    let (jx, jy) = shifted(x, y, d);
-                    let old_min = nodes.0[j].g.min(nodes.0[j].rhs);
-                    nodes.0[j].rhs = nodes.min_successor(topo, j, jx, jy);
-                    nodes.update_vertex(queue, &ctx, j, jx, jy, old_min);
+                    let jxy = shifted(x, y, d);
+                    let old_min = nodes[j].g.min(nodes[j].rhs);
+                    nodes[j].rhs = min_successor(nodes, &topo, j, jxy);
+                    update_vertex(nodes, queue, &ctx, j, jxy, old_min);
                 }
             }
         }
@@ -748,7 +751,7 @@ impl DStarLite {
     /// Greedy descent of `c + g` from the start (see [`compute_path`](Self::compute_path)).
     fn extract_path(&self, start_i: usize) -> Result<Path, PlanError> {
         let topo = &self.topo;
-        let nodes = &self.nodes.0;
+        let nodes = &self.nodes[..];
         let goal_i = self.goal_index();
         let (sx, sy) = (self.start.x as f64, self.start.y as f64);
         let (gx, gy) = (self.goal.x as f64, self.goal.y as f64);

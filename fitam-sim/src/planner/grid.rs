@@ -369,7 +369,10 @@ impl Topology {
     /// True when all 8 neighbours of `(x, y)` lie in the grid (no per-neighbour checks needed).
     #[inline(always)]
     pub(crate) fn interior(&self, x: usize, y: usize) -> bool {
-        x > 0 && y > 0 && x + 1 < self.width && y + 1 < self.height
+        // 1 ≤ x ≤ width − 2 (no cell when width < 3: the bound wraps to 0 or usize::MAX, and
+        // x − 1 wraps to usize::MAX for x = 0), likewise y; `&` keeps it branch-free.
+        (x.wrapping_sub(1) < self.width.wrapping_sub(2))
+            & (y.wrapping_sub(1) < self.height.wrapping_sub(2))
     }
 
     /// The neighbour of cell `i` in direction `d`, for a neighbour known to be in the grid.

@@ -75,11 +75,11 @@ impl Entry {
 /// End of a slot list.
 const NIL: u32 = u32::MAX;
 /// Buckets per smallest edge cost.
-const FINE: f64 = 64.0;
+const FINE: f64 = 16.0;
 /// Above this many entries the served bucket takes insertions in a heap instead of in order.
 const SORTED_INSERT_MAX: usize = 64;
 
-/// One arena slot: an entry and the next slot of its bucket (or of the free list).
+/// One arena slot: an entry and the next slot of its bucket.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     entry: Entry,
@@ -93,8 +93,11 @@ pub(crate) struct OpenList {
     fine: f64,
     /// `1 / bucket width`.
     inv_width: f64,
-    /// `k1` at the start of bucket 0.
+    /// `k1` at the centre of bucket 0 (bucket `b` holds `t = (k1 − base) / width` rounding
+    /// to `b`).
     base: f64,
+    /// `heads.len() − 1` as a float: keys with `t` at or beyond it wait in `far`.
+    last_bucket: f64,
     /// The bucket being served; its live entries are in `current` (sorted, smallest key last)
     /// and `spill`, never in its list.
     at: usize,
@@ -108,8 +111,8 @@ pub(crate) struct OpenList {
     /// The smallest non-empty bucket below `at` (`usize::MAX` when none).
     lowest: usize,
     slots: Vec<Slot>,
-    /// Head of the free-slot list.
-    free: u32,
+    /// Free slots.
+    free: Vec<u32>,
     /// Keys at or beyond the last bucket, unsorted.
     far: Vec<Entry>,
     /// Keys below `base`, unsorted.
@@ -133,10 +136,11 @@ impl OpenList {
             current: Vec::new(),
             spill: BinaryHeap::new(),
             heads: vec![NIL; buckets],
+            last_bucket: (buckets - 1) as f64,
             occupied: vec![0; buckets / 64],
             lowest: usize::MAX,
             slots: Vec::new(),
-            free: NIL,
+            free: Vec::new(),
             far: Vec::new(),
             under: Vec::new(),
             len: 0,
@@ -149,24 +153,36 @@ impl OpenList {
     }
 
     /// Files `e` by the bucket of its `k1`. The bucket is a monotone non-decreasing function
-    /// of `k1` (float subtraction, multiplication and the saturating cast all are), which is
-    /// what keeps the pop order exact.
-    #[inline]
+    /// of `k1` (float subtraction, multiplication and rounding to the nearest integer all
+    /// are), which is what keeps the pop order exact.
+    #[inline(always)]
     pub(crate) fn push(&mut self, e: Entry) {
         self.len += 1;
         let t = (e.k1() - self.base) * self.inv_width;
+        // Below the last bucket (which stays empty: one below it rounds up to it at most)...
+        if t >= 0.0 && t < self.last_bucket {
+            // ...round to the nearest integer by the 2^52 trick: exact and monotone for
+            // 0 ≤ t < 2^52, and cheaper than a saturating cast.
+            const MAGIC: f64 = 4_503_599_627_370_496.0; // 2^52
+            let b = ((t + MAGIC).to_bits() - MAGIC.to_bits()) as usize;
+            if b != self.at {
+                self.link(b, e);
+                if b < self.at {
+                    self.lowest = self.lowest.min(b);
+                }
+            } else {
+                self.insert_current(e);
+            }
+        } else {
+            self.push_outside(e, t);
+        }
+    }
+
+    /// Keys below the window's base or at or beyond its last bucket.
+    #[cold]
+    fn push_outside(&mut self, e: Entry, t: f64) {
         if t < 0.0 {
             self.under.push(e);
-            return;
-        }
-        let b = t as usize; // saturating
-        if b == self.at {
-            self.insert_current(e);
-        } else if b < self.heads.len() {
-            self.link(b, e);
-            if b < self.at {
-                self.lowest = self.lowest.min(b);
-            }
         } else {
             self.far.push(e);
         }
@@ -175,9 +191,9 @@ impl OpenList {
     #[inline(always)]
     fn link(&mut self, b: usize, entry: Entry) {
         let next = self.heads[b];
-        let s = if self.free != NIL {
-            let s = self.free;
-            self.free = self.slots[s as usize].next;
+        // The free slots are a stack of indices, not a list threaded through the slots: taking
+        // one reads no cold slot (a list would chain a cache miss per push).
+        let s = if let Some(s) = self.free.pop() {
             self.slots[s as usize] = Slot { entry, next };
             s
         } else {
@@ -205,26 +221,48 @@ impl OpenList {
     #[inline]
     pub(crate) fn pop(&mut self, live: impl Fn(&Entry) -> bool) -> Option<Entry> {
         loop {
-            if self.lowest < self.at || !self.under.is_empty() {
-                self.retreat(&live);
-            }
-            let e = match (self.current.last(), self.spill.peek()) {
-                (Some(c), Some(Reverse((k, _, _)))) if *k < c.key() => self.pop_spill(),
-                (Some(_), _) => self.current.pop(),
-                (None, Some(_)) => self.pop_spill(),
-                (None, None) => {
-                    if self.len == 0 {
-                        return None;
+            let e = if self.lowest == usize::MAX && self.under.is_empty() && self.spill.is_empty() {
+                // The common case: the served bucket's next entry.
+                match self.current.pop() {
+                    Some(e) => e,
+                    None => {
+                        if self.len == 0 {
+                            return None;
+                        }
+                        self.advance(&live);
+                        continue;
                     }
-                    self.advance(&live);
-                    continue;
+                }
+            } else {
+                match self.pop_irregular(&live) {
+                    Some(e) => e,
+                    None if self.len == 0 => return None,
+                    None => {
+                        self.advance(&live);
+                        continue;
+                    }
                 }
             };
-            let e = e.expect("checked non-empty");
             self.len -= 1;
             if live(&e) {
                 return Some(e);
             }
+        }
+    }
+
+    /// [`pop`](Self::pop) with keys waiting below the served bucket or in the spill heap:
+    /// the smallest of the served bucket, or None when it is empty.
+    #[cold]
+    fn pop_irregular(&mut self, live: &impl Fn(&Entry) -> bool) -> Option<Entry> {
+        // `lowest` is only ever set below `at`.
+        if self.lowest != usize::MAX || !self.under.is_empty() {
+            self.retreat(live);
+        }
+        match (self.current.last(), self.spill.peek()) {
+            (Some(c), Some(Reverse((k, _, _)))) if *k < c.key() => self.pop_spill(),
+            (Some(_), _) => self.current.pop(),
+            (None, Some(_)) => self.pop_spill(),
+            (None, None) => None,
         }
     }
 
@@ -294,8 +332,7 @@ impl OpenList {
         self.occupied[b / 64] &= !(1 << (b % 64));
         while s != NIL {
             let slot = self.slots[s as usize];
-            self.slots[s as usize].next = self.free;
-            self.free = s;
+            self.free.push(s);
             s = slot.next;
             if live(&slot.entry) {
                 self.current.push(slot.entry);
@@ -303,8 +340,8 @@ impl OpenList {
                 self.len -= 1;
             }
         }
-        if self.current.len() <= 16 {
-            // Insertion sort, descending: a served bucket holds a handful of entries.
+        if self.current.len() <= 48 {
+            // Insertion sort, descending: a served bucket holds a few dozen entries.
             for i in 1..self.current.len() {
                 let e = self.current[i];
                 let k = e.key();
@@ -375,7 +412,7 @@ impl OpenList {
         }
         self.occupied.fill(0);
         self.slots.clear();
-        self.free = NIL;
+        self.free.clear();
         self.lowest = usize::MAX;
         self.len = 0;
         all
@@ -401,7 +438,7 @@ impl OpenList {
         self.at = 0;
         self.lowest = usize::MAX;
         self.slots.clear();
-        self.free = NIL;
+        self.free.clear();
         self.len = 0;
         for e in entries {
             self.push(e);
