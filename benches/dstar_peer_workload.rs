@@ -394,6 +394,17 @@ fn run_once(w: &Workload, with_paths: bool) -> String {
     )
 }
 
+/// The workload's cycles on `p` (a function of its own, for a profiler to select).
+#[inline(never)]
+fn profiled_cycles(p: &mut DStarLite, w: &Workload) {
+    for (start, changes) in &w.cycles {
+        p.move_start(*start).expect("in grid");
+        p.update_cells(changes.iter().copied())
+            .expect("valid costs");
+        std::hint::black_box(p.compute_path().expect("a path exists"));
+    }
+}
+
 fn main() -> io::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let usage = || {
@@ -438,12 +449,7 @@ fn main() -> io::Result<()> {
             let mut p = planned.clone();
             for _ in 0..reps {
                 p.clone_from(&planned);
-                for (start, changes) in &w.cycles {
-                    p.move_start(*start).expect("in grid");
-                    p.update_cells(changes.iter().copied())
-                        .expect("valid costs");
-                    std::hint::black_box(p.compute_path().expect("a path exists"));
-                }
+                profiled_cycles(&mut p, &w);
             }
         }
         _ => usage(),

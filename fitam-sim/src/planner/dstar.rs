@@ -135,16 +135,23 @@ impl KeyCtx {
     /// The paper's `CalculateKey`: `[min(g, rhs) + h(start, s) + km; min(g, rhs)]`.
     #[inline(always)]
     fn key(&self, g: f64, rhs: f64, x: usize, y: usize) -> Key {
-        let m = g.min(rhs);
+        let m = fmin(g, rhs);
         Key::new(m + self.h(x, y) + self.km, m)
     }
 
     /// The start's key (`h(start, start) = 0`).
     #[inline(always)]
     fn start_key(&self, g: f64, rhs: f64) -> Key {
-        let m = g.min(rhs);
+        let m = fmin(g, rhs);
         Key::new(m + self.km, m)
     }
+}
+
+/// `min(a, b)` for values that are never NaN (costs, g and rhs), as one `minsd`: equal to
+/// `f64::min` there, without its NaN handling.
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
 }
 
 /// Octile distance in cells: `max + (√2 − 1)·min` of the absolute offsets (max and min taken
@@ -207,7 +214,7 @@ fn update_vertex(
 ) {
     let n = &mut nodes[i];
     if n.g != n.rhs {
-        if n.tag & QUEUED != 0 && n.g.min(n.rhs) == old_min {
+        if n.tag & QUEUED != 0 && fmin(n.g, n.rhs) == old_min {
             return;
         }
         n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED;
@@ -228,20 +235,20 @@ fn min_successor(nodes: &[Node], topo: &Topology, i: usize, (x, y): (usize, usiz
         let up = &nodes[i + w - 1..i + w + 2];
         let mid = &nodes[i - 1..i + 2];
         let dn = &nodes[i - w - 1..i - w + 2];
-        let diag = via(&up[0], d)
-            .min(via(&up[2], d))
-            .min(via(&dn[0], d))
-            .min(via(&dn[2], d));
-        let axis = via(&up[1], a)
-            .min(via(&mid[0], a))
-            .min(via(&mid[2], a))
-            .min(via(&dn[1], a));
-        return diag.min(axis);
+        let diag = fmin(
+            fmin(via(&up[0], d), via(&up[2], d)),
+            fmin(via(&dn[0], d), via(&dn[2], d)),
+        );
+        let axis = fmin(
+            fmin(via(&up[1], a), via(&mid[0], a)),
+            fmin(via(&mid[2], a), via(&dn[1], a)),
+        );
+        return fmin(diag, axis);
     }
     let mut best = f64::INFINITY;
     for d in 0..8 {
         if let Some(j) = topo.neighbour(i, x, y, d, false) {
-            best = best.min(via(&nodes[j], topo.step[d]));
+            best = fmin(best, via(&nodes[j], topo.step[d]));
         }
     }
     best
@@ -533,7 +540,7 @@ impl DStarLite {
             let xy = topo.coords(u);
             let rhs = min_successor(nodes, &topo, u, xy);
             if rhs != before {
-                let old_min = nodes[u].g.min(before);
+                let old_min = fmin(nodes[u].g, before);
                 nodes[u].rhs = rhs;
                 update_vertex(nodes, queue, &ctx, u, xy, old_min);
             }
@@ -720,14 +727,14 @@ impl DStarLite {
                     let j = topo.offset(u, d);
                     debug_assert_ne!(j, goal_i);
                     let n = &mut nodes[j];
-                    let old_min = n.g.min(n.rhs);
+                    let old_min = fmin(n.g, n.rhs);
                     n.rhs = if d < 4 { a } else { dg };
                     update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
                 }
             } else {
                 // Underconsistent: raise g to +inf and repair whoever relied on the old value.
                 nodes[u].g = f64::INFINITY;
-                update_vertex(nodes, queue, &ctx, u, (x, y), gu.min(ru));
+                update_vertex(nodes, queue, &ctx, u, (x, y), fmin(gu, ru));
                 if cu == f64::INFINITY {
                     continue; // nobody's rhs came through u
                 }
@@ -739,7 +746,7 @@ impl DStarLite {
                         continue;
                     }
                     let jxy = shifted(x, y, d);
-                    let old_min = nodes[j].g.min(nodes[j].rhs);
+                    let old_min = fmin(nodes[j].g, nodes[j].rhs);
                     nodes[j].rhs = min_successor(nodes, &topo, j, jxy);
                     update_vertex(nodes, queue, &ctx, j, jxy, old_min);
                 }

@@ -340,8 +340,8 @@ impl OpenList {
                 self.len -= 1;
             }
         }
-        if self.current.len() <= 48 {
-            // Insertion sort, descending: a served bucket holds a few dozen entries.
+        if self.current.len() <= 16 {
+            // Insertion sort, descending: a served bucket holds a handful of entries.
             for i in 1..self.current.len() {
                 let e = self.current[i];
                 let k = e.key();
