@@ -421,6 +421,12 @@ impl DStarLite {
         self.budget = budget;
     }
 
+    /// Open-list entries held, stale ones included (for the tests' compaction check).
+    #[cfg(test)]
+    pub(crate) fn queue_len(&self) -> usize {
+        self.queue.len()
+    }
+
     /// Expansions done by the last [`compute_path`](Self::compute_path) call (diagnostics).
     pub fn last_expansions(&self) -> u64 {
         self.last_expansions

@@ -117,8 +117,6 @@ pub(crate) struct OpenList {
     far: Vec<Entry>,
     /// Keys below `base`, unsorted.
     under: Vec<Entry>,
-    /// Entries held, stale ones included.
-    len: usize,
 }
 
 impl OpenList {
@@ -143,13 +141,16 @@ impl OpenList {
             free: Vec::new(),
             far: Vec::new(),
             under: Vec::new(),
-            len: 0,
         }
     }
 
-    /// Entries held, stale ones included.
+    /// Entries held, stale ones included (counted, not tracked: no bookkeeping per push).
     pub(crate) fn len(&self) -> usize {
-        self.len
+        self.current.len()
+            + self.spill.len()
+            + self.far.len()
+            + self.under.len()
+            + (self.slots.len() - self.free.len())
     }
 
     /// Files `e` by the bucket of its `k1`. The bucket is a monotone non-decreasing function
@@ -157,7 +158,6 @@ impl OpenList {
     /// are), which is what keeps the pop order exact.
     #[inline(always)]
     pub(crate) fn push(&mut self, e: Entry) {
-        self.len += 1;
         let t = (e.k1() - self.base) * self.inv_width;
         // Below the last bucket (which stays empty: one below it rounds up to it at most)...
         if t >= 0.0 && t < self.last_bucket {
@@ -225,25 +225,16 @@ impl OpenList {
                 // The common case: the served bucket's next entry.
                 match self.current.pop() {
                     Some(e) => e,
-                    None => {
-                        if self.len == 0 {
-                            return None;
-                        }
-                        self.advance(&live);
-                        continue;
-                    }
+                    None if self.advance(&live) => continue,
+                    None => return None,
                 }
             } else {
                 match self.pop_irregular(&live) {
                     Some(e) => e,
-                    None if self.len == 0 => return None,
-                    None => {
-                        self.advance(&live);
-                        continue;
-                    }
+                    None if self.advance(&live) => continue,
+                    None => return None,
                 }
             };
-            self.len -= 1;
             if live(&e) {
                 return Some(e);
             }
@@ -285,22 +276,23 @@ impl OpenList {
     /// Puts back the entry [`pop`](Self::pop) just returned (the search stops before it).
     #[inline]
     pub(crate) fn unpop(&mut self, e: Entry) {
-        self.len += 1;
         self.current.push(e);
     }
 
     /// Serves the next non-empty bucket after `at`, or re-bins the far keys when the window is
-    /// exhausted (`current` and `spill` are empty).
+    /// exhausted (`current` and `spill` are empty); false when nothing is left.
     #[cold]
-    fn advance(&mut self, live: &impl Fn(&Entry) -> bool) {
+    fn advance(&mut self, live: &impl Fn(&Entry) -> bool) -> bool {
         match self.next_occupied(self.at + 1) {
             Some(b) => self.serve(b, live),
+            None if self.far.is_empty() => return false,
             None => {
                 debug_assert!(self.under.is_empty() && self.lowest == usize::MAX);
                 let far = std::mem::take(&mut self.far);
                 self.rebuild(far, live);
             }
         }
+        true
     }
 
     /// The first non-empty bucket at or after `from`.
@@ -336,8 +328,6 @@ impl OpenList {
             s = slot.next;
             if live(&slot.entry) {
                 self.current.push(slot.entry);
-            } else {
-                self.len -= 1;
             }
         }
         if self.current.len() <= 16 {
@@ -414,7 +404,6 @@ impl OpenList {
         self.slots.clear();
         self.free.clear();
         self.lowest = usize::MAX;
-        self.len = 0;
         all
     }
 
@@ -439,7 +428,6 @@ impl OpenList {
         self.lowest = usize::MAX;
         self.slots.clear();
         self.free.clear();
-        self.len = 0;
         for e in entries {
             self.push(e);
         }

@@ -297,3 +297,83 @@ fn planner_tie_break_keeps_equal_cost_paths_straight() {
     }
     assert_eq!(plan(&g, s, t).unwrap(), p, "deterministic");
 }
+
+#[test]
+fn planner_ring_replans_match_dijkstra_and_stay_compact() {
+    // The far-field replanning pattern at a reduced scale: smooth costs with obstacles, then
+    // many cycles of a move along the path and a fresh annulus of costs around the new start
+    // (every cell of it changed at once). Exercises the open list's cursor moving back below
+    // the served bucket, the far keys, and the compaction of stale entries over many cycles.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x51DE);
+    let (w, h) = (160usize, 140usize);
+    let smooth = |rng: &mut rand_chacha::ChaCha8Rng| {
+        let lattice: Vec<f32> = (0..(w / 16 + 2) * (h / 16 + 2))
+            .map(|_| rng.random::<f32>())
+            .collect();
+        move |x: usize, y: usize| {
+            let (gx, fx) = (x / 16, (x % 16) as f32 / 16.0);
+            let (gy, fy) = (y / 16, (y % 16) as f32 / 16.0);
+            let at = |i: usize, j: usize| lattice[j * (w / 16 + 2) + i];
+            let top = at(gx, gy) * (1.0 - fx) + at(gx + 1, gy) * fx;
+            let bottom = at(gx, gy + 1) * (1.0 - fx) + at(gx + 1, gy + 1) * fx;
+            0.2 + 1.8 * (top * (1.0 - fy) + bottom * fy)
+        }
+    };
+    let field = smooth(&mut rng);
+    let mut costs: Vec<f32> = (0..w * h).map(|i| field(i % w, i / w)).collect();
+    for _ in 0..60 {
+        let (cx, cy) = (rng.random_range(0..w as i32), rng.random_range(0..h as i32));
+        let r = rng.random_range(1..4);
+        for y in (cy - r).max(0)..(cy + r + 1).min(h as i32) {
+            for x in (cx - r).max(0)..(cx + r + 1).min(w as i32) {
+                if (x - cx).pow(2) + (y - cy).pow(2) <= r * r {
+                    costs[y as usize * w + x as usize] = INF;
+                }
+            }
+        }
+    }
+    let (start, goal) = (c(5, 6), c(150, 131));
+    costs[6 * w + 5] = 1.0;
+    costs[131 * w + 150] = 1.0;
+    let mut grid = CostGrid::new(w, h, 1.0, 0.2, costs).unwrap();
+    let mut d = DStarLite::new(grid.clone(), start, goal, SearchBudget::UNLIMITED).unwrap();
+    let mut p = d.compute_path().unwrap();
+    assert_close(p.cost, dijkstra(&grid, start, goal).unwrap().cost);
+    let mut max_queue = 0;
+    for cycle in 0..60 {
+        // Back and forth along the path, so that the robot does not simply reach the goal.
+        let here = p.cells[(p.cells.len() - 1).min(if cycle % 10 < 7 { 6 } else { 0 })];
+        let field = smooth(&mut rng);
+        let mut changes = Vec::new();
+        for dy in -24i32..=24 {
+            for dx in -24i32..=24 {
+                let cell = here.offset(dx, dy);
+                if (36..=576).contains(&(dx * dx + dy * dy)) && grid.contains(cell) && cell != goal
+                {
+                    changes.push((cell, field(cell.x as usize, cell.y as usize)));
+                }
+            }
+        }
+        for &(cell, cost) in &changes {
+            grid.set_cost(cell, cost).unwrap();
+        }
+        d.move_start(here).unwrap();
+        d.update_cells(changes).unwrap();
+        p = d.compute_path().unwrap();
+        assert_valid(&grid, &p, here, goal);
+        let oracle = dijkstra(&grid, here, goal).unwrap();
+        assert!(
+            (p.cost - oracle.cost).abs() <= 1e-9 * oracle.cost,
+            "cycle {cycle}: {} != {}",
+            p.cost,
+            oracle.cost
+        );
+        max_queue = max_queue.max(d.queue_len());
+    }
+    // Stale entries are compacted: the open list stays within a small multiple of the grid.
+    assert!(
+        max_queue < 2 * w * h + (1 << 16),
+        "open list grew to {max_queue} entries"
+    );
+}
