@@ -109,12 +109,23 @@ pub enum PlanError {
 }
 
 /// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 a scratch mark of
-/// [`DStarLite::update_cells`] (clear outside it), the rest a version bumped on every push.
+/// [`DStarLite::update_cells`] (clear outside it), bit 2 [`STALE`], the rest a version bumped
+/// on every push. An entry carries the tag without the two marks.
 const QUEUED: u32 = 1;
 /// Scratch: the cell is on the list of cells whose `rhs` a batch of changes may alter.
 const TOUCHED: u32 = 2;
+/// The cell's `rhs` is only a lower bound: its best successor's `g` rose to +inf (an
+/// underconsistent expansion) and the recomputation over its successors is deferred until the
+/// cell is popped (or is the start, or a batch of changes touches it). A stale cell is always
+/// queued, with a key from the lower bound, so a lower bound of its key, like the keys `km`
+/// leaves behind; a cheaper edge into it that beats the bound makes `rhs` exact again.
+/// Deferring saves the repeated recomputations of a cell whose successors give way one after
+/// another, and those of cells the search never reaches.
+const STALE: u32 = 4;
 /// One version step.
-const VERSION: u32 = 4;
+const VERSION: u32 = 8;
+/// The marks an entry's tag leaves out.
+const MARKS: u32 = TOUCHED | STALE;
 
 /// What a key needs besides the cell: the heuristic's origin and scale, and `km`.
 #[derive(Debug, Clone, Copy)]
@@ -192,7 +203,7 @@ fn fresh_nodes(costs: &[f32]) -> Vec<Node> {
 /// Whether an open-list entry is still its cell's current one.
 #[inline(always)]
 fn live(nodes: &[Node], e: &Entry) -> bool {
-    nodes[e.idx as usize].tag == e.tag
+    nodes[e.idx as usize].tag & !MARKS == e.tag
 }
 
 /// Marks cell `i`'s new state in the open list: (re)queued with a fresh entry when
@@ -213,15 +224,38 @@ fn update_vertex(
     old_min: f64,
 ) {
     let n = &mut nodes[i];
+    debug_assert!(n.tag & STALE == 0, "update_vertex on a stale cell");
     if n.g != n.rhs {
         if n.tag & QUEUED != 0 && fmin(n.g, n.rhs) == old_min {
             return;
         }
-        n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED;
-        queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag));
+        push_vertex(n, queue, ctx, i, (x, y));
     } else {
         n.tag &= !QUEUED;
     }
+}
+
+/// Queues cell `i` with a fresh entry (a new version), keyed by its current `g` and `rhs`.
+#[inline(always)]
+fn push_vertex(n: &mut Node, queue: &mut OpenList, ctx: &KeyCtx, i: usize, (x, y): (usize, usize)) {
+    n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED | (n.tag & STALE);
+    queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag & !MARKS));
+}
+
+/// Makes a [`STALE`] cell's `rhs` exact again and requeues it as needed.
+#[cold]
+fn refresh_stale(
+    nodes: &mut [Node],
+    queue: &mut OpenList,
+    ctx: &KeyCtx,
+    topo: &Topology,
+    i: usize,
+    xy: (usize, usize),
+) {
+    let old_min = fmin(nodes[i].g, nodes[i].rhs);
+    nodes[i].tag &= !STALE;
+    nodes[i].rhs = min_successor(nodes, topo, i, xy);
+    update_vertex(nodes, queue, ctx, i, xy, old_min);
 }
 
 /// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
@@ -539,7 +573,8 @@ impl DStarLite {
         }
         for &(u, before) in touched.iter() {
             let u = u as usize;
-            nodes[u].tag &= !TOUCHED;
+            // Recomputed from scratch below: exact, whatever it was.
+            nodes[u].tag &= !(TOUCHED | STALE);
             if u == goal_i {
                 continue; // rhs(goal) = 0 whatever the costs
             }
@@ -652,12 +687,28 @@ impl DStarLite {
         let (axis, diag) = (topo.step[0], topo.step[4]);
         let mut expanded = 0u64;
         while let Some(top) = queue.pop(|e| live(nodes, e)) {
+            if nodes[start_i].tag & STALE != 0 {
+                // The termination test needs the start's exact rhs.
+                let sxy = topo.coords(start_i);
+                refresh_stale(nodes, queue, &ctx, &topo, start_i, sxy);
+                if !live(nodes, &top) {
+                    continue; // `top` was the start's entry, replaced
+                }
+            }
             let s = &nodes[start_i];
             if s.g == s.rhs && top.key() >= ctx.start_key(s.g, s.rhs) {
                 queue.unpop(top);
                 return Ok(expanded);
             }
             let u = top.idx as usize;
+            if nodes[u].tag & STALE != 0 {
+                // Its deferred rhs first: consistent now (dropped), or requeued with a larger
+                // key, or (the same min(g, rhs)) expanded with this entry below.
+                refresh_stale(nodes, queue, &ctx, &topo, u, topo.coords(u));
+                if !live(nodes, &top) {
+                    continue;
+                }
+            }
             if let Some(next) = queue.peek_hint() {
                 // The search is bound by memory latency: fetch the next cell's 3 × 3 block
                 // while this one is expanded.
@@ -735,6 +786,8 @@ impl DStarLite {
                     let n = &mut nodes[j];
                     let old_min = fmin(n.g, n.rhs);
                     n.rhs = if d < 4 { a } else { dg };
+                    // Below a stale cell's bound, the new edge is its best: rhs exact again.
+                    n.tag &= !STALE;
                     update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
                 }
             } else {
@@ -748,13 +801,16 @@ impl DStarLite {
                     let Some(j) = topo.neighbour(u, x, y, d, interior) else {
                         continue;
                     };
-                    if j == goal_i || nodes[j].rhs != cu * topo.step[d] + gu {
+                    let n = &mut nodes[j];
+                    if j == goal_i || n.tag & STALE != 0 || n.rhs != cu * topo.step[d] + gu {
                         continue;
                     }
-                    let jxy = shifted(x, y, d);
-                    let old_min = fmin(nodes[j].g, nodes[j].rhs);
-                    nodes[j].rhs = min_successor(nodes, &topo, j, jxy);
-                    update_vertex(nodes, queue, &ctx, j, jxy, old_min);
+                    // j's rhs came through u: defer its recomputation (see `STALE`). Its
+                    // entry, if queued, is keyed by the bound already; else queue it.
+                    n.tag |= STALE;
+                    if n.tag & QUEUED == 0 {
+                        push_vertex(n, queue, &ctx, j, shifted(x, y, d));
+                    }
                 }
             }
         }
