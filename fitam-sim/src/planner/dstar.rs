@@ -108,12 +108,9 @@ pub enum PlanError {
     },
 }
 
-/// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 a scratch mark of
-/// [`DStarLite::update_cells`] (clear outside it), bit 2 [`STALE`], the rest a version bumped
-/// on every push. An entry carries the tag without the two marks.
+/// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 [`STALE`], the rest
+/// a version bumped on every push. An entry carries the tag without the stale mark.
 const QUEUED: u32 = 1;
-/// Scratch: the cell is on the list of cells whose `rhs` a batch of changes may alter.
-const TOUCHED: u32 = 2;
 /// The cell's `rhs` is only a lower bound: its best successor's `g` rose to +inf (an
 /// underconsistent expansion) and the recomputation over its successors is deferred until the
 /// cell is popped (or is the start, or a batch of changes touches it). A stale cell is always
@@ -121,11 +118,11 @@ const TOUCHED: u32 = 2;
 /// leaves behind; a cheaper edge into it that beats the bound makes `rhs` exact again.
 /// Deferring saves the repeated recomputations of a cell whose successors give way one after
 /// another, and those of cells the search never reaches.
-const STALE: u32 = 4;
+const STALE: u32 = 2;
 /// One version step.
-const VERSION: u32 = 8;
+const VERSION: u32 = 4;
 /// The marks an entry's tag leaves out.
-const MARKS: u32 = TOUCHED | STALE;
+const MARKS: u32 = STALE;
 
 /// What a key needs besides the cell: the heuristic's origin and scale, and `km`.
 #[derive(Debug, Clone, Copy)]
@@ -351,8 +348,9 @@ pub struct DStarLite {
     h_scale: f64,
     /// Validated changes of the batch being applied (kept to reuse its allocation).
     pending: Vec<(u32, f32)>,
-    /// Cells whose `rhs` a batch of changes may alter, with their `rhs` before the batch.
-    touched: Vec<(u32, f64)>,
+    /// Scratch bitmap of [`update_cells`](Self::update_cells): one bit per cell, rows of
+    /// `ceil(width / 64)` words (all clear between calls).
+    changed_bits: Vec<u64>,
     last_expansions: u64,
 }
 
@@ -409,7 +407,7 @@ impl DStarLite {
             budget,
             h_scale,
             pending: Vec::new(),
-            touched: Vec::new(),
+            changed_bits: Vec::new(),
             last_expansions: 0,
         };
         let ctx = planner.key_ctx();
@@ -520,22 +518,20 @@ impl DStarLite {
             nodes,
             queue,
             pending,
-            touched,
+            changed_bits: bits,
             ..
         } = self;
         let topo: Topology = *topo;
         let costs = grid.costs_mut();
         let nodes: &mut [Node] = nodes;
-        let w = topo.width;
-        touched.clear();
+        let (w, h) = (topo.width, topo.height);
+        let row_words = w.div_ceil(64);
+        if bits.len() != row_words * h {
+            *bits = vec![0; row_words * h];
+        }
+        // Pass 1: the new costs, and a bit per changed cell that has been reached.
         let mut changed = 0;
-        let mut mark = |nodes: &mut [Node], u: usize| {
-            let n = &mut nodes[u];
-            if n.tag & TOUCHED == 0 {
-                n.tag |= TOUCHED;
-                touched.push((u as u32, n.rhs));
-            }
-        };
+        let (mut y_lo, mut y_hi) = (usize::MAX, 0);
         for &(v, cost) in pending.iter() {
             let v = v as usize;
             let n = &mut nodes[v];
@@ -550,41 +546,73 @@ impl DStarLite {
                 continue; // every edge into v was and stays worth +inf
             }
             let (x, y) = topo.coords(v);
-            if topo.interior(x, y) {
-                for u in [
-                    v - w - 1,
-                    v - w,
-                    v - w + 1,
-                    v - 1,
-                    v + 1,
-                    v + w - 1,
-                    v + w,
-                    v + w + 1,
-                ] {
-                    mark(nodes, u);
-                }
+            bits[y * row_words + x / 64] |= 1 << (x % 64);
+            y_lo = y_lo.min(y);
+            y_hi = y_hi.max(y);
+        }
+        if y_lo > y_hi {
+            return Ok(changed);
+        }
+        // Pass 2: every neighbour of a marked cell (the marks dilated by one cell, 64 cells a
+        // word), row by row, recomputes its rhs once.
+        let dilate = |row: &[u64], k: usize| {
+            let v = row[k];
+            let from_west = if k > 0 { row[k - 1] >> 63 } else { 0 };
+            let from_east = if k + 1 < row.len() {
+                row[k + 1] << 63
             } else {
-                for d in 0..8 {
-                    if let Some(u) = topo.neighbour(v, x, y, d, false) {
-                        mark(nodes, u);
+                0
+            };
+            v | (v << 1) | from_west | (v >> 1) | from_east
+        };
+        let last_mask = if w % 64 == 0 {
+            !0
+        } else {
+            (1u64 << (w % 64)) - 1
+        };
+        let rows = y_lo.saturating_sub(1)..(y_hi + 2).min(h);
+        for y in rows.clone() {
+            for k in 0..row_words {
+                let row = |yy: usize| &bits[yy * row_words..(yy + 1) * row_words];
+                let mut m = 0;
+                if y > 0 {
+                    m |= dilate(row(y - 1), k);
+                }
+                // A cell's own mark does not make it a neighbour of a change, but its row
+                // neighbours' do (the dilation keeps the centre: clear it unless a neighbour
+                // in the row is marked).
+                let r = row(y);
+                let west = (r[k] << 1) | if k > 0 { r[k - 1] >> 63 } else { 0 };
+                let east = (r[k] >> 1) | if k + 1 < row_words { r[k + 1] << 63 } else { 0 };
+                m |= west | east;
+                if y + 1 < h {
+                    m |= dilate(row(y + 1), k);
+                }
+                if k + 1 == row_words {
+                    m &= last_mask;
+                }
+                while m != 0 {
+                    let x = k * 64 + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let u = y * w + x;
+                    let n = &mut nodes[u];
+                    // Recomputed from scratch: exact, whatever it was.
+                    n.tag &= !STALE;
+                    if u == goal_i {
+                        continue; // rhs(goal) = 0 whatever the costs
+                    }
+                    let before = n.rhs;
+                    let rhs = min_successor(nodes, &topo, u, (x, y));
+                    if rhs != before {
+                        let old_min = fmin(nodes[u].g, before);
+                        nodes[u].rhs = rhs;
+                        update_vertex(nodes, queue, &ctx, u, (x, y), old_min);
                     }
                 }
             }
         }
-        for &(u, before) in touched.iter() {
-            let u = u as usize;
-            // Recomputed from scratch below: exact, whatever it was.
-            nodes[u].tag &= !(TOUCHED | STALE);
-            if u == goal_i {
-                continue; // rhs(goal) = 0 whatever the costs
-            }
-            let xy = topo.coords(u);
-            let rhs = min_successor(nodes, &topo, u, xy);
-            if rhs != before {
-                let old_min = fmin(nodes[u].g, before);
-                nodes[u].rhs = rhs;
-                update_vertex(nodes, queue, &ctx, u, xy, old_min);
-            }
+        for y in y_lo..=y_hi {
+            bits[y * row_words..(y + 1) * row_words].fill(0);
         }
         Ok(changed)
     }
