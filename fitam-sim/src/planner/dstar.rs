@@ -724,7 +724,12 @@ impl DStarLite {
                 }
             }
             let s = &nodes[start_i];
-            if s.g == s.rhs && top.key() >= ctx.start_key(s.g, s.rhs) {
+            // `top.key() >= start_key` needs k1 ≥ the start's k1 first: one float comparison
+            // settles almost every iteration.
+            if top.k1() >= fmin(s.g, s.rhs) + ctx.km
+                && s.g == s.rhs
+                && top.key() >= ctx.start_key(s.g, s.rhs)
+            {
                 queue.unpop(top);
                 return Ok(expanded);
             }

@@ -62,7 +62,7 @@ impl Entry {
     }
 
     #[inline(always)]
-    fn k1(&self) -> f64 {
+    pub(crate) fn k1(&self) -> f64 {
         f64::from_bits(self.k1)
     }
 
