@@ -6,12 +6,19 @@
 //! the heuristic is the octile distance times `min_cost`, admissible and consistent because every
 //! finite cost is `≥ min_cost` (enforced on every write).
 //!
-//! Data layout, chosen for the 1000 × 1000 replanning budget: one flat `Vec<Node>` (g, rhs and
-//! the queue bookkeeping of a cell share a cache line), and an open list with lazy deletion
-//! ([`OpenList`], a bucket queue): a node carries a version, an entry is live only while its
-//! version matches and the node is marked queued, so "update key" and "remove" are O(1) and
-//! stale entries are dropped when they surface. g and rhs are `f64` (costs stay `f32`), so
-//! path costs agree with a Dijkstra oracle to rounding after any number of repairs.
+//! Data layout, chosen for the 1000 × 1000 replanning budget: the node state is a structure of
+//! arrays (`g`, `rhs`: `f64`; a 32-bit queue tag per cell), so that the eight neighbours of a
+//! cell are three short runs of each array, compared without branches; the open list
+//! ([`OpenList`], a fine bucket queue) uses lazy deletion: a cell's tag holds a version bumped on
+//! every push and a queued bit, an entry is live only while its tag is the cell's, so "update
+//! key" and "remove" are O(1) and stale entries are dropped when their bucket is served. g and
+//! rhs are `f64` (costs stay `f32`), so path costs agree with a Dijkstra oracle to rounding after
+//! any number of repairs.
+//!
+//! `rhs(s) = min over successors s' of c(s, s') + g(s')` holds exactly (the same float
+//! expression, and `min` is exact) for every cell but the goal after every operation, which is
+//! what lets [`DStarLite::update_cells`] repair only the cells an edge change can affect (the
+//! paper's per-edge rule) instead of recomputing every neighbour of a changed cell.
 
 use std::fmt;
 
@@ -101,30 +108,23 @@ pub enum PlanError {
     },
 }
 
-/// Per-cell search state.
-#[derive(Debug, Clone, Copy)]
-struct Node {
-    /// Cost-to-goal estimate.
-    g: f64,
-    /// One-step lookahead `min_s' c(s, s') + g(s')` (0 at the goal).
-    rhs: f64,
-    /// Bumped on every push, so older heap entries of this node are recognised as stale.
-    version: u32,
-    /// In the open list (with the entry of the current `version`).
-    queued: bool,
-    /// Scratch mark for [`DStarLite::update_cells`] (collects each affected cell once).
-    dirty: bool,
-}
+/// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 [`STALE`], the rest
+/// a version bumped on every push. An entry carries the tag without the stale mark.
+const QUEUED: u32 = 1;
+/// The cell's `rhs` is only a lower bound: its best successor's `g` rose to +inf (an
+/// underconsistent expansion) and the recomputation over its successors is deferred until the
+/// cell is popped (or is the start, or a batch of changes touches it). A stale cell is always
+/// queued, with a key from the lower bound, so a lower bound of its key, like the keys `km`
+/// leaves behind; a cheaper edge into it that beats the bound makes `rhs` exact again.
+/// Deferring saves the repeated recomputations of a cell whose successors give way one after
+/// another, and those of cells the search never reaches.
+const STALE: u32 = 2;
+/// One version step.
+const VERSION: u32 = 4;
+/// The marks an entry's tag leaves out.
+const MARKS: u32 = STALE;
 
-const FRESH: Node = Node {
-    g: f64::INFINITY,
-    rhs: f64::INFINITY,
-    version: 0,
-    queued: false,
-    dirty: false,
-};
-
-/// What a key needs besides the node: the heuristic's origin and scale, and `km`.
+/// What a key needs besides the cell: the heuristic's origin and scale, and `km`.
 #[derive(Debug, Clone, Copy)]
 struct KeyCtx {
     sx: i64,
@@ -142,58 +142,161 @@ impl KeyCtx {
 
     /// The paper's `CalculateKey`: `[min(g, rhs) + h(start, s) + km; min(g, rhs)]`.
     #[inline(always)]
-    fn key(&self, n: &Node, x: usize, y: usize) -> Key {
-        let m = n.g.min(n.rhs);
+    fn key(&self, g: f64, rhs: f64, x: usize, y: usize) -> Key {
+        let m = fmin(g, rhs);
         Key::new(m + self.h(x, y) + self.km, m)
     }
 
     /// The start's key (`h(start, start) = 0`).
     #[inline(always)]
-    fn start_key(&self, n: &Node) -> Key {
-        let m = n.g.min(n.rhs);
+    fn start_key(&self, g: f64, rhs: f64) -> Key {
+        let m = fmin(g, rhs);
         Key::new(m + self.km, m)
     }
 }
 
-/// Octile distance in cells: `max + (√2 − 1)·min` of the absolute offsets (branch-free).
+/// `min(a, b)` for values that are never NaN (costs, g and rhs), as one `minsd`: equal to
+/// `f64::min` there, without its NaN handling.
 #[inline(always)]
-fn octile(dx: i64, dy: i64) -> f64 {
-    let (a, b) = ((dx as f64).abs(), (dy as f64).abs());
-    a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)
+fn fmin(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
 }
 
-/// Marks a node's new state in the open list: (re)queued with a fresh entry when inconsistent,
-/// lazily removed when consistent (the paper's `UpdateVertex`).
+/// Octile distance in cells: `max + (√2 − 1)·min` of the absolute offsets (max and min taken
+/// on the integers, then converted exactly).
 #[inline(always)]
-fn update_vertex(n: &mut Node, queue: &mut OpenList, ctx: &KeyCtx, i: usize, x: usize, y: usize) {
+fn octile(dx: i64, dy: i64) -> f64 {
+    let (a, b) = (dx.abs(), dy.abs());
+    a.max(b) as f64 + (std::f64::consts::SQRT_2 - 1.0) * a.min(b) as f64
+}
+
+/// One cell's search state and cost, 24 bytes: what an expansion or a relaxation reads of a
+/// cell is one cache line (the search is bound by memory latency on a 1000 × 1000 grid).
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    /// Cost-to-goal estimate.
+    g: f64,
+    /// One-step lookahead `min_s' c(s, s') + g(s')` (0 at the goal).
+    rhs: f64,
+    /// Queue tag (see [`QUEUED`]).
+    tag: u32,
+    /// The cell's cost, s/m (a copy of the grid's, kept equal by `update_cells`).
+    cost: f32,
+}
+
+/// The per-cell search state of a grid's cells, row-major.
+fn fresh_nodes(costs: &[f32]) -> Vec<Node> {
+    costs
+        .iter()
+        .map(|&cost| Node {
+            g: f64::INFINITY,
+            rhs: f64::INFINITY,
+            tag: 0,
+            cost,
+        })
+        .collect()
+}
+
+/// Whether an open-list entry is still its cell's current one.
+#[inline(always)]
+fn live(nodes: &[Node], e: &Entry) -> bool {
+    nodes[e.idx as usize].tag & !MARKS == e.tag
+}
+
+/// Marks cell `i`'s new state in the open list: (re)queued with a fresh entry when
+/// inconsistent, lazily removed when consistent (the paper's `UpdateVertex`). `old_min` is
+/// `min(g, rhs)` before the caller's change.
+///
+/// A queued cell whose `min(g, rhs)` did not change keeps its entry: its key is the current
+/// one, or one computed before the start last moved, which is a lower bound of the current one
+/// (the property `km` exists for) and is refreshed when popped, as for any cell left in the
+/// queue between searches. (The reference's port skips such pushes too.)
+#[inline(always)]
+fn update_vertex(
+    nodes: &mut [Node],
+    queue: &mut OpenList,
+    ctx: &KeyCtx,
+    i: usize,
+    (x, y): (usize, usize),
+    old_min: f64,
+) {
+    let n = &mut nodes[i];
+    debug_assert!(n.tag & STALE == 0, "update_vertex on a stale cell");
     if n.g != n.rhs {
-        n.version = n.version.wrapping_add(1);
-        n.queued = true;
-        queue.push(Entry::new(ctx.key(n, x, y), i, n.version));
+        if n.tag & QUEUED != 0 && fmin(n.g, n.rhs) == old_min {
+            return;
+        }
+        push_vertex(n, queue, ctx, i, (x, y));
     } else {
-        n.queued = false;
+        n.tag &= !QUEUED;
     }
+}
+
+/// Queues cell `i` with a fresh entry (a new version), keyed by its current `g` and `rhs`.
+#[inline(always)]
+fn push_vertex(n: &mut Node, queue: &mut OpenList, ctx: &KeyCtx, i: usize, (x, y): (usize, usize)) {
+    n.tag = (n.tag & !(VERSION - 1)).wrapping_add(VERSION) | QUEUED | (n.tag & STALE);
+    queue.push(Entry::new(ctx.key(n.g, n.rhs, x, y), i, n.tag & !MARKS));
+}
+
+/// Makes a [`STALE`] cell's `rhs` exact again and requeues it as needed.
+#[cold]
+fn refresh_stale(
+    nodes: &mut [Node],
+    queue: &mut OpenList,
+    ctx: &KeyCtx,
+    topo: &Topology,
+    i: usize,
+    xy: (usize, usize),
+) {
+    let old_min = fmin(nodes[i].g, nodes[i].rhs);
+    nodes[i].tag &= !STALE;
+    nodes[i].rhs = min_successor(nodes, topo, i, xy);
+    update_vertex(nodes, queue, ctx, i, xy, old_min);
 }
 
 /// `min over successors s' of c(s, s') + g(s')` for the cell `i` at `(x, y)`.
 #[inline(always)]
-fn min_successor(
-    topo: &Topology,
-    costs: &[f32],
-    nodes: &[Node],
-    i: usize,
-    x: usize,
-    y: usize,
-) -> f64 {
-    let interior = topo.interior(x, y);
+fn min_successor(nodes: &[Node], topo: &Topology, i: usize, (x, y): (usize, usize)) -> f64 {
+    let via = |n: &Node, step: f64| n.cost as f64 * step + n.g;
+    if topo.interior(x, y) {
+        let w = topo.width;
+        let (a, d) = (topo.step[0], topo.step[4]);
+        // Rows y + 1, y and y − 1 of the 3 × 3 block around `i`: (west, centre, east).
+        let up = &nodes[i + w - 1..i + w + 2];
+        let mid = &nodes[i - 1..i + 2];
+        let dn = &nodes[i - w - 1..i - w + 2];
+        let diag = fmin(
+            fmin(via(&up[0], d), via(&up[2], d)),
+            fmin(via(&dn[0], d), via(&dn[2], d)),
+        );
+        let axis = fmin(
+            fmin(via(&up[1], a), via(&mid[0], a)),
+            fmin(via(&mid[2], a), via(&dn[1], a)),
+        );
+        return fmin(diag, axis);
+    }
     let mut best = f64::INFINITY;
     for d in 0..8 {
-        if let Some(j) = topo.neighbour(i, x, y, d, interior) {
-            let v = costs[j] as f64 * topo.step[d] + nodes[j].g;
-            best = best.min(v);
+        if let Some(j) = topo.neighbour(i, x, y, d, false) {
+            best = fmin(best, via(&nodes[j], topo.step[d]));
         }
     }
     best
+}
+
+/// Asks the cache for the line holding `*p` (a hint: no effect on results, none where the
+/// target has no prefetch instruction).
+#[inline(always)]
+fn prefetch<T>(p: &T) {
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    // SAFETY: a prefetch never faults and has no architectural effect; `p` is a valid reference.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>((p as *const T).cast());
+    }
+    #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+    let _ = p;
 }
 
 /// `(x + dx, y + dy)` for direction `d`, for a neighbour known to be in the grid.
@@ -210,7 +313,8 @@ fn shifted(x: usize, y: usize, d: usize) -> (usize, usize) {
 struct Candidate {
     /// `c(cur, n) + g(n)`.
     value: f64,
-    /// `|n − goal| + |start − n|` (Euclidean, cells), the tie-break.
+    /// `|n − goal| + |start − n|` (Euclidean, cells), the tie-break; computed when first
+    /// needed (NaN until then).
     tie: f64,
     index: usize,
     /// `c(cur, n)`.
@@ -235,12 +339,18 @@ pub struct DStarLite {
     km: f64,
     nodes: Vec<Node>,
     queue: OpenList,
+    /// Open-list entries held after the last compaction (see `compute_shortest_path`).
+    compacted_len: usize,
+    /// Whether some queued key may be older than the last start move (and so lag its
+    /// current value); false until the start first moves.
+    keys_may_lag: bool,
     budget: SearchBudget,
     h_scale: f64,
     /// Validated changes of the batch being applied (kept to reuse its allocation).
     pending: Vec<(u32, f32)>,
-    /// Cells whose `rhs` a batch of changes may alter.
-    dirty: Vec<u32>,
+    /// Scratch bitmap of [`update_cells`](Self::update_cells): one bit per cell, rows of
+    /// `ceil(width / 64)` words (all clear between calls).
+    changed_bits: Vec<u64>,
     last_expansions: u64,
 }
 
@@ -282,31 +392,33 @@ impl DStarLite {
         // make the heuristic exceed an edge cost (keeps it consistent in floating point).
         let min_edge = grid.min_cost() as f64 * grid.resolution() as f64;
         let h_scale = min_edge * (1.0 - 1e-9);
+        let n = grid.costs().len();
         let mut planner = Self {
             topo: grid.topology(),
-            nodes: vec![FRESH; grid.costs().len()],
+            nodes: fresh_nodes(grid.costs()),
+            queue: OpenList::new(min_edge, n),
+            compacted_len: 0,
+            keys_may_lag: false,
             grid,
             start,
             goal,
             last_start: start,
             km: 0.0,
-            queue: OpenList::new(min_edge),
             budget,
             h_scale,
             pending: Vec::new(),
-            dirty: Vec::new(),
+            changed_bits: Vec::new(),
             last_expansions: 0,
         };
         let ctx = planner.key_ctx();
-        let n = &mut planner.nodes[goal_i];
-        n.rhs = 0.0;
+        planner.nodes[goal_i].rhs = 0.0;
         update_vertex(
-            n,
+            &mut planner.nodes,
             &mut planner.queue,
             &ctx,
             goal_i,
-            goal.x as usize,
-            goal.y as usize,
+            (goal.x as usize, goal.y as usize),
+            f64::INFINITY,
         );
         Ok(planner)
     }
@@ -341,6 +453,12 @@ impl DStarLite {
         self.budget = budget;
     }
 
+    /// Open-list entries held, stale ones included (for the tests' compaction check).
+    #[cfg(test)]
+    pub(crate) fn queue_len(&self) -> usize {
+        self.queue.len()
+    }
+
     /// Expansions done by the last [`compute_path`](Self::compute_path) call (diagnostics).
     pub fn last_expansions(&self) -> u64 {
         self.last_expansions
@@ -363,12 +481,20 @@ impl DStarLite {
     /// given its current value is a cheap no-op, and a cell listed twice takes its last value.
     /// The batch is validated first and applied only if every entry is valid, so an error
     /// leaves the planner untouched.
+    ///
+    /// A changed cell `v` changes the edges into it, so the `rhs` of each of its neighbours
+    /// may change: each such neighbour is collected once and its `rhs` recomputed over all
+    /// its successors after the batch (one pass over a 3 × 3 block, cheaper than the paper's
+    /// per-edge rule when, as for a far-field frame, most of a cell's neighbours changed
+    /// together). A changed cell not yet reached (`g(v) = +inf`) changes nobody's `rhs`.
     pub fn update_cells(
         &mut self,
         changes: impl IntoIterator<Item = (CellIndex, f32)>,
     ) -> Result<usize, CellCostError> {
         let min_cost = self.grid.min_cost();
+        let changes = changes.into_iter();
         self.pending.clear();
+        self.pending.reserve(changes.size_hint().0);
         for (cell, cost) in changes {
             let i = self
                 .grid
@@ -392,51 +518,101 @@ impl DStarLite {
             nodes,
             queue,
             pending,
-            dirty,
+            changed_bits: bits,
             ..
         } = self;
-        let topo: &Topology = topo;
-        dirty.clear();
+        let topo: Topology = *topo;
+        let costs = grid.costs_mut();
+        let nodes: &mut [Node] = nodes;
+        let (w, h) = (topo.width, topo.height);
+        let row_words = w.div_ceil(64);
+        if bits.len() != row_words * h {
+            *bits = vec![0; row_words * h];
+        }
+        // Pass 1: the new costs, and a bit per changed cell that has been reached.
         let mut changed = 0;
-        {
-            let costs = grid.costs_mut();
-            for &(i, cost) in pending.iter() {
-                let i = i as usize;
-                // `==` so that +inf → +inf is a no-op; NaN never gets here.
-                if costs[i] == cost {
-                    continue;
+        let (mut y_lo, mut y_hi) = (usize::MAX, 0);
+        for &(v, cost) in pending.iter() {
+            let v = v as usize;
+            let n = &mut nodes[v];
+            // `==` so that +inf → +inf is a no-op; NaN never gets here.
+            if n.cost == cost {
+                continue;
+            }
+            n.cost = cost;
+            costs[v] = cost;
+            changed += 1;
+            if n.g == f64::INFINITY {
+                continue; // every edge into v was and stays worth +inf
+            }
+            let (x, y) = topo.coords(v);
+            bits[y * row_words + x / 64] |= 1 << (x % 64);
+            y_lo = y_lo.min(y);
+            y_hi = y_hi.max(y);
+        }
+        if y_lo > y_hi {
+            return Ok(changed);
+        }
+        // Pass 2: every neighbour of a marked cell (the marks dilated by one cell, 64 cells a
+        // word), row by row, recomputes its rhs once.
+        let dilate = |row: &[u64], k: usize| {
+            let v = row[k];
+            let from_west = if k > 0 { row[k - 1] >> 63 } else { 0 };
+            let from_east = if k + 1 < row.len() {
+                row[k + 1] << 63
+            } else {
+                0
+            };
+            v | (v << 1) | from_west | (v >> 1) | from_east
+        };
+        let last_mask = if w % 64 == 0 {
+            !0
+        } else {
+            (1u64 << (w % 64)) - 1
+        };
+        let rows = y_lo.saturating_sub(1)..(y_hi + 2).min(h);
+        for y in rows.clone() {
+            for k in 0..row_words {
+                let row = |yy: usize| &bits[yy * row_words..(yy + 1) * row_words];
+                let mut m = 0;
+                if y > 0 {
+                    m |= dilate(row(y - 1), k);
                 }
-                costs[i] = cost;
-                changed += 1;
-                // The edges into `i` changed, so the rhs of every neighbour may have.
-                let (x, y) = topo.coords(i);
-                let interior = topo.interior(x, y);
-                for d in 0..8 {
-                    if let Some(j) = topo.neighbour(i, x, y, d, interior) {
-                        let n = &mut nodes[j];
-                        if !n.dirty {
-                            n.dirty = true;
-                            dirty.push(j as u32);
-                        }
+                // A cell's own mark does not make it a neighbour of a change, but its row
+                // neighbours' do (the dilation keeps the centre: clear it unless a neighbour
+                // in the row is marked).
+                let r = row(y);
+                let west = (r[k] << 1) | if k > 0 { r[k - 1] >> 63 } else { 0 };
+                let east = (r[k] >> 1) | if k + 1 < row_words { r[k + 1] << 63 } else { 0 };
+                m |= west | east;
+                if y + 1 < h {
+                    m |= dilate(row(y + 1), k);
+                }
+                if k + 1 == row_words {
+                    m &= last_mask;
+                }
+                while m != 0 {
+                    let x = k * 64 + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let u = y * w + x;
+                    let n = &mut nodes[u];
+                    // Recomputed from scratch: exact, whatever it was.
+                    n.tag &= !STALE;
+                    if u == goal_i {
+                        continue; // rhs(goal) = 0 whatever the costs
+                    }
+                    let before = n.rhs;
+                    let rhs = min_successor(nodes, &topo, u, (x, y));
+                    if rhs != before {
+                        let old_min = fmin(nodes[u].g, before);
+                        nodes[u].rhs = rhs;
+                        update_vertex(nodes, queue, &ctx, u, (x, y), old_min);
                     }
                 }
             }
         }
-        let costs = grid.costs();
-        for &j in dirty.iter() {
-            let j = j as usize;
-            let (x, y) = topo.coords(j);
-            let rhs = if j == goal_i {
-                0.0
-            } else {
-                min_successor(topo, costs, nodes, j, x, y)
-            };
-            let n = &mut nodes[j];
-            n.dirty = false;
-            if n.rhs != rhs {
-                n.rhs = rhs;
-                update_vertex(n, queue, &ctx, j, x, y);
-            }
+        for y in y_lo..=y_hi {
+            bits[y * row_words..(y + 1) * row_words].fill(0);
         }
         Ok(changed)
     }
@@ -483,6 +659,7 @@ impl DStarLite {
     /// before any key is computed is equivalent and keeps `move_start` trivially cheap).
     fn sync_start(&mut self) {
         if self.start != self.last_start {
+            self.keys_may_lag = true;
             self.km += octile(
                 (self.start.x - self.last_start.x) as i64,
                 (self.start.y - self.last_start.y) as i64,
@@ -516,69 +693,140 @@ impl DStarLite {
         let start_i = self.start_index();
         let goal_i = self.goal_index();
         let max = self.budget.max_expansions();
+        // Stale entries beyond the frontiers of earlier searches are only dropped when a search
+        // reaches them; compact when they outnumber what the last compaction kept (amortised
+        // O(1) per push).
+        if self.queue.len() > 2 * self.compacted_len + (self.nodes.len() / 4).max(1 << 16) {
+            let nodes = &self.nodes[..];
+            self.queue.compact(|e| live(nodes, e));
+            self.compacted_len = self.queue.len();
+        }
+        if self.queue.len() == 0 {
+            self.keys_may_lag = false;
+        }
+        let keys_may_lag = self.keys_may_lag;
         let Self {
-            grid,
-            topo,
-            nodes,
-            queue,
-            ..
+            topo, nodes, queue, ..
         } = self;
-        let costs = grid.costs();
-        let topo: &Topology = topo;
-        queue.rebase();
+        // Locals, so that the hot loop keeps them in registers.
+        let topo: Topology = *topo;
+        let nodes: &mut [Node] = nodes;
+        let w = topo.width;
+        let (axis, diag) = (topo.step[0], topo.step[4]);
         let mut expanded = 0u64;
-        while let Some(top) = queue.pop() {
-            let u = top.idx as usize;
-            let nu = nodes[u];
-            if !(nu.queued && nu.version == top.version) {
-                continue; // stale entry
+        while let Some(top) = queue.pop(|e| live(nodes, e)) {
+            if nodes[start_i].tag & STALE != 0 {
+                // The termination test needs the start's exact rhs.
+                let sxy = topo.coords(start_i);
+                refresh_stale(nodes, queue, &ctx, &topo, start_i, sxy);
+                if !live(nodes, &top) {
+                    continue; // `top` was the start's entry, replaced
+                }
             }
             let s = &nodes[start_i];
-            if top.key() >= ctx.start_key(s) && s.rhs == s.g {
-                queue.push(top);
+            // `top.key() >= start_key` needs k1 ≥ the start's k1 first: one float comparison
+            // settles almost every iteration.
+            if top.k1() >= fmin(s.g, s.rhs) + ctx.km
+                && s.g == s.rhs
+                && top.key() >= ctx.start_key(s.g, s.rhs)
+            {
+                queue.unpop(top);
                 return Ok(expanded);
             }
+            let u = top.idx as usize;
+            if nodes[u].tag & STALE != 0 {
+                // Its deferred rhs first: consistent now (dropped), or requeued with a larger
+                // key, or (the same min(g, rhs)) expanded with this entry below.
+                refresh_stale(nodes, queue, &ctx, &topo, u, topo.coords(u));
+                if !live(nodes, &top) {
+                    continue;
+                }
+            }
+            if let Some(next) = queue.peek_hint() {
+                // The search is bound by memory latency: fetch the next cell's 3 × 3 block
+                // while this one is expanded.
+                let v = next.idx as usize;
+                prefetch(&nodes[v]);
+                if v > w && v + w + 1 < nodes.len() {
+                    prefetch(&nodes[v - w - 1]);
+                    prefetch(&nodes[v - w + 1]);
+                    prefetch(&nodes[v + w - 1]);
+                    prefetch(&nodes[v + w + 1]);
+                }
+            }
             let (x, y) = topo.coords(u);
-            let k_new = ctx.key(&nu, x, y);
-            if top.key() < k_new {
-                // Key grew since it was queued (the start moved): requeue, not an expansion.
-                queue.push(Entry::new(k_new, u, nu.version));
-                continue;
+            let Node {
+                g: gu,
+                rhs: ru,
+                cost,
+                ..
+            } = nodes[u];
+            if keys_may_lag {
+                let k_new = ctx.key(gu, ru, x, y);
+                if top.key() < k_new {
+                    // Key grew since it was queued (the start moved): requeue, not an
+                    // expansion. (A live entry's key differs from the current one only then:
+                    // its min(g, rhs) is the cell's, see `update_vertex`.)
+                    queue.push(Entry::new(k_new, u, top.tag));
+                    continue;
+                }
             }
             if expanded >= max {
-                queue.push(top);
+                queue.unpop(top);
                 return Err(PlanError::BudgetExhausted { expanded });
             }
             expanded += 1;
-            let cu = costs[u] as f64;
+            let cu = cost as f64;
             let interior = topo.interior(x, y);
-            if nu.g > nu.rhs {
-                // Overconsistent: settle g and relax the predecessors.
+            if gu > ru {
+                // Overconsistent: settle g and relax the predecessors. Every edge into u costs
+                // c(u) times the step, so a predecessor's candidate is one of two values. The
+                // goal (rhs 0) never takes a candidate: they are all positive.
                 let n = &mut nodes[u];
-                n.g = n.rhs;
-                n.queued = false;
-                let gu = n.g;
+                n.g = ru;
+                n.tag &= !QUEUED;
                 if cu == f64::INFINITY {
                     continue; // no finite edge enters u
                 }
-                for d in 0..8 {
-                    let Some(j) = topo.neighbour(u, x, y, d, interior) else {
-                        continue;
-                    };
-                    let cand = cu * topo.step[d] + gu;
-                    let n = &mut nodes[j];
-                    if cand < n.rhs && j != goal_i {
-                        n.rhs = cand;
-                        let (jx, jy) = shifted(x, y, d);
-                        update_vertex(n, queue, &ctx, j, jx, jy);
+                let (a, dg) = (cu * axis + ru, cu * diag + ru);
+                let mut better = 0u32;
+                if interior {
+                    // Compare all eight first (no branches), then visit the improved ones.
+                    let up = &nodes[u + w - 1..u + w + 2];
+                    let mid = &nodes[u - 1..u + 2];
+                    let dn = &nodes[u - w - 1..u - w + 2];
+                    better |= (a < mid[2].rhs) as u32;
+                    better |= ((a < mid[0].rhs) as u32) << 1;
+                    better |= ((a < up[1].rhs) as u32) << 2;
+                    better |= ((a < dn[1].rhs) as u32) << 3;
+                    better |= ((dg < up[2].rhs) as u32) << 4;
+                    better |= ((dg < dn[2].rhs) as u32) << 5;
+                    better |= ((dg < up[0].rhs) as u32) << 6;
+                    better |= ((dg < dn[0].rhs) as u32) << 7;
+                } else {
+                    for d in 0..8 {
+                        if let Some(j) = topo.neighbour(u, x, y, d, false) {
+                            let cand = if d < 4 { a } else { dg };
+                            better |= ((cand < nodes[j].rhs) as u32) << d;
+                        }
                     }
+                }
+                while better != 0 {
+                    let d = better.trailing_zeros() as usize;
+                    better &= better - 1;
+                    let j = topo.offset(u, d);
+                    debug_assert_ne!(j, goal_i);
+                    let n = &mut nodes[j];
+                    let old_min = fmin(n.g, n.rhs);
+                    n.rhs = if d < 4 { a } else { dg };
+                    // Below a stale cell's bound, the new edge is its best: rhs exact again.
+                    n.tag &= !STALE;
+                    update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
                 }
             } else {
                 // Underconsistent: raise g to +inf and repair whoever relied on the old value.
-                let g_old = nu.g;
-                let n = &mut nodes[u];
-                n.g = f64::INFINITY;
-                update_vertex(n, queue, &ctx, u, x, y);
+                nodes[u].g = f64::INFINITY;
+                update_vertex(nodes, queue, &ctx, u, (x, y), fmin(gu, ru));
                 if cu == f64::INFINITY {
                     continue; // nobody's rhs came through u
                 }
@@ -586,14 +834,16 @@ impl DStarLite {
                     let Some(j) = topo.neighbour(u, x, y, d, interior) else {
                         continue;
                     };
-                    if j == goal_i || nodes[j].rhs != cu * topo.step[d] + g_old {
+                    let n = &mut nodes[j];
+                    if j == goal_i || n.tag & STALE != 0 || n.rhs != cu * topo.step[d] + gu {
                         continue;
                     }
-                    let (jx, jy) = shifted(x, y, d);
-                    let rhs = min_successor(topo, costs, nodes, j, jx, jy);
-                    let n = &mut nodes[j];
-                    n.rhs = rhs;
-                    update_vertex(n, queue, &ctx, j, jx, jy);
+                    // j's rhs came through u: defer its recomputation (see `STALE`). Its
+                    // entry, if queued, is keyed by the bound already; else queue it.
+                    n.tag |= STALE;
+                    if n.tag & QUEUED == 0 {
+                        push_vertex(n, queue, &ctx, j, shifted(x, y, d));
+                    }
                 }
             }
         }
@@ -603,17 +853,21 @@ impl DStarLite {
     /// Greedy descent of `c + g` from the start (see [`compute_path`](Self::compute_path)).
     fn extract_path(&self, start_i: usize) -> Result<Path, PlanError> {
         let topo = &self.topo;
-        let costs = self.grid.costs();
+        let nodes = &self.nodes[..];
         let goal_i = self.goal_index();
         let (sx, sy) = (self.start.x as f64, self.start.y as f64);
         let (gx, gy) = (self.goal.x as f64, self.goal.y as f64);
+        let tie_of = |jx: usize, jy: usize| {
+            let (fx, fy) = (jx as f64, jy as f64);
+            (fx - gx).hypot(fy - gy) + (fx - sx).hypot(fy - sy)
+        };
         let mut cells = vec![self.start];
         let mut total = 0.0;
         let mut cur = start_i;
         while cur != goal_i {
             let (x, y) = topo.coords(cur);
             let here = CellIndex::new(x as i32, y as i32);
-            if cells.len() > costs.len() {
+            if cells.len() > nodes.len() {
                 return Err(PlanError::ExtractionFailed { at: here });
             }
             let interior = topo.interior(x, y);
@@ -622,18 +876,22 @@ impl DStarLite {
                 let Some(j) = topo.neighbour(cur, x, y, d, interior) else {
                     continue;
                 };
-                let c = costs[j] as f64 * topo.step[d];
-                let val = c + self.nodes[j].g;
+                let c = nodes[j].cost as f64 * topo.step[d];
+                let val = c + nodes[j].g;
                 if !val.is_finite() {
                     continue;
                 }
                 let (jx, jy) = shifted(x, y, d);
-                let (fx, fy) = (jx as f64, jy as f64);
-                let tie = (fx - gx).hypot(fy - gy) + (fx - sx).hypot(fy - sy);
-                let better = match &best {
+                let mut tie = f64::NAN;
+                let better = match &mut best {
                     None => true,
                     Some(b) => {
                         if (val - b.value).abs() <= 1e-9 * val.max(b.value) {
+                            if b.tie.is_nan() {
+                                let (bx, by) = (b.cell.x as usize, b.cell.y as usize);
+                                b.tie = tie_of(bx, by);
+                            }
+                            tie = tie_of(jx, jy);
                             tie < b.tie
                         } else {
                             val < b.value
@@ -658,9 +916,9 @@ impl DStarLite {
             cur = next.index;
         }
         debug_assert!(
-            (total - self.nodes[start_i].g).abs() <= 1e-6 * total.max(1.0),
+            (total - nodes[start_i].g).abs() <= 1e-6 * total.max(1.0),
             "extracted cost {total} differs from g(start) {}",
-            self.nodes[start_i].g
+            nodes[start_i].g
         );
         Ok(Path { cells, cost: total })
     }
