@@ -8,12 +8,16 @@
 //! 4.25 m/s, 20 % misclassified; obstacles predicted at 2 s/m like the reference), then
 //! `update_cells` + `compute_path`. Single-threaded.
 //!
-//! Figures (criterion medians, `cargo bench --bench dstar_replan`, 2-core Intel Xeon VM shared
-//! with other engineers' builds, load average 3–5.5, six runs): first plan 117–243 ms (841,594
-//! expansions), replanning cycle 3.9–7.3 ms (29,476 ring cells changed, 10,589 expansions),
-//! from-scratch D* Lite on the updated map 125–247 ms, Dijkstra 92–183 ms; within a run the
-//! cycle is 24–51× cheaper than a from-scratch D* Lite. Wall times on this loaded machine swing
-//! by ±30 % between runs (Dijkstra, unchanged code, moved 92 → 183 ms): compare within a run.
+//! Figures (criterion medians, `cargo bench --bench dstar_replan`, 2-vCPU Intel Xeon VM with
+//! AVX-512 shared with other engineers' builds, load average 2.6–3.9; the code before this
+//! planner rewrite and after it, built side by side and run alternately, two runs each):
+//! first plan 108.5 / 102.8 ms before → 72.2 / 72.2 ms after (841,594 expansions either way),
+//! replanning cycle 3.00 / 2.92 → 1.21 / 1.23 ms (29,476 ring cells changed, 10,589
+//! expansions), from-scratch D* Lite on the updated map 101.8 / 98.5 → 67.5 / 68.9 ms, Dijkstra
+//! (unchanged) 80.3 / 77.5 → 72.3 / 74.3 ms; the same costs and expansion counts before and
+//! after. Earlier figures on this machine under heavier load (3–5.5): first plan 117–243 ms,
+//! cycle 3.9–7.3 ms. Wall times here swing by ±30 % with the other builds: compare within a run.
+//! The authors' planner workload, side by side with their C++, is `dstar_peer_workload`.
 
 use std::hint::black_box;
 use std::time::Duration;

@@ -3,10 +3,12 @@
 //!
 //! Within one search the keys D* Lite pops are non-decreasing (LPA*'s monotonicity, for a
 //! consistent heuristic), and a relaxation raises a key by at most a few edge costs. Entries
-//! are therefore binned by `k1` into buckets of 1/64 of the smallest edge cost (about 8
-//! entries each on the 1000 × 1000 benchmarks), kept as singly linked lists in one slot arena
-//! (a push is O(1) and allocation-free once the arena has grown), with a bitmap of the
-//! non-empty buckets. The bucket being served is taken out of its list, stripped of stale
+//! are therefore binned by `k1` into buckets of 1/16 of the smallest edge cost (about 30
+//! entries each in a first plan on the 1000 × 1000 benchmarks, a few in a replan), kept as
+//! singly linked lists in one slot arena (a push is O(1) and allocation-free once the arena
+//! has grown; free slots are a stack of indices), with a bitmap of the non-empty buckets.
+//! (Measured: finer buckets cost more bucket changes, coarser ones more sorting; buckets of
+//! one edge cost with a binary heap inside, and contiguous chunks per bucket, were slower.) The bucket being served is taken out of its list, stripped of stale
 //! entries, and sorted; the rare entries pushed into it while it is served are inserted in
 //! order. Bucketing is a monotone function of `k1`, so the pop order is exactly the key order.
 //!
