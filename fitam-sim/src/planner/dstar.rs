@@ -6,19 +6,21 @@
 //! the heuristic is the octile distance times `min_cost`, admissible and consistent because every
 //! finite cost is `≥ min_cost` (enforced on every write).
 //!
-//! Data layout, chosen for the 1000 × 1000 replanning budget: the node state is a structure of
-//! arrays (`g`, `rhs`: `f64`; a 32-bit queue tag per cell), so that the eight neighbours of a
-//! cell are three short runs of each array, compared without branches; the open list
-//! ([`OpenList`], a fine bucket queue) uses lazy deletion: a cell's tag holds a version bumped on
-//! every push and a queued bit, an entry is live only while its tag is the cell's, so "update
-//! key" and "remove" are O(1) and stale entries are dropped when their bucket is served. g and
-//! rhs are `f64` (costs stay `f32`), so path costs agree with a Dijkstra oracle to rounding after
-//! any number of repairs.
+//! Data layout, chosen for the 1000 × 1000 replanning budget: one 24-byte record per cell
+//! (`g`, `rhs`: `f64`; a 32-bit queue tag; the cell's cost), so that what an expansion or a
+//! relaxation reads of a cell is one cache line, and the eight neighbours of a cell are three
+//! runs of three records, compared without branches; the next cell to expand is prefetched
+//! while the current one is. The open list ([`OpenList`], a fine bucket queue) uses lazy
+//! deletion: a cell's tag holds a version bumped on every push and a queued bit, an entry is
+//! live only while its tag is the cell's, so "update key" and "remove" are O(1) and stale
+//! entries are dropped when their bucket is served. g and rhs are `f64` (costs stay `f32`), so
+//! path costs agree with a Dijkstra oracle to rounding after any number of repairs.
 //!
-//! `rhs(s) = min over successors s' of c(s, s') + g(s')` holds exactly (the same float
-//! expression, and `min` is exact) for every cell but the goal after every operation, which is
-//! what lets [`DStarLite::update_cells`] repair only the cells an edge change can affect (the
-//! paper's per-edge rule) instead of recomputing every neighbour of a changed cell.
+//! Every `rhs(s)` but the goal's is `min over successors s' of c(s, s') + g(s')`, exactly (the
+//! same float expression; `min` is exact), or, for a cell marked [`STALE`], a lower bound of it
+//! that is made exact before it is used. So the paths and costs are the same as with the
+//! textbook algorithm; the only liberties are in the order of equal keys and in how much work
+//! reaching the same state takes.
 
 use std::fmt;
 
