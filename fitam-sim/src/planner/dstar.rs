@@ -823,7 +823,13 @@ impl DStarLite {
                     n.rhs = if d < 4 { a } else { dg };
                     // Below a stale cell's bound, the new edge is its best: rhs exact again.
                     n.tag &= !STALE;
-                    update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
+                    if n.g == f64::INFINITY {
+                        // Not reached yet (all of a first search): min(g, rhs) is the new,
+                        // smaller rhs, so `update_vertex` would push; skip its tests.
+                        push_vertex(n, queue, &ctx, j, shifted(x, y, d));
+                    } else {
+                        update_vertex(nodes, queue, &ctx, j, shifted(x, y, d), old_min);
+                    }
                 }
             } else {
                 // Underconsistent: raise g to +inf and repair whoever relied on the old value.
