@@ -27,18 +27,19 @@
 //! height f32 costs (row-major, `y · width + x`, `+inf` impassable), u32 cycles, then per
 //! cycle i32 start x, y, u32 n and n × (i32 x, i32 y, f32 cost).
 //!
-//! Figures (`benches/dstar_side_by_side.py PEER --before-ref main --rounds 5 --reps 3`: one run,
-//! the three interleaved, medians of 15 repetitions, each process's first repetition dropped;
-//! 2-vCPU Intel Xeon VM with AVX-512 shared with other builds, load average 2.6–3.9), wall ms:
+//! Figures (`benches/dstar_side_by_side.py PEER --before-ref fd44a04 --rounds 7 --reps 3`: one
+//! run, the three interleaved, medians of 21 repetitions, each process's first repetition
+//! dropped; 2-vCPU Intel Xeon VM with AVX-512 shared with other builds, load average 3–4), wall
+//! ms ("before" is the planner before its rewrite, fd44a04):
 //!
-//! | | main before | ours | the authors' C++ | C++ ÷ ours | before ÷ ours |
+//! | | before | ours | the authors' C++ | C++ ÷ ours | before ÷ ours |
 //! |---|---|---|---|---|---|
-//! | first plan (879,298 expansions) | 131.9 | 84.8 | 339.7 | 4.0× | 1.6× |
-//! | per cycle (15–28 k expansions) | 7.08 | 2.99 | 22.43 | 7.5× | 2.4× |
-//! | – cell updates (29.5 k cells) | 1.37 | 0.89 | 10.48 | 11.7× | 1.5× |
-//! | – replan | 5.74 | 2.02 | 11.92 | 5.9× | 2.8× |
+//! | first plan (879,298 expansions) | 139.7 | 86.3 | 365.6 | 4.2× | 1.6× |
+//! | per cycle (15–28 k expansions) | 7.42 | 3.00 | 23.85 | 8.0× | 2.5× |
+//! | – cell updates (29.5 k cells) | 1.36 | 0.89 | 10.92 | 12.3× | 1.5× |
+//! | – replan | 6.05 | 2.06 | 12.55 | 6.1× | 2.9× |
 //!
-//! Thread CPU time gives the same ratios (4.0×, 7.7×, 11.8×, 5.9×). All six paths are the same
+//! Thread CPU time gives the same ratios (4.1×, 7.8×, 12.1×, 6.1×). All six paths are the same
 //! cells in the three, with the same summed costs. The goal of ≥ 5× (first plan) and ≥ 10× (per
 //! cycle) is not reached: both searches are now bound by their instruction count (about 100 ns
 //! an expansion, first plan and replan alike, queue operations included).

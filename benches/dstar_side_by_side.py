@@ -19,7 +19,7 @@ corner cutting allowed), so the shortest paths are the same and its costs are ou
 scale. Paths are compared cell by cell, and costs as each implementation's path summed on
 our (unscaled) map.
 
-    python3 benches/dstar_side_by_side.py PEER_CHECKOUT [--before-ref main] [--rounds 5] [--reps 3]
+    python3 benches/dstar_side_by_side.py PEER_CHECKOUT [--before-ref REF] [--rounds 5] [--reps 3]
 
 Needs numpy and pybind11 (plus setuptools and wheel) in the running interpreter, and cargo.
 """
@@ -254,7 +254,7 @@ def cpu_name():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("peer", help="a checkout of efahnestock/dstar-lite-python")
-    ap.add_argument("--before-ref", help="also time our harness built at this git ref (e.g. main)")
+    ap.add_argument("--before-ref", help="also time our harness built at this git ref (fd44a04: the planner before its rewrite)")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "fitam-dstar-side-by-side"))
