@@ -122,7 +122,7 @@ pub(crate) struct OpenList {
 }
 
 impl OpenList {
-    /// An empty list with buckets of `min_edge / 64` (`min_edge` > 0: the smallest edge cost,
+    /// An empty list with buckets of `min_edge / FINE` (`min_edge` > 0: the smallest edge cost,
     /// so that one relaxation moves a key by many buckets) and about `cells / 4` buckets.
     pub(crate) fn new(min_edge: f64, cells: usize) -> Self {
         debug_assert!(min_edge > 0.0 && min_edge.is_finite());
