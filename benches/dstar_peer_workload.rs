@@ -27,7 +27,22 @@
 //! height f32 costs (row-major, `y · width + x`, `+inf` impassable), u32 cycles, then per
 //! cycle i32 start x, y, u32 n and n × (i32 x, i32 y, f32 cost).
 //!
-//! Figures: see the README's benchmark table and `benches/dstar_side_by_side.py`.
+//! Figures (`benches/dstar_side_by_side.py PEER --before-ref fd44a04 --rounds 7 --reps 3`: one
+//! run, the three interleaved, medians of 21 repetitions, each process's first repetition
+//! dropped; 2-vCPU Intel Xeon VM with AVX-512 shared with other builds, load average 3–4), wall
+//! ms ("before" is the planner before its rewrite, fd44a04):
+//!
+//! | | before | ours | the authors' C++ | C++ ÷ ours | before ÷ ours |
+//! |---|---|---|---|---|---|
+//! | first plan (879,298 expansions) | 139.7 | 86.3 | 365.6 | 4.2× | 1.6× |
+//! | per cycle (15–28 k expansions) | 7.42 | 3.00 | 23.85 | 8.0× | 2.5× |
+//! | – cell updates (29.5 k cells) | 1.36 | 0.89 | 10.92 | 12.3× | 1.5× |
+//! | – replan | 6.05 | 2.06 | 12.55 | 6.1× | 2.9× |
+//!
+//! Thread CPU time gives the same ratios (4.1×, 7.8×, 12.1×, 6.1×). All six paths are the same
+//! cells in the three, with the same summed costs. The goal of ≥ 5× (first plan) and ≥ 10× (per
+//! cycle) is not reached: both searches are now bound by their instruction count (about 100 ns
+//! an expansion, first plan and replan alike, queue operations included).
 
 use std::fs;
 use std::io::{self, Read, Write};
