@@ -229,6 +229,18 @@ fn the_forward_demo_config_is_embedded_and_reads_back() {
     assert!(v.get("forward").is_none());
 }
 
+/// `v` with the field at `path` (keys from the top) set to `value`.
+fn with_field(v: &serde_json::Value, path: &[&str], value: serde_json::Value) -> serde_json::Value {
+    let mut v = v.clone();
+    let (last, parents) = path.split_last().expect("a path");
+    let mut at = &mut v;
+    for p in parents {
+        at = &mut at[*p];
+    }
+    at[*last] = value;
+    v
+}
+
 /// A demo configuration is validated whole at load, every section and the demo's own fields,
 /// naming the field by its path and the file; `fitam demo` refuses it before it writes
 /// anything (issue 16: the demo, explore, dataset and train sections were checked only when
@@ -321,13 +333,7 @@ fn check_config_checks_demo_and_seasons_configs_whole() {
         ),
     ];
     for (i, (section, path, value, expect)) in cases.into_iter().enumerate() {
-        let mut v = default.clone();
-        let (last, parents) = path.split_last().unwrap();
-        let mut at = &mut v;
-        for p in parents {
-            at = &mut at[*p];
-        }
-        at[*last] = value;
+        let v = with_field(&default, path, value);
         let bad = dir.join(format!("bad-{i}.json"));
         std::fs::write(&bad, v.to_string()).unwrap();
         let err = fitam(&["check-config", "--kind", "demo", bad.to_str().unwrap()]);
@@ -419,13 +425,7 @@ fn bridge_config_is_validated_before_anything_opens() {
         ),
     ];
     for (i, (path, value, expect)) in cases.into_iter().enumerate() {
-        let mut v = default.clone();
-        let (last, parents) = path.split_last().unwrap();
-        let mut at = &mut v;
-        for p in parents {
-            at = &mut at[*p];
-        }
-        at[*last] = value;
+        let v = with_field(&default, path, value);
         let bad = dir.join(format!("bad-{i}.json"));
         std::fs::write(&bad, v.to_string()).unwrap();
         for args in [
