@@ -45,6 +45,9 @@ struct Args {
     /// Writes the trial records here, one JSON line each (`fitam eval`'s `trials.jsonl`).
     #[arg(long)]
     records: Option<PathBuf>,
+    /// Which worlds: `test` (what is reported) or `validation` (what is tuned on).
+    #[arg(long, default_value = "test")]
+    split: String,
 }
 
 /// CPU time consumed by the calling thread.
@@ -109,12 +112,17 @@ fn main() -> Result<()> {
     cfg.worlds = args.worlds;
     cfg.queries.count = args.queries;
     cfg.threads = 1;
+    cfg.split = match args.split.as_str() {
+        "test" => eval::Split::Test,
+        "validation" => eval::Split::Validation,
+        other => anyhow::bail!("--split {other}: expected test or validation"),
+    };
     cfg.validate()?;
 
     // World generation alone (world 0's generator settings), then the whole preparation.
     let c0 = process_cpu();
     let wc = fitam_sim::worldgen::WorldConfig {
-        seed: cfg.seed,
+        seed: cfg.world_seed(0),
         ..cfg.world.clone()
     };
     drop(fitam_sim::worldgen::generate(&wc)?);

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::trial::Query;
 use crate::planner::CostGrid;
+use crate::planner::DIRS;
 use crate::world::World;
 
 /// How queries are drawn.
@@ -181,27 +182,238 @@ impl RadixHeap {
 /// The buffers of [`optimal_cost`] and [`connected`], kept across the queries of a world (on a
 /// 5 km world a fresh set is 0.3 GB to fault in and zero per query).
 pub(crate) struct TruthScratch {
+    /// Cost from the start per cell; negative (sign bit set) once the cell is closed.
     dist: Vec<f64>,
-    /// One bit per cell: a bitmap stays in cache where a byte per cell of a 5 km world would
-    /// miss on nearly every pop.
-    closed: Vec<u64>,
     heap: RadixHeap,
     /// Per cell, its passable component's number (0 = not labelled yet); a component is
     /// labelled whole the first time one of its cells is asked about.
     component: Vec<u32>,
     components: u32,
     stack: Vec<u32>,
+    /// The grid's coarse lower bound, built by the first [`optimal_cost`] (per world).
+    coarse: Option<CoarseBound>,
 }
 
 impl TruthScratch {
     pub(crate) fn new() -> Self {
         Self {
             dist: Vec::new(),
-            closed: Vec::new(),
             heap: RadixHeap::new(),
             component: Vec::new(),
             components: 0,
             stack: Vec::new(),
+            coarse: None,
+        }
+    }
+}
+
+/// A consistent lower bound on the cost to the goal that sees the terrain, for [`optimal_cost`]'s
+/// A*: the octile bound at the grid's minimum cost expands nearly a disc around the goal on a
+/// 5 km world, because most terrain costs far more than the minimum.
+///
+/// The grid is covered by squares of `B × B` cells whose corners are the nodes of a coarse
+/// 4-connected graph. Square `S` spans the closed cell range `[iB, (i+1)B] × [jB, (j+1)B]`
+/// (neighbouring squares share their edge cells) and `μ_S` is its cheapest cell. Two
+/// potentials are searched on that graph, each from a corner of the goal's square: one whose
+/// horizontal sides cost `a = 1` and vertical sides `b = √2 − 1`, times `B · res · μ · (1 − 10⁻⁶)`
+/// with `μ` the cheaper of the (one or two) squares beside the side, and one with `a` and `b`
+/// swapped. A cell's bound is the larger potential, each interpolated bilinearly over the
+/// cell's square, less its value at the goal. On uniform terrain the pair is exactly the
+/// octile distance at that terrain's cost; a single potential with `a = b` would give only
+/// `1/√2` of it along the axes.
+///
+/// Why each is consistent (`h(u) ≤ c_v · step(u, v) + h(v)` for every step, `c_v` the cost
+/// of the cell entered): every step's segment lies in one closed square `S` that holds both
+/// its cells, so `c_v ≥ μ_S`. In `S` the bilinear `Φ` has `|∂Φ/∂x|` at most the larger
+/// difference along its bottom and top sides over `B` cells, and shortest-path distances
+/// differ along a side by at most the side's cost: `|∂Φ/∂x| ≤ a · res · μ_S · (1 − 10⁻⁶)` per
+/// cell, `|∂Φ/∂y|` likewise with `b`. A step moves `|Δx|, |Δy| ≤ 1` cells, so `Φ` falls by at
+/// most `(a|Δx| + b|Δy|) · res · μ_S · (1 − 10⁻⁶)`, which is at most `(1 − 10⁻⁶) · μ_S · step`
+/// because `a, b ≤ 1` and `a + b = √2`. The margin is far above the rounding of the
+/// interpolation, and a maximum of consistent bounds is consistent. A square with no finite
+/// cell is a wall of the coarse graph; a passable cell's square is finite, so its four corners
+/// share a coarse component, which holds the goal's whenever the cell can reach the goal.
+struct CoarseBound {
+    /// Squares along x and y.
+    sx: usize,
+    sy: usize,
+    /// `μ_S · res`, row-major over squares (∞ for a square without a finite cell).
+    mu: Vec<f64>,
+    /// Both potentials per node (x-wide, y-wide), row-major over `(sx + 1) × (sy + 1)` nodes,
+    /// side by side so that one lookup reads one cache line per row.
+    phi: Vec<[f64; 2]>,
+    /// Both potentials interpolated at the goal.
+    phi_goal: [f64; 2],
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<(u64, u32)>>,
+}
+
+/// [`optimal_cost`]'s heuristic towards one goal: the larger of the octile bound at the grid's
+/// minimum cost, shrunk by a relative 1e-9, and the [`CoarseBound`] aimed at the goal.
+struct GoalBound<'a> {
+    coarse: &'a CoarseBound,
+    goal: (i64, i64),
+    /// Octile metres to seconds.
+    scale: f64,
+}
+
+impl<'a> GoalBound<'a> {
+    fn new(grid: &CostGrid, coarse: &'a CoarseBound, goal: CellIndex) -> Self {
+        Self {
+            coarse,
+            goal: (goal.x as i64, goal.y as i64),
+            scale: grid.min_cost() as f64 * grid.resolution() as f64 * (1.0 - 1e-9),
+        }
+    }
+
+    #[inline(always)]
+    fn at(&self, x: usize, y: usize) -> f64 {
+        let (dx, dy) = (
+            (x as i64 - self.goal.0).abs(),
+            (y as i64 - self.goal.1).abs(),
+        );
+        let (a, b) = (dx.max(dy) as f64, dx.min(dy) as f64);
+        let octile = (a + (std::f64::consts::SQRT_2 - 1.0) * b) * self.scale;
+        // NaN (a cell cut off from the goal) leaves the octile bound.
+        octile.max(self.coarse.at(x, y))
+    }
+}
+
+/// Cells per side of a [`CoarseBound`] square: small enough that `μ` follows the terrain,
+/// large enough that the coarse search (≈ 10⁵ nodes on a 5 km world) costs little.
+const COARSE_CELLS: usize = 16;
+
+impl CoarseBound {
+    fn new(grid: &CostGrid) -> Self {
+        let (w, h) = (grid.width(), grid.height());
+        let b = COARSE_CELLS;
+        let (sx, sy) = ((w - 1).div_ceil(b).max(1), (h - 1).div_ceil(b).max(1));
+        let costs = grid.costs();
+        // Row minima over each square's closed x range, then over its closed y range.
+        let mut row_min = vec![f32::INFINITY; sx * h];
+        for y in 0..h {
+            let row = &costs[y * w..(y + 1) * w];
+            for i in 0..sx {
+                let x1 = ((i + 1) * b).min(w - 1);
+                row_min[y * sx + i] = row[i * b..=x1]
+                    .iter()
+                    .copied()
+                    .fold(f32::INFINITY, f32::min);
+            }
+        }
+        let res = grid.resolution() as f64;
+        let mut mu = vec![f64::INFINITY; sx * sy];
+        for j in 0..sy {
+            let y1 = ((j + 1) * b).min(h - 1);
+            for i in 0..sx {
+                let m = (j * b..=y1)
+                    .map(|y| row_min[y * sx + i])
+                    .fold(f32::INFINITY, f32::min);
+                mu[j * sx + i] = m as f64 * res;
+            }
+        }
+        Self {
+            sx,
+            sy,
+            mu,
+            phi: vec![[f64::INFINITY; 2]; (sx + 1) * (sy + 1)],
+            phi_goal: [0.0; 2],
+            heap: Default::default(),
+        }
+    }
+
+    /// The square of cell `(x, y)` and its position in it, each in `[0, 1]`.
+    #[inline(always)]
+    fn locate(&self, x: usize, y: usize) -> (usize, usize, f64, f64) {
+        let b = COARSE_CELLS;
+        let (i, j) = ((x / b).min(self.sx - 1), (y / b).min(self.sy - 1));
+        let tx = (x - i * b) as f64 / b as f64;
+        let ty = (y - j * b) as f64 / b as f64;
+        (i, j, tx, ty)
+    }
+
+    /// Both potentials at cell `(x, y)`.
+    #[inline(always)]
+    fn phi_at(&self, x: usize, y: usize) -> [f64; 2] {
+        let (i, j, tx, ty) = self.locate(x, y);
+        let n = self.sx + 1;
+        let (lo, hi) = (
+            &self.phi[j * n + i..j * n + i + 2],
+            &self.phi[(j + 1) * n + i..(j + 1) * n + i + 2],
+        );
+        let lerp = |k: usize| {
+            (lo[0][k] * (1.0 - tx) + lo[1][k] * tx) * (1.0 - ty)
+                + (hi[0][k] * (1.0 - tx) + hi[1][k] * tx) * ty
+        };
+        [lerp(0), lerp(1)]
+    }
+
+    /// The bound at cell `(x, y)` for the goal last aimed at (NaN for a cell cut off from the
+    /// goal, whose corners are all ∞).
+    #[inline(always)]
+    fn at(&self, x: usize, y: usize) -> f64 {
+        let [p, q] = self.phi_at(x, y);
+        (p - self.phi_goal[0]).max(q - self.phi_goal[1])
+    }
+
+    /// Computes both potentials from a corner of the goal's square (Dijkstra on the coarse
+    /// graph, once per potential).
+    fn aim(&mut self, goal: CellIndex) {
+        let (i, j, _, _) = self.locate(goal.x as usize, goal.y as usize);
+        let root = j * (self.sx + 1) + i;
+        let (long, short) = (1.0, std::f64::consts::SQRT_2 - 1.0);
+        self.search(root, 0, long, short);
+        self.search(root, 1, short, long);
+        self.phi_goal = self.phi_at(goal.x as usize, goal.y as usize);
+    }
+
+    /// Potential `k`: horizontal sides cost `a`, vertical sides `b`, per cell at `μ`.
+    fn search(&mut self, root: usize, k: usize, a: f64, b: f64) {
+        let (n, sx, sy) = (self.sx + 1, self.sx, self.sy);
+        let scale = COARSE_CELLS as f64 * (1.0 - 1e-6);
+        let (side_x, side_y) = (scale * a, scale * b);
+        self.phi.iter_mut().for_each(|p| p[k] = f64::INFINITY);
+        self.phi[root][k] = 0.0;
+        self.heap.clear();
+        self.heap
+            .push(std::cmp::Reverse((0f64.to_bits(), root as u32)));
+        let mu = |i: usize, j: usize| self.mu[j * sx + i];
+        while let Some(std::cmp::Reverse((d, u))) = self.heap.pop() {
+            let (d, u) = (f64::from_bits(d), u as usize);
+            if d > self.phi[u][k] {
+                continue;
+            }
+            let (x, y) = (u % n, u / n);
+            let mut relax = |v: usize, side: f64| {
+                let nd = d + side;
+                if nd < self.phi[v][k] {
+                    self.phi[v][k] = nd;
+                    self.heap.push(std::cmp::Reverse((nd.to_bits(), v as u32)));
+                }
+            };
+            // A side costs at the cheaper of the squares beside it.
+            let beside_x = |x: usize| {
+                // Squares below and above the horizontal side from node x to x + 1.
+                let below = if y > 0 { mu(x, y - 1) } else { f64::INFINITY };
+                let above = if y < sy { mu(x, y) } else { f64::INFINITY };
+                below.min(above)
+            };
+            let beside_y = |y: usize| {
+                let left = if x > 0 { mu(x - 1, y) } else { f64::INFINITY };
+                let right = if x < sx { mu(x, y) } else { f64::INFINITY };
+                left.min(right)
+            };
+            if x + 1 < n {
+                relax(u + 1, side_x * beside_x(x));
+            }
+            if x > 0 {
+                relax(u - 1, side_x * beside_x(x - 1));
+            }
+            if y < sy {
+                relax(u + n, side_y * beside_y(y));
+            }
+            if y > 0 {
+                relax(u - n, side_y * beside_y(y - 1));
+            }
         }
     }
 }
@@ -249,13 +461,14 @@ pub(crate) fn connected(
 
 /// The optimal cost from `start` to `goal` on `grid` (seconds; the planner's edge model), or
 /// None when the goal cannot be reached or either cell is outside the grid: bit for bit
-/// [`dijkstra`](crate::planner::dijkstra)'s `Path::cost`, found by A* with the octile
-/// heuristic at the grid's minimum cost, shrunk by a relative 1e-9.
+/// [`dijkstra`](crate::planner::dijkstra)'s `Path::cost`, found by A* with [`GoalBound`]: the
+/// octile heuristic at the grid's minimum cost, shrunk by a relative 1e-9, or the terrain's
+/// [`CoarseBound`] where that is larger.
 ///
 /// Why the bits agree: both relax `g(u) + c(u, v)` in the same `f64` arithmetic, so the value
 /// Dijkstra returns is the least fixpoint `F` of those relaxations (rounding is monotone).
-/// Every finite edge costs at least `min_cost · step`, so the heuristic undershoots the rest of
-/// any path by at least 1e-9 of its cost — about 10⁻¹⁰ s per cell at 0.2 s/m — which is
+/// Both bounds are consistent with a relative margin of at least 1e-9 on every step, so the
+/// heuristic undershoots the rest of any path by at least 1e-9 of its cost — about 10⁻¹⁰ s per cell at 0.2 s/m — which is
 /// orders of magnitude more than the rounding of the sums (≈ 10⁻¹² s per cell at 10⁴ s). While
 /// the goal's entry carries a value above `F(goal)`, the first cell of an `F`-optimal chain not
 /// yet expanded at its `F` therefore has a strictly smaller priority and is expanded first; so
@@ -275,44 +488,45 @@ pub(crate) fn optimal_cost(
     let w = grid.width();
     let step = grid.step_lengths();
     let costs = grid.costs();
-    let scale = grid.min_cost() as f64 * grid.resolution() as f64 * (1.0 - 1e-9);
-    let (gx, gy) = (goal.x as i64, goal.y as i64);
-    let h = |v: usize| {
-        let (dx, dy) = (((v % w) as i64 - gx).abs(), ((v / w) as i64 - gy).abs());
-        let (a, b) = (dx.max(dy) as f64, dx.min(dy) as f64);
-        (a + (std::f64::consts::SQRT_2 - 1.0) * b) * scale
-    };
-    let TruthScratch {
-        dist, closed, heap, ..
-    } = scratch;
+    let coarse = scratch.coarse.get_or_insert_with(|| CoarseBound::new(grid));
+    coarse.aim(goal);
+    let bound = GoalBound::new(grid, coarse, goal);
+    let TruthScratch { dist, heap, .. } = scratch;
     if dist.capacity() < n {
         *dist = crate::mem::filled(n, f64::INFINITY); // once per world size
     } else {
         dist.clear();
         dist.resize(n, f64::INFINITY);
     }
-    closed.clear();
-    closed.resize(n.div_ceil(64), 0);
     heap.clear();
     dist[s] = 0.0;
-    heap.push(h(s).to_bits(), 0.0, s as u32);
+    heap.push(bound.at(s % w, s / w).to_bits(), 0.0, s as u32);
     // An entry of a cell not closed yet carries the cell's `dist`: a lower one pushed later
     // would have been popped, and closed it, first.
     while let Some((du, u)) = heap.pop() {
         let u = u as usize;
-        let (word, bit) = (u / 64, 1u64 << (u % 64));
-        if closed[word] & bit != 0 {
+        // A closed cell's `dist` carries a set sign bit (-0.0 for the start): one load tells
+        // both, on a line its neighbours' relaxations use next, and a relaxation never beats
+        // a negative value.
+        if dist[u].is_sign_negative() {
             continue;
         }
         if u == t {
             return Some(du);
         }
-        closed[word] |= bit;
-        grid.for_each_neighbour(u, u % w, u / w, |v, d| {
+        dist[u] = -dist[u];
+        let (ux, uy) = (u % w, u / w);
+        grid.for_each_neighbour(u, ux, uy, |v, d| {
             let nd = du + costs[v] as f64 * step[d];
             if nd < dist[v] {
                 dist[v] = nd;
-                heap.push((nd + h(v)).to_bits(), nd, v as u32);
+                // The neighbour's coordinates from the step, not from two divisions.
+                let (dx, dy) = DIRS[d];
+                let (vx, vy) = (
+                    ux.wrapping_add_signed(dx as isize),
+                    uy.wrapping_add_signed(dy as isize),
+                );
+                heap.push((nd + bound.at(vx, vy)).to_bits(), nd, v as u32);
             }
         });
     }
@@ -401,24 +615,36 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let min_cost = 0.2f32;
         for round in 0..60 {
-            let (w, h) = (rng.random_range(2..70usize), rng.random_range(2..70usize));
+            // Up to several coarse squares a side, so the coarse bound steers the search.
+            let (w, h) = if round % 3 == 0 {
+                (
+                    rng.random_range(40..150usize),
+                    rng.random_range(40..150usize),
+                )
+            } else {
+                (rng.random_range(2..70usize), rng.random_range(2..70usize))
+            };
             let res = [1.0f32, 0.5, 2.0, 0.3][round % 4];
             let roads = rng.random_bool(0.5);
-            let costs: Vec<f32> = (0..w * h)
-                .map(|i| {
-                    let (x, y) = (i % w, i / w);
-                    if roads && (x % 9 == 3 || y % 7 == 2 || x == y) {
-                        return min_cost;
-                    }
-                    match rng.random_range(0..10) {
-                        0 => f32::INFINITY,
-                        1 => min_cost,
-                        2..5 => 0.5,
-                        5..7 => 1.0,
-                        _ => rng.random_range(min_cost..3.0),
-                    }
-                })
-                .collect();
+            let costs: Vec<f32> = if round % 3 == 0 {
+                blobby(&mut rng, w, h, min_cost)
+            } else {
+                (0..w * h)
+                    .map(|i| {
+                        let (x, y) = (i % w, i / w);
+                        if roads && (x % 9 == 3 || y % 7 == 2 || x == y) {
+                            return min_cost;
+                        }
+                        match rng.random_range(0..10) {
+                            0 => f32::INFINITY,
+                            1 => min_cost,
+                            2..5 => 0.5,
+                            5..7 => 1.0,
+                            _ => rng.random_range(min_cost..3.0),
+                        }
+                    })
+                    .collect()
+            };
             let grid = CostGrid::new(w, h, res, min_cost, costs).unwrap();
             let mut scratch = TruthScratch::new();
             for q in 0..25 {
@@ -467,6 +693,108 @@ mod tests {
                 &mut scratch
             ),
             Some(0.0)
+        );
+    }
+
+    /// Terrain of a 5 km world in miniature: smooth costs from 0.3 to 3 s/m, a road at the
+    /// minimum, and impassable blobs.
+    fn blobby(rng: &mut ChaCha8Rng, w: usize, h: usize, min_cost: f32) -> Vec<f32> {
+        let (fx, fy, ph) = (
+            rng.random_range(0.02..0.2f32),
+            rng.random_range(0.02..0.2f32),
+            rng.random_range(0.0..6.0f32),
+        );
+        let blobs: Vec<(f32, f32, f32)> = (0..(w * h / 400).max(1))
+            .map(|_| {
+                (
+                    rng.random_range(0.0..w as f32),
+                    rng.random_range(0.0..h as f32),
+                    rng.random_range(1.0..6.0f32),
+                )
+            })
+            .collect();
+        let road = rng.random_range(0.0..w as f32);
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                if blobs
+                    .iter()
+                    .any(|&(bx, by, r)| (x - bx).powi(2) + (y - by).powi(2) < r * r)
+                {
+                    return f32::INFINITY;
+                }
+                if (x - road).abs() < 1.0 {
+                    return min_cost;
+                }
+                let s = ((x * fx + ph).sin() * (y * fy).cos() + 1.0) * 0.5;
+                0.3 + 2.7 * s
+            })
+            .collect()
+    }
+
+    /// The truth's heuristic is consistent with a margin, on every step of random terrain
+    /// (`h(u) ≤ (1 − 5·10⁻¹⁰) · c_v · step + h(v)`, which the bit-for-bit argument needs), is 0
+    /// at the goal, and where the terrain costs more than the minimum it is well above the
+    /// octile bound (so the coarse bound is what guides the search).
+    #[test]
+    fn truth_heuristic_is_consistent_and_sees_the_terrain() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let min_cost = 0.2f32;
+        let mut gain = Vec::new();
+        for round in 0..12 {
+            let (w, h) = (
+                rng.random_range(17..180usize),
+                rng.random_range(17..180usize),
+            );
+            let res = [1.0f32, 0.5, 2.0][round % 3];
+            let grid =
+                CostGrid::new(w, h, res, min_cost, blobby(&mut rng, w, h, min_cost)).unwrap();
+            let mut coarse = CoarseBound::new(&grid);
+            let step = grid.step_lengths();
+            let costs = grid.costs();
+            for _ in 0..4 {
+                let goal =
+                    CellIndex::new(rng.random_range(0..w as i32), rng.random_range(0..h as i32));
+                coarse.aim(goal);
+                let bound = GoalBound::new(&grid, &coarse, goal);
+                let octile = GoalBound {
+                    coarse: &CoarseBound {
+                        phi: vec![[f64::NEG_INFINITY; 2]; coarse.phi.len()],
+                        ..CoarseBound::new(&grid)
+                    },
+                    ..GoalBound::new(&grid, &coarse, goal)
+                };
+                assert_eq!(
+                    bound.at(goal.x as usize, goal.y as usize),
+                    0.0,
+                    "round {round}"
+                );
+                let (mut sum, mut sum_octile) = (0.0, 0.0);
+                for u in 0..w * h {
+                    let hu = bound.at(u % w, u / w);
+                    assert!(hu >= 0.0, "round {round}: h = {hu}");
+                    if costs[u].is_finite() && hu.is_finite() {
+                        sum += hu;
+                        sum_octile += octile.at(u % w, u / w);
+                    }
+                    grid.for_each_neighbour(u, u % w, u / w, |v, d| {
+                        if costs[v].is_finite() {
+                            let c = costs[v] as f64 * step[d];
+                            let hv = bound.at(v % w, v / w);
+                            assert!(
+                                hu <= (1.0 - 5e-10) * c + hv,
+                                "round {round}, goal {goal:?}: h({u}) = {hu} > {c} + h({v}) = {hv}"
+                            );
+                        }
+                    });
+                }
+                gain.push(sum / sum_octile);
+            }
+        }
+        let mean = gain.iter().sum::<f64>() / gain.len() as f64;
+        assert!(
+            mean > 1.25,
+            "the coarse bound adds little: mean ratio {mean:.2} over the octile bound"
         );
     }
 }

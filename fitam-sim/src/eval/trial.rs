@@ -372,7 +372,9 @@ struct PriorPlans {
 }
 
 impl PriorPlans {
-    fn slot(&self, key: PriorKey) -> Option<PriorSlot> {
+    /// The slot of `key`'s prior plan, and the planners of the plans it evicted that nobody
+    /// else holds (for reuse).
+    fn slot(&self, key: PriorKey) -> Option<(PriorSlot, Vec<DStarLite>)> {
         if self.capacity == 0 {
             return None;
         }
@@ -382,10 +384,18 @@ impl PriorPlans {
             None => Arc::new(OnceLock::new()),
         };
         slots.push_back((key, slot.clone()));
+        let mut evicted = Vec::new();
         while slots.len() > self.capacity {
-            slots.pop_front();
+            let (_, old) = slots.pop_front().expect("over capacity");
+            if let Some(p) = Arc::try_unwrap(old)
+                .ok()
+                .and_then(OnceLock::into_inner)
+                .flatten()
+            {
+                evicted.push(p);
+            }
         }
-        Some(slot)
+        Some((slot, evicted))
     }
 }
 
@@ -397,10 +407,33 @@ pub struct TrialRunner {
     local: LocalSensor,
     perfect: LocalSensor,
     priors: PriorPlans,
-    /// Planners of finished trials, at most `priors.capacity`: the next trial copies its prior
-    /// plan into one of them (`clone_from`), which skips the page faults and zeroing of a
-    /// fresh 0.7 GB copy on a 5 km world (they cost more than the copy itself).
+    /// Planners of finished trials and of evicted prior plans, at most `priors.capacity`: the
+    /// next trial copies its prior plan into one of them (`clone_from`), and the next prior
+    /// plan starts from one ([`DStarLite::reset_filled`]), which skips the page faults and
+    /// zeroing of a fresh 0.7 GB planner on a 5 km world (they cost more than the writes).
     spare: Mutex<Vec<DStarLite>>,
+    /// Maps of observed cells of finished trials, at most `priors.capacity`.
+    spare_known: Mutex<Vec<Vec<f32>>>,
+}
+
+/// A trial's locally observed cells (true cost, NaN = never observed), handed back to the
+/// runner when the trial ends.
+struct KnownMap<'a> {
+    cells: Vec<f32>,
+    runner: &'a TrialRunner,
+}
+
+impl Drop for KnownMap<'_> {
+    fn drop(&mut self) {
+        let mut spare = self
+            .runner
+            .spare_known
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if spare.len() < self.runner.priors.capacity {
+            spare.push(std::mem::take(&mut self.cells));
+        }
+    }
 }
 
 /// A trial's planner, handed back to the runner's spares when the trial ends.
@@ -424,11 +457,8 @@ impl std::ops::DerefMut for Lent<'_> {
 
 impl Drop for Lent<'_> {
     fn drop(&mut self) {
-        let mut spare = self.runner.spare.lock().unwrap_or_else(|e| e.into_inner());
-        if spare.len() < self.runner.priors.capacity
-            && let Some(p) = self.planner.take()
-        {
-            spare.push(p);
+        if let Some(p) = self.planner.take() {
+            self.runner.keep_spare(p);
         }
     }
 }
@@ -473,6 +503,7 @@ impl TrialRunner {
                 slots: Mutex::new(VecDeque::new()),
             },
             spare: Mutex::new(Vec::new()),
+            spare_known: Mutex::new(Vec::new()),
         })
     }
 
@@ -505,6 +536,11 @@ impl TrialRunner {
         let planner_failure =
             |e: &dyn std::error::Error| TrialFailure::Planner(ErrorChain(e).to_string());
         let fresh = || -> Result<DStarLite, TrialFailure> {
+            if let Some(mut p) = self.take_spare(width, height, res, min_cost) {
+                p.reset_filled(unknown, query.start, query.goal, budget)
+                    .map_err(|e| planner_failure(&e))?;
+                return Ok(p);
+            }
             let grid = CostGrid::filled(width, height, res, min_cost, unknown)
                 .map_err(|e| planner_failure(&e))?;
             DStarLite::new(grid, query.start, query.goal, budget).map_err(|e| planner_failure(&e))
@@ -519,14 +555,15 @@ impl TrialRunner {
             goal: query.goal,
             budget,
         };
-        if let Some(slot) = self.priors.slot(key) {
+        if let Some((slot, evicted)) = self.priors.slot(key) {
+            evicted.into_iter().for_each(|p| self.keep_spare(p));
             let prior = slot.get_or_init(|| {
                 let mut p = fresh().ok()?;
                 // A start on the goal, a budget too small: the trial plans from scratch.
                 (query.start != query.goal && p.compute_path().is_ok()).then_some(p)
             });
             if let Some(p) = prior {
-                let spare = self.spare.lock().unwrap_or_else(|e| e.into_inner()).pop();
+                let spare = self.take_spare(width, height, res, min_cost);
                 return Ok(match spare {
                     Some(mut s) => {
                         s.clone_from(p);
@@ -537,6 +574,55 @@ impl TrialRunner {
             }
         }
         fresh()
+    }
+
+    /// A trial's map of locally observed cells, all NaN (never observed), in the memory of a
+    /// finished trial's where there is one (100 MB of fresh pages on a 5 km world otherwise).
+    fn known_map(&self, n: usize) -> KnownMap<'_> {
+        let spare = self
+            .spare_known
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pop();
+        let cells = match spare {
+            Some(mut v) if v.len() == n => {
+                v.fill(f32::NAN);
+                v
+            }
+            _ => crate::mem::filled(n, f32::NAN),
+        };
+        KnownMap {
+            cells,
+            runner: self,
+        }
+    }
+
+    /// Keeps a planner no trial or prior plan holds any more, while there is room.
+    fn keep_spare(&self, p: DStarLite) {
+        let mut spare = self.spare.lock().unwrap_or_else(|e| e.into_inner());
+        if spare.len() < self.priors.capacity {
+            spare.push(p);
+        }
+    }
+
+    /// A spare planner on a grid of this shape, resolution and minimum cost (its memory is
+    /// what is reused; the rest is overwritten).
+    fn take_spare(
+        &self,
+        width: usize,
+        height: usize,
+        res: f32,
+        min_cost: f32,
+    ) -> Option<DStarLite> {
+        let mut spare = self.spare.lock().unwrap_or_else(|e| e.into_inner());
+        let fits = |p: &DStarLite| {
+            let g = p.grid();
+            (g.width(), g.height()) == (width, height)
+                && g.resolution().to_bits() == res.to_bits()
+                && g.min_cost().to_bits() == min_cost.to_bits()
+        };
+        let i = spare.iter().position(fits)?;
+        Some(spare.swap_remove(i))
     }
 
     /// The configuration.
@@ -695,7 +781,7 @@ impl TrialRunner {
         }
 
         // Cells observed locally, with their true cost (NaN = never observed).
-        let mut known = crate::mem::filled(n, f32::NAN);
+        let mut known = self.known_map(n);
         let mut changes: Vec<(CellIndex, f32)> = Vec::new();
         let mut observation = Vec::new();
 
@@ -767,8 +853,8 @@ impl TrialRunner {
                 let idx = world
                     .index(c)
                     .expect("the sensor returns cells of the world");
-                if known[idx].is_nan() {
-                    known[idx] = cost;
+                if known.cells[idx].is_nan() {
+                    known.cells[idx] = cost;
                     let planned = planner.cost(c);
                     if planned != cost.max(min_cost) {
                         changes.push((c, cost.max(min_cost)));
@@ -781,7 +867,7 @@ impl TrialRunner {
             if let Some(b) = belief.as_deref_mut() {
                 let view = BeliefView {
                     world,
-                    known: &known,
+                    known: &known.cells,
                     planner: &planner,
                     min_cost,
                     unknown_cost: unknown.max(min_cost),
@@ -824,11 +910,12 @@ impl TrialRunner {
                 let idx = world.index(next).expect("paths stay in the grid");
                 let (dx, dy) = (next.x - robot.x, next.y - robot.y);
                 let step = step_length_m(robot, next, res);
-                if travelled + step > self.config.movement_per_replan_m || known[idx].is_nan() {
+                if travelled + step > self.config.movement_per_replan_m || known.cells[idx].is_nan()
+                {
                     break;
                 }
                 travelled += step;
-                outcome.cost_s += known[idx] as f64 * step as f64;
+                outcome.cost_s += known.cells[idx] as f64 * step as f64;
                 outcome.distance_m += step as f64;
                 yaw = (dy as f32).atan2(dx as f32);
                 robot = next;

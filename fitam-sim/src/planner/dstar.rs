@@ -110,6 +110,22 @@ pub enum PlanError {
     },
 }
 
+/// Why [`DStarLite::reset_filled`] refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ResetError {
+    /// The uniform cost is neither +inf nor finite and at least the grid's minimum.
+    #[error("uniform cost {cost} is invalid (finite and ≥ {min_cost} s/m, or +inf)")]
+    Cost {
+        /// The rejected cost.
+        cost: f32,
+        /// The grid's minimum cost.
+        min_cost: f32,
+    },
+    /// The start or the goal lies outside the grid.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+}
+
 /// A cell's queue tag: bit 0 set while the cell is in the open list, bit 1 [`STALE`], the rest
 /// a version bumped on every push. An entry carries the tag without the stale mark.
 const QUEUED: u32 = 1;
@@ -455,17 +471,62 @@ impl DStarLite {
             changed_bits: Vec::new(),
             last_expansions: 0,
         };
-        let ctx = planner.key_ctx();
-        planner.nodes[goal_i].rhs = 0.0;
+        planner.seed_goal(goal_i);
+        Ok(planner)
+    }
+
+    /// Makes this planner the one [`DStarLite::new`] builds on a grid of this planner's shape,
+    /// resolution and minimum cost with every cell at `cost` (the prior map of a trial), in
+    /// this planner's memory: on a 5 km world a new planner is 0.7 GB of fresh pages, whose
+    /// faults and zeroing cost more than these writes. On an error nothing changes.
+    pub fn reset_filled(
+        &mut self,
+        cost: f32,
+        start: CellIndex,
+        goal: CellIndex,
+        budget: SearchBudget,
+    ) -> Result<(), ResetError> {
+        let min_cost = self.grid.min_cost();
+        if !cost_is_valid(cost, min_cost) {
+            return Err(ResetError::Cost { cost, min_cost });
+        }
+        if !self.grid.contains(start) {
+            return Err(PlanError::StartOutOfGrid { cell: start }.into());
+        }
+        let goal_i = self
+            .grid
+            .index(goal)
+            .ok_or(PlanError::GoalOutOfGrid { cell: goal })?;
+        self.grid.costs_mut().fill(cost);
+        self.nodes.fill(Node {
+            g: f64::INFINITY,
+            rhs: f64::INFINITY,
+            tag: 0,
+            cost,
+        });
+        let min_edge = min_cost as f64 * self.grid.resolution() as f64;
+        self.queue.reset(min_edge, self.nodes.len());
+        (self.start, self.goal, self.last_start) = (start, goal, start);
+        (self.km, self.budget, self.compacted_len) = (0.0, budget, 0);
+        (self.keys_may_lag, self.last_expansions) = (false, 0);
+        self.pending.clear();
+        self.changed_bits.fill(0); // clear between calls already, kept so for safety
+        self.seed_goal(goal_i);
+        Ok(())
+    }
+
+    /// The search's starting point: the goal consistent at `rhs = 0`, queued.
+    fn seed_goal(&mut self, goal_i: usize) {
+        let ctx = self.key_ctx();
+        self.nodes[goal_i].rhs = 0.0;
         update_vertex(
-            &mut planner.nodes,
-            &mut planner.queue,
+            &mut self.nodes,
+            &mut self.queue,
             &ctx,
             goal_i,
-            (goal.x as usize, goal.y as usize),
+            (self.goal.x as usize, self.goal.y as usize),
             f64::INFINITY,
         );
-        Ok(planner)
     }
 
     /// The current start (the robot's cell).

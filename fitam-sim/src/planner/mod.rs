@@ -15,7 +15,8 @@ mod grid;
 mod open_list;
 
 pub use dijkstra::{dijkstra, path_exists};
-pub use dstar::{DStarLite, PlanError, SearchBudget};
+pub use dstar::{DStarLite, PlanError, ResetError, SearchBudget};
+pub(crate) use grid::DIRS;
 pub use grid::{CellCostError, CostGrid, CostGridError};
 
 use fitam_core::CellIndex;

@@ -204,6 +204,22 @@ impl OpenList {
         }
     }
 
+    /// Makes this list what [`OpenList::new`] gives for `min_edge` and `cells`, keeping the
+    /// allocations (a search on a 5 km world leaves hundreds of MB of entry slots behind).
+    pub(crate) fn reset(&mut self, min_edge: f64, cells: usize) {
+        let fresh = Self::new(min_edge, cells);
+        (self.fine, self.inv_width, self.base) = (fresh.fine, fresh.inv_width, fresh.base);
+        (self.last_bucket, self.at, self.lowest) = (fresh.last_bucket, fresh.at, fresh.lowest);
+        self.current.clear();
+        self.spill.clear();
+        self.heads.clone_from(&fresh.heads);
+        self.occupied.clone_from(&fresh.occupied);
+        self.slots.clear();
+        self.free.clear();
+        self.far.clear();
+        self.under.clear();
+    }
+
     /// Entries held, stale ones included (counted, not tracked: no bookkeeping per push).
     pub(crate) fn len(&self) -> usize {
         self.current.len()

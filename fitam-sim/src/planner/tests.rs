@@ -444,3 +444,93 @@ fn planner_clone_from_into_another_planner_continues_like_a_fresh_clone() {
         }
     }
 }
+
+#[test]
+fn planner_reset_filled_is_a_new_planner_on_the_prior_map() {
+    // The trial runner starts a query's prior plan in the memory of an earlier query's planner
+    // (searched, changed, moved): what follows must be what `new` on the filled grid does.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5E7);
+    let (w, h) = (80, 60);
+    let costs = (0..w * h)
+        .map(|_| match rng.random_range(0..8) {
+            0 => INF,
+            _ => rng.random_range(0.2f32..2.0),
+        })
+        .collect();
+    let mut used = DStarLite::new(
+        CostGrid::new(w, h, 1.0, 0.2, costs).unwrap(),
+        c(2, 2),
+        c(70, 50),
+        SearchBudget::new(1 << 20),
+    )
+    .unwrap();
+    let _ = used.compute_path();
+    used.move_start(c(5, 3)).unwrap();
+    used.update_cells([(c(10, 10), INF), (c(11, 10), 0.3)])
+        .unwrap();
+    let _ = used.compute_path();
+
+    // Bad input leaves it as it was.
+    let before = format!("{used:?}");
+    assert!(matches!(
+        used.reset_filled(0.1, c(1, 1), c(9, 9), SearchBudget::UNLIMITED),
+        Err(ResetError::Cost { .. })
+    ));
+    assert!(
+        used.reset_filled(1.0, c(80, 1), c(9, 9), SearchBudget::UNLIMITED)
+            .is_err()
+    );
+    assert!(
+        used.reset_filled(1.0, c(1, 1), c(9, 60), SearchBudget::UNLIMITED)
+            .is_err()
+    );
+    assert_eq!(format!("{used:?}"), before);
+
+    let (start, goal) = (c(4, 55), c(75, 3));
+    used.reset_filled(1.0, start, goal, SearchBudget::UNLIMITED)
+        .unwrap();
+    let mut fresh = DStarLite::new(
+        CostGrid::filled(w, h, 1.0, 0.2, 1.0).unwrap(),
+        start,
+        goal,
+        SearchBudget::UNLIMITED,
+    )
+    .unwrap();
+    assert_eq!(used.grid(), fresh.grid());
+    let mut here = start;
+    for cycle in 0..10 {
+        if cycle > 0 {
+            let changes: Vec<(CellIndex, f32)> = (0..150)
+                .map(|_| {
+                    let cell = c(rng.random_range(0..w as i32), rng.random_range(0..h as i32));
+                    let cost = if rng.random_bool(0.2) {
+                        INF
+                    } else {
+                        rng.random_range(0.2f32..2.0)
+                    };
+                    (cell, cost)
+                })
+                .filter(|&(cell, _)| cell != goal && cell != here)
+                .collect();
+            for d in [&mut fresh, &mut used] {
+                d.move_start(here).unwrap();
+                d.update_cells(changes.iter().copied()).unwrap();
+            }
+        }
+        let (a, b) = (fresh.compute_path(), used.compute_path());
+        assert_eq!(
+            fresh.last_expansions(),
+            used.last_expansions(),
+            "cycle {cycle}"
+        );
+        match (a, b) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.cells, b.cells, "cycle {cycle}");
+                assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "cycle {cycle}");
+                here = a.cells[a.cells.len().min(4) - 1];
+            }
+            (a, b) => assert_eq!(a.err(), b.err(), "cycle {cycle}"),
+        }
+    }
+}
