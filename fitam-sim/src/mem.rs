@@ -62,6 +62,20 @@ pub(crate) fn copied<T: Copy>(src: &[T]) -> Vec<T> {
     v
 }
 
+/// Asks the cache for the line at `p` (a hint: any address will do, a prefetch never faults
+/// and changes no result; a no-op where the target has no prefetch instruction).
+#[inline(always)]
+pub(crate) fn prefetch<T>(p: *const T) {
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    // SAFETY: PREFETCHT0 reads nothing architecturally and cannot fault, whatever the address.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>(p.cast());
+    }
+    #[cfg(not(all(target_arch = "x86_64", not(miri))))]
+    let _ = p;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -247,9 +247,9 @@ impl Tiles {
 
 /// The candidates of one iteration, each listed once: stamps kept per slot of a window-sized
 /// ring (cell (x, y) in slot (x mod W, y mod H), W × H the window or the world where it is
-/// smaller, so that the lookups of a frame's swaths stay in a few megabytes rather than spread
-/// over a world-sized array), with the rare second cell of a slot (cells a window apart) in a
-/// set.
+/// smaller, rounded up to powers of two so that the slot is a mask rather than two divisions,
+/// and so that the lookups of a frame's swaths stay in a few megabytes rather than spread over
+/// a world-sized array), with the rare second cell of a slot (cells a window apart) in a set.
 struct Listed {
     /// The iteration being listed.
     iteration: u32,
@@ -283,8 +283,8 @@ impl Listed {
     /// Starts a new iteration on `world`: nothing is listed.
     fn next(&mut self, world: &World) {
         let (w, h) = (
-            world.width.clamp(1, MAP_WINDOW),
-            world.height.clamp(1, MAP_WINDOW),
+            world.width.clamp(1, MAP_WINDOW).next_power_of_two(),
+            world.height.clamp(1, MAP_WINDOW).next_power_of_two(),
         );
         if self.slots.is_empty()
             || self.iteration == u32::MAX
@@ -305,9 +305,12 @@ impl Listed {
         if world.index(c).is_none() {
             return false;
         }
-        let (w, h) = (self.width as i32, self.height as i32);
-        let slot =
-            &mut self.slots[c.y.rem_euclid(h) as usize * self.width + c.x.rem_euclid(w) as usize];
+        // A cell of the world has non-negative coordinates; the ring's sides are powers of two.
+        let (x, y) = (
+            c.x as usize & (self.width - 1),
+            c.y as usize & (self.height - 1),
+        );
+        let slot = &mut self.slots[y * self.width + x];
         if slot.0 != self.iteration {
             *slot = (self.iteration, c);
             true
@@ -933,11 +936,18 @@ mod tests {
                 "outside the world"
             );
         }
-        // A world smaller than the window: one slot per cell.
+        // A world smaller than the window: a slot per cell (its sides rounded up to powers of
+        // two), every cell listed once.
         let small = World::filled(40, 30, 1.0, LandCover::Grass);
         listed.next(&small);
-        assert_eq!(listed.slots.len(), 1200);
-        assert!(listed.insert(&small, CellIndex::new(39, 29)));
+        assert_eq!(listed.slots.len(), 64 * 32);
+        for y in 0..30 {
+            for x in 0..40 {
+                assert!(listed.insert(&small, CellIndex::new(x, y)));
+            }
+        }
+        assert!(listed.more.is_empty());
+        assert!(!listed.insert(&small, CellIndex::new(39, 29)));
     }
 
     /// The whole-map tiles hold exactly what one grid spanning the map would (every cell,

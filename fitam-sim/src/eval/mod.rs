@@ -392,8 +392,11 @@ pub fn run_jobs_observed(
         })
         .collect::<Result<Vec<usize>, _>>()?;
     // Each worker thread runs the policies of one query after another (jobs are in (world,
-    // query, policy) order), so one shared prior plan per thread, and one to spare, suffice.
-    let runner = TrialRunner::new(cfg.trial.clone())?.with_prior_plans(cfg.threads + 1);
+    // query, policy) order), so one shared prior plan per thread, and one to spare, suffice;
+    // one thread runs the jobs strictly in order and needs no spare (a planner less to
+    // allocate: 0.7 GB on a 5 km world).
+    let priors = if cfg.threads == 1 { 1 } else { cfg.threads + 1 };
+    let runner = TrialRunner::new(cfg.trial.clone())?.with_prior_plans(priors);
     let needs_scene = observers.is_some() || policies.iter().any(Policy::needs_scene);
     let scenes: Vec<Option<crate::render::Scene>> = if needs_scene {
         pool(cfg.threads)?.install(|| {

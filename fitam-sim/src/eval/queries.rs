@@ -158,15 +158,19 @@ impl RadixHeap {
         self.len += 1;
     }
 
-    /// A `(g, cell)` entry with the smallest priority (ties in no particular order).
+    /// A `(g, cell)` entry with the smallest priority (ties in no particular order);
+    /// `soon(cell)` is called for the cells that re-binning puts next in line.
     #[inline]
-    fn pop(&mut self) -> Option<(f64, u32)> {
+    fn pop(&mut self, soon: impl Fn(u32)) -> Option<(f64, u32)> {
         if self.buckets[0].is_empty() {
             let i = (1..65).find(|&i| !self.buckets[i].is_empty())?;
             let moved = std::mem::take(&mut self.buckets[i]);
             self.last = moved.iter().map(|&(k, _, _)| k).min().expect("non-empty");
             for &(k, g, c) in &moved {
                 let b = self.bucket(k);
+                if b < SOON_BUCKETS {
+                    soon(c);
+                }
                 self.buckets[b].push((k, g, c));
             }
             // Keep the allocation: bucket i is empty now and fills again later.
@@ -179,11 +183,19 @@ impl RadixHeap {
     }
 }
 
+/// Radix-heap buckets whose entries are popped within the next few pops (their cells are
+/// prefetched when they land there).
+const SOON_BUCKETS: usize = 8;
+
 /// The buffers of [`optimal_cost`] and [`connected`], kept across the queries of a world (on a
 /// 5 km world a fresh set is 0.3 GB to fault in and zero per query).
 pub(crate) struct TruthScratch {
-    /// Cost from the start per cell; negative (sign bit set) once the cell is closed.
-    dist: Vec<f64>,
+    /// Per cell its cost and its search state, side by side: a relaxation reads one cache
+    /// line, where separate cost and distance arrays of a 5 km world miss twice.
+    cells: Vec<TruthCell>,
+    /// The search `cells` last belonged to (a cell of an older one counts as unreached, so
+    /// nothing is reset between queries).
+    search: u32,
     heap: RadixHeap,
     /// Per cell, its passable component's number (0 = not labelled yet); a component is
     /// labelled whole the first time one of its cells is asked about.
@@ -194,10 +206,22 @@ pub(crate) struct TruthScratch {
     coarse: Option<CoarseBound>,
 }
 
+/// One cell of [`optimal_cost`]'s search.
+#[derive(Clone, Copy)]
+struct TruthCell {
+    /// Cost from the start, negative (sign bit set) once the cell is closed; meaningful only
+    /// when `search` is the current search.
+    dist: f64,
+    /// The grid's cost.
+    cost: f32,
+    search: u32,
+}
+
 impl TruthScratch {
     pub(crate) fn new() -> Self {
         Self {
-            dist: Vec::new(),
+            cells: Vec::new(),
+            search: 0,
             heap: RadixHeap::new(),
             component: Vec::new(),
             components: 0,
@@ -491,35 +515,63 @@ pub(crate) fn optimal_cost(
     let coarse = scratch.coarse.get_or_insert_with(|| CoarseBound::new(grid));
     coarse.aim(goal);
     let bound = GoalBound::new(grid, coarse, goal);
-    let TruthScratch { dist, heap, .. } = scratch;
-    if dist.capacity() < n {
-        *dist = crate::mem::filled(n, f64::INFINITY); // once per world size
-    } else {
-        dist.clear();
-        dist.resize(n, f64::INFINITY);
+    let TruthScratch {
+        cells,
+        search,
+        heap,
+        ..
+    } = scratch;
+    if cells.len() != n || *search == u32::MAX {
+        // Once per world: the costs, and no search yet.
+        *cells = crate::mem::collected(
+            n,
+            costs.iter().map(|&cost| TruthCell {
+                dist: f64::INFINITY,
+                cost,
+                search: 0,
+            }),
+        );
+        *search = 0;
     }
+    *search += 1;
+    let id = *search;
     heap.clear();
-    dist[s] = 0.0;
+    cells[s].dist = 0.0;
+    cells[s].search = id;
     heap.push(bound.at(s % w, s / w).to_bits(), 0.0, s as u32);
     // An entry of a cell not closed yet carries the cell's `dist`: a lower one pushed later
     // would have been popped, and closed it, first.
-    while let Some((du, u)) = heap.pop() {
+    let cells_at = cells.as_ptr();
+    // The cells popped within the next few pops: their three rows load while this one is
+    // expanded (on a 5 km world nearly every pop misses the caches otherwise).
+    let soon = |c: u32| {
+        let c = c as usize;
+        for p in [c.wrapping_sub(w), c, c + w] {
+            crate::mem::prefetch(cells_at.wrapping_add(p));
+        }
+    };
+    while let Some((du, u)) = heap.pop(soon) {
         let u = u as usize;
         // A closed cell's `dist` carries a set sign bit (-0.0 for the start): one load tells
-        // both, on a line its neighbours' relaxations use next, and a relaxation never beats
-        // a negative value.
-        if dist[u].is_sign_negative() {
+        // both, and a relaxation never beats a negative value.
+        if cells[u].dist.is_sign_negative() {
             continue;
         }
         if u == t {
             return Some(du);
         }
-        dist[u] = -dist[u];
+        cells[u].dist = -du;
         let (ux, uy) = (u % w, u / w);
         grid.for_each_neighbour(u, ux, uy, |v, d| {
-            let nd = du + costs[v] as f64 * step[d];
-            if nd < dist[v] {
-                dist[v] = nd;
+            let c = &mut cells[v];
+            let nd = du + c.cost as f64 * step[d];
+            let known = if c.search == id {
+                c.dist
+            } else {
+                f64::INFINITY
+            };
+            if nd < known {
+                (c.dist, c.search) = (nd, id);
                 // The neighbour's coordinates from the step, not from two divisions.
                 let (dx, dy) = DIRS[d];
                 let (vx, vy) = (
