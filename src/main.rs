@@ -39,6 +39,16 @@ enum Command {
     /// Writes: --out (default out/demo): demo-config.json, the drive log, dataset, model/
     /// (model.safetensors, model.json), report.json, the tables and plots; the table on stdout.
     Demo(experiment::DemoArgs),
+    /// The paper's Table II ablations: every row (collection time, max prediction distance,
+    /// range bins, heading bins, both, cost classes) trains its own ensemble on the demo's
+    /// drive, and all rows are evaluated on the same held-out queries beside No FF, GT FF and
+    /// Perfect Vision; prints Table II beside the paper's.
+    ///
+    /// Reads: the ablation configuration (--config, JSON) or the embedded one; nothing else.
+    ///
+    /// Writes: --out (default out/ablate): ablate-config.json, table-ii.md, each row's model
+    /// under rows/, the evaluation's reports and plots under eval/; Table II on stdout.
+    Ablate(experiment::AblateArgs),
     /// Print the default demo configuration as JSON (a starting point for `demo --config`).
     ///
     /// Reads: nothing.
@@ -202,6 +212,7 @@ enum Command {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo(args) => experiment::demo(args),
+        Command::Ablate(args) => experiment::ablate(args),
         Command::DemoConfig(args) => experiment::demo_config(args),
         Command::Collect(args) => experiment::collect(args),
         Command::Import(args) => bag::import(args),

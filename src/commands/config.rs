@@ -42,6 +42,15 @@ pub fn load_demo_config(path: Option<&Path>) -> Result<DemoConfig> {
     load_validated(path, "demo config", DemoConfig::validate)
 }
 
+/// Reads and validates an ablation configuration file (`fitam ablate --print-config`).
+pub fn load_ablate_config(path: Option<&Path>) -> Result<fitam::experiment::ablate::AblateConfig> {
+    load_validated(
+        path,
+        "ablation config",
+        fitam::experiment::ablate::AblateConfig::validate,
+    )
+}
+
 /// Reads and validates a seasons configuration file.
 pub fn load_seasons_config(path: Option<&Path>) -> Result<SeasonsConfig> {
     load_validated(path, "seasons config", SeasonsConfig::validate)

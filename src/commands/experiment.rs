@@ -15,7 +15,7 @@ use fitam_sim::eval::{self, EvalConfig};
 use fitam_sim::render::{PanoramaConfig, Renderer, Scene, Season};
 use fitam_sim::worldgen::generate;
 
-use super::config::{load_demo_config, load_seasons_config};
+use super::config::{load_ablate_config, load_demo_config, load_seasons_config};
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
@@ -527,6 +527,65 @@ pub fn seasons(args: SeasonsArgs) -> Result<()> {
     println!(
         "done in {:.1} min; table, results and models in {}",
         t.elapsed().as_secs_f64() / 60.0,
+        args.out.display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct AblateArgs {
+    /// Ablation config (JSON, see `--print-config`); default: the embedded one.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run only these families (repeatable; default: the config's).
+    #[arg(long = "family", value_enum)]
+    pub families: Vec<fitam::experiment::ablate::Family>,
+    /// Override the number of test worlds.
+    #[arg(long)]
+    pub worlds: Option<usize>,
+    /// Override the queries per test world.
+    #[arg(long)]
+    pub queries: Option<usize>,
+    /// Evaluate on `validation` worlds (for tuning) instead of the `test` worlds reported.
+    #[arg(long, value_enum)]
+    pub split: Option<super::config::SplitArg>,
+    /// Print the configuration (after the overrides) as JSON and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// Output folder.
+    #[arg(long, default_value = "out/ablate")]
+    pub out: PathBuf,
+}
+
+/// `fitam ablate`.
+pub fn ablate(args: AblateArgs) -> Result<()> {
+    let mut cfg = load_ablate_config(args.config.as_deref())?;
+    if !args.families.is_empty() {
+        cfg.families = args.families;
+    }
+    if let Some(w) = args.worlds {
+        cfg.demo.eval.worlds = w;
+    }
+    if let Some(q) = args.queries {
+        cfg.demo.eval.queries.count = q;
+    }
+    if let Some(s) = args.split {
+        cfg.demo.eval.split = s.into();
+    }
+    if args.print_config {
+        cfg.validate()?;
+        println!("{}", serde_json::to_string_pretty(&cfg)?);
+        return Ok(());
+    }
+    let t = Instant::now();
+    let result = fitam::experiment::ablate::run(&cfg, Some(&args.out), true)?;
+    println!("{}", result.table);
+    let train: f64 = result.train_seconds.iter().map(|(_, s)| s).sum();
+    println!(
+        "done in {:.1} min ({} models trained in {:.1} min); results in {}",
+        t.elapsed().as_secs_f64() / 60.0,
+        result.train_seconds.len(),
+        train / 60.0,
         args.out.display()
     );
     Ok(())

@@ -3,6 +3,7 @@
 //! predictors, held-out worlds and drive logs score them (in every season, for Table IV), the demo runs it all end to end, and `sim-drive`
 //! drives the simulator through the perception node over iceoryx2.
 
+pub mod ablate;
 pub mod demo;
 pub mod drive_log;
 pub mod predictors;
