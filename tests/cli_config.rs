@@ -503,3 +503,55 @@ fn ros2_bridge_config_is_validated_before_anything_opens() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn ablate_config_prints_checks_and_names_a_bad_row() {
+    let dir = std::env::temp_dir().join(format!("fitam-cli-ablate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = fitam(&[
+        "ablate",
+        "--print-config",
+        "--family",
+        "classes",
+        "--worlds",
+        "2",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut cfg: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(cfg["families"], serde_json::json!(["classes"]));
+    assert_eq!(cfg["demo"]["eval"]["worlds"], 2);
+    let good = dir.join("ablate.json");
+    std::fs::write(&good, serde_json::to_vec(&cfg).unwrap()).unwrap();
+    let ok = fitam(&["check-config", "--kind", "ablate", good.to_str().unwrap()]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("families II-6"));
+    cfg["classes"] = serde_json::json!([3, 7]);
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, serde_json::to_vec(&cfg).unwrap()).unwrap();
+    for args in [
+        vec!["check-config", "--kind", "ablate", bad.to_str().unwrap()],
+        vec![
+            "ablate",
+            "--config",
+            bad.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    ] {
+        let o = fitam(&args);
+        assert!(!o.status.success(), "{args:?} accepted a 7-class row");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("7 cost classes"), "{args:?}: {err}");
+    }
+    // Nothing was written for the refused run.
+    assert!(!dir.join("ablate-config.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -94,6 +94,8 @@ pub enum ConfigKind {
     /// A demo configuration (`fitam demo-config`), also read by `collect`, `train` and
     /// `score`.
     Demo,
+    /// An ablation configuration (`fitam ablate --print-config`).
+    Ablate,
     /// A seasons configuration (`fitam seasons`); the weights files it names must exist.
     Seasons,
     /// A CAN bridge configuration (`fitam bridge-config`); no interface is opened.
@@ -124,6 +126,21 @@ pub fn check_config(args: CheckConfigArgs) -> Result<()> {
                 cfg.camera.image_topic,
                 cfg.costmap.topic,
                 cfg.max_gap_s
+            );
+            return Ok(());
+        }
+        ConfigKind::Ablate => {
+            let cfg = load_ablate_config(Some(&path))?;
+            println!(
+                "{}: valid ablation configuration — families {}, on {} test worlds × {} queries",
+                path.display(),
+                cfg.families
+                    .iter()
+                    .map(|f| f.id())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                cfg.demo.eval.worlds,
+                cfg.demo.eval.queries.count
             );
             return Ok(());
         }
