@@ -410,37 +410,63 @@ fn planner_clone_from_into_another_planner_continues_like_a_fresh_clone() {
     reused.clone_from(&prior);
     let mut fresh = prior.clone();
 
+    let size = (90, 70);
+    assert_replans_alike(
+        &mut fresh,
+        &mut reused,
+        &mut rng,
+        size,
+        (start, goal),
+        12,
+        200,
+        false,
+    );
+}
+
+/// Drives planners `a` and `b` through the same `cycles` of `changes` random cost changes on a
+/// `w × h` grid (none before the first plan when `plan_first`), moving both 3 cells along the
+/// path each time: every plan must be the same path at the same cost after as many expansions.
+#[allow(clippy::too_many_arguments)]
+fn assert_replans_alike(
+    a: &mut DStarLite,
+    b: &mut DStarLite,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    (w, h): (i32, i32),
+    (start, goal): (CellIndex, CellIndex),
+    cycles: usize,
+    changes: usize,
+    plan_first: bool,
+) {
+    use rand::Rng;
     let mut here = start;
-    for cycle in 0..12 {
-        let changes: Vec<(CellIndex, f32)> = (0..200)
-            .map(|_| {
-                let cell = c(rng.random_range(0..90), rng.random_range(0..70));
-                let cost = if rng.random_bool(0.2) {
-                    INF
-                } else {
-                    rng.random_range(0.2f32..2.0)
-                };
-                (cell, cost)
-            })
-            .filter(|&(cell, _)| cell != goal && cell != here)
-            .collect();
-        for d in [&mut fresh, &mut reused] {
-            d.move_start(here).unwrap();
-            d.update_cells(changes.iter().copied()).unwrap();
-        }
-        let (a, b) = (fresh.compute_path(), reused.compute_path());
-        assert_eq!(
-            fresh.last_expansions(),
-            reused.last_expansions(),
-            "cycle {cycle}"
-        );
-        match (a, b) {
-            (Ok(a), Ok(b)) => {
-                assert_eq!(a.cells, b.cells, "cycle {cycle}");
-                assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "cycle {cycle}");
-                here = a.cells[a.cells.len().min(4) - 1];
+    for cycle in 0..cycles {
+        if cycle > 0 || !plan_first {
+            let batch: Vec<(CellIndex, f32)> = (0..changes)
+                .map(|_| {
+                    let cell = c(rng.random_range(0..w), rng.random_range(0..h));
+                    let cost = if rng.random_bool(0.2) {
+                        INF
+                    } else {
+                        rng.random_range(0.2f32..2.0)
+                    };
+                    (cell, cost)
+                })
+                .filter(|&(cell, _)| cell != goal && cell != here)
+                .collect();
+            for d in [&mut *a, &mut *b] {
+                d.move_start(here).unwrap();
+                d.update_cells(batch.iter().copied()).unwrap();
             }
-            (a, b) => assert_eq!(a.err(), b.err(), "cycle {cycle}"),
+        }
+        let (pa, pb) = (a.compute_path(), b.compute_path());
+        assert_eq!(a.last_expansions(), b.last_expansions(), "cycle {cycle}");
+        match (pa, pb) {
+            (Ok(pa), Ok(pb)) => {
+                assert_eq!(pa.cells, pb.cells, "cycle {cycle}");
+                assert_eq!(pa.cost.to_bits(), pb.cost.to_bits(), "cycle {cycle}");
+                here = pa.cells[pa.cells.len().min(4) - 1];
+            }
+            (pa, pb) => assert_eq!(pa.err(), pb.err(), "cycle {cycle}"),
         }
     }
 }
@@ -498,39 +524,15 @@ fn planner_reset_filled_is_a_new_planner_on_the_prior_map() {
     )
     .unwrap();
     assert_eq!(used.grid(), fresh.grid());
-    let mut here = start;
-    for cycle in 0..10 {
-        if cycle > 0 {
-            let changes: Vec<(CellIndex, f32)> = (0..150)
-                .map(|_| {
-                    let cell = c(rng.random_range(0..w as i32), rng.random_range(0..h as i32));
-                    let cost = if rng.random_bool(0.2) {
-                        INF
-                    } else {
-                        rng.random_range(0.2f32..2.0)
-                    };
-                    (cell, cost)
-                })
-                .filter(|&(cell, _)| cell != goal && cell != here)
-                .collect();
-            for d in [&mut fresh, &mut used] {
-                d.move_start(here).unwrap();
-                d.update_cells(changes.iter().copied()).unwrap();
-            }
-        }
-        let (a, b) = (fresh.compute_path(), used.compute_path());
-        assert_eq!(
-            fresh.last_expansions(),
-            used.last_expansions(),
-            "cycle {cycle}"
-        );
-        match (a, b) {
-            (Ok(a), Ok(b)) => {
-                assert_eq!(a.cells, b.cells, "cycle {cycle}");
-                assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "cycle {cycle}");
-                here = a.cells[a.cells.len().min(4) - 1];
-            }
-            (a, b) => assert_eq!(a.err(), b.err(), "cycle {cycle}"),
-        }
-    }
+    let size = (w as i32, h as i32);
+    assert_replans_alike(
+        &mut fresh,
+        &mut used,
+        &mut rng,
+        size,
+        (start, goal),
+        10,
+        150,
+        true,
+    );
 }
