@@ -47,7 +47,9 @@ enum Command {
     /// Reads: the ablation configuration (--config, JSON) or the embedded one; nothing else.
     ///
     /// Writes: --out (default out/ablate): ablate-config.json, table-ii.md, each row's model
-    /// under rows/, the evaluation's reports and plots under eval/; Table II on stdout.
+    /// and row.json under rows/ (reused by a later run of the same rows), the evaluation's
+    /// reports and plots under eval/; Table II on stdout. With --train-model I, only that
+    /// model under rows/.
     Ablate(experiment::AblateArgs),
     /// Print the default demo configuration as JSON (a starting point for `demo --config`).
     ///

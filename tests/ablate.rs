@@ -4,7 +4,7 @@
 
 use std::collections::BTreeSet;
 
-use fitam::experiment::ablate::{AblateConfig, Family, run};
+use fitam::experiment::ablate::{AblateConfig, Family, model_count, run, train_model};
 use fitam_runtime::{ConvLayer, FarFieldModel};
 
 fn tiny() -> AblateConfig {
@@ -120,5 +120,37 @@ fn tiny_ablation_trains_every_row_and_writes_table_ii() {
     for f in ["ablate-config.json", "eval/trials.jsonl", "eval/table.md"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+
+    // A second run finds every model (row.json matches) and gives the same trials.
+    let again = run(&cfg, Some(&out), false).unwrap();
+    assert!(again.train_seconds.is_empty(), "{:?}", again.train_seconds);
+    assert_eq!(again.reused.len(), 6);
+    assert_eq!(again.records, result.records);
+    // A changed row is trained again: the model found no longer matches it.
+    let mut changed = cfg.clone();
+    changed.demo.train.seed ^= 1;
+    let (name, seconds) = train_model(&changed, 3, &out, false).unwrap();
+    assert_eq!(name, "II-3-2");
+    assert!(seconds.is_some());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn array_tasks_train_one_model_each_and_the_run_uses_them() {
+    let cfg = tiny();
+    let out = std::env::temp_dir().join(format!("fitam-ablate-array-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    assert_eq!(model_count(&cfg).unwrap(), 6);
+    for i in [0, 2, 5] {
+        assert!(train_model(&cfg, i, &out, false).unwrap().1.is_some());
+    }
+    assert!(train_model(&cfg, 2, &out, false).unwrap().1.is_none());
+    let err = format!("{:#}", train_model(&cfg, 6, &out, false).unwrap_err());
+    assert!(err.contains("trains 6 models (0 to 5)"), "{err}");
+    let result = run(&cfg, Some(&out), false).unwrap();
+    let mut reused = result.reused.clone();
+    reused.sort();
+    assert_eq!(reused, ["II-1-3min", "II-2-4x25m", "II-6-2"]);
+    assert_eq!(result.train_seconds.len(), 3);
     let _ = std::fs::remove_dir_all(&out);
 }

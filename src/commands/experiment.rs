@@ -552,6 +552,13 @@ pub struct AblateArgs {
     /// Print the configuration (after the overrides) as JSON and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Print how many models the configuration trains and exit (a SLURM array's size).
+    #[arg(long, conflicts_with = "train_model")]
+    pub count_models: bool,
+    /// Train only model I (0-based) into --out/rows/ and exit: one task of a SLURM array. A
+    /// later `ablate` with the same --out and configuration uses the models it finds there.
+    #[arg(long, value_name = "I")]
+    pub train_model: Option<usize>,
     /// Output folder.
     #[arg(long, default_value = "out/ablate")]
     pub out: PathBuf,
@@ -577,15 +584,35 @@ pub fn ablate(args: AblateArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&cfg)?);
         return Ok(());
     }
+    use fitam::experiment::ablate;
+    if args.count_models {
+        println!("{}", ablate::model_count(&cfg)?);
+        return Ok(());
+    }
+    if let Some(i) = args.train_model {
+        let (name, seconds) = ablate::train_model(&cfg, i, &args.out, true)?;
+        match seconds {
+            Some(s) => println!(
+                "model {i} ({name}) trained in {s:.1} s into {}",
+                args.out.display()
+            ),
+            None => println!(
+                "model {i} ({name}) was there already in {}",
+                args.out.display()
+            ),
+        }
+        return Ok(());
+    }
     let t = Instant::now();
-    let result = fitam::experiment::ablate::run(&cfg, Some(&args.out), true)?;
+    let result = ablate::run(&cfg, Some(&args.out), true)?;
     println!("{}", result.table);
     let train: f64 = result.train_seconds.iter().map(|(_, s)| s).sum();
     println!(
-        "done in {:.1} min ({} models trained in {:.1} min); results in {}",
+        "done in {:.1} min ({} models trained in {:.1} min, {} found); results in {}",
         t.elapsed().as_secs_f64() / 60.0,
         result.train_seconds.len(),
         train / 60.0,
+        result.reused.len(),
         args.out.display()
     );
     Ok(())

@@ -442,8 +442,11 @@ pub struct AblateResult {
     pub summaries: Vec<MethodSummary>,
     /// Table II, Markdown: a table per family, then this project beside the paper.
     pub table: String,
-    /// Each trained model's training time, seconds, by its folder name.
+    /// Each model trained by this run, with its time (drive, labels, training), seconds.
     pub train_seconds: Vec<(String, f64)>,
+    /// The models found under `out/rows/` from an earlier run or array task of the same rows,
+    /// and used as they were.
+    pub reused: Vec<String>,
 }
 
 /// The paper's Table II (1,840 trials per row): per family, `(row label, % trials improved,
@@ -515,68 +518,27 @@ pub fn run(cfg: &AblateConfig, out: Option<&Path>, progress: bool) -> Result<Abl
         )?;
     }
 
-    // One world, one scene, one renderer; a drive per distinct length (the shorter ones are
-    // the same seeded drive cut short).
-    let world = generate(&demo.train_world).context("training world")?;
-    let scene = Scene::new(&world)?;
-    let renderer = Renderer::new(panorama)?;
-    let drive = |seconds: Option<f64>| -> Result<DriveLog> {
-        let mut ex = demo.explore.clone();
-        if let Some(s) = seconds {
-            ex.duration_s = s;
-        }
-        if progress {
-            log::info!(
-                "exploring the training world for {:.0} s of drive time…",
-                ex.duration_s
-            );
-        }
-        let exploration = explore(&world, &scene, &renderer, &demo.eval.trial.fitam, &ex)?;
-        Ok(drive_log(&world, exploration, renderer.config().camera))
+    let mut drives = Drives {
+        cfg: demo,
+        panorama,
+        progress,
+        scene: None,
+        logs: Vec::new(),
     };
-    let full = drive(None)?;
-    let mut shorter: Vec<(u64, DriveLog)> = Vec::new();
-    for m in &models {
-        if let Some(s) = m.drive_s
-            && !shorter.iter().any(|(k, _)| *k == s.to_bits())
-        {
-            shorter.push((s.to_bits(), drive(Some(s))?));
-        }
-    }
-    drop(scene);
-
     let mut trained = Vec::with_capacity(models.len());
-    let mut train_seconds = Vec::new();
+    let (mut train_seconds, mut reused) = (Vec::new(), Vec::new());
     for (i, m) in models.iter().enumerate() {
-        let log = match m.drive_s {
-            None => &full,
-            Some(s) => {
-                &shorter
-                    .iter()
-                    .find(|(k, _)| *k == s.to_bits())
-                    .expect("explored above")
-                    .1
-            }
-        };
         if progress {
             log::info!("model {} of {}: {}", i + 1, models.len(), m.name);
         }
-        let t = Instant::now();
-        let dataset = Dataset::build(log, &m.fitam, &demo.dataset)
-            .with_context(|| format!("{}: dataset", m.name))?;
-        let (spec, weights, report) = fitam_learn::train(&dataset, log, &demo.train, false)
-            .with_context(|| format!("{}: training", m.name))?;
-        let mut card = ModelCard::new(spec, &m.fitam, panorama.camera.width);
-        card.training = Some(report);
-        card.intrinsics = log.camera;
-        let model = FarFieldModel::new(card, weights)?;
-        train_seconds.push((m.name.clone(), t.elapsed().as_secs_f64()));
-        if let Some(out) = out {
-            model.save(out.join("rows").join(&m.name).join("model"))?;
+        let (model, seconds) = obtain(cfg, m, &mut drives, out)?;
+        match seconds {
+            Some(s) => train_seconds.push((m.name.clone(), s)),
+            None => reused.push(m.name.clone()),
         }
         trained.push(Arc::new(model));
     }
-    drop((full, shorter));
+    drop(drives);
 
     let mut policies = vec![Policy::NoFarField];
     for r in &rows {
@@ -612,7 +574,147 @@ pub fn run(cfg: &AblateConfig, out: Option<&Path>, progress: bool) -> Result<Abl
         summaries,
         table,
         train_seconds,
+        reused,
     })
+}
+
+/// How many models `cfg` trains (the size of a SLURM array of [`train_model`] tasks).
+pub fn model_count(cfg: &AblateConfig) -> Result<usize> {
+    cfg.validate().context("invalid ablation configuration")?;
+    Ok(cfg.plan()?.0.len())
+}
+
+/// Trains model `index` of `cfg` into `out/rows/` (one task of a SLURM array), or finds it
+/// there already; a later [`run`] with the same `out` uses it. Returns its folder name and
+/// its training time (None: it was there).
+pub fn train_model(
+    cfg: &AblateConfig,
+    index: usize,
+    out: &Path,
+    progress: bool,
+) -> Result<(String, Option<f64>)> {
+    cfg.validate().context("invalid ablation configuration")?;
+    let (models, _) = cfg.plan()?;
+    let m = models.get(index).with_context(|| {
+        format!(
+            "model {index}: this configuration trains {} models (0 to {})",
+            models.len(),
+            models.len().saturating_sub(1)
+        )
+    })?;
+    let mut drives = Drives {
+        cfg: &cfg.demo,
+        panorama: PanoramaConfig::default(),
+        progress,
+        scene: None,
+        logs: Vec::new(),
+    };
+    let (_, seconds) = obtain(cfg, m, &mut drives, Some(out))?;
+    Ok((m.name.clone(), seconds))
+}
+
+/// The training world and the drives made in it so far, made when a model first needs them
+/// (a run whose models are all found explores nothing).
+struct Drives<'a> {
+    cfg: &'a DemoConfig,
+    panorama: PanoramaConfig,
+    progress: bool,
+    scene: Option<(fitam_sim::world::World, Scene, Renderer)>,
+    /// By drive time (`None`: the whole budget).
+    logs: Vec<(Option<u64>, DriveLog)>,
+}
+
+impl Drives<'_> {
+    /// The drive of `seconds` (None: the whole budget); a shorter one is the same seeded drive
+    /// stopped earlier.
+    fn log(&mut self, seconds: Option<f64>) -> Result<&DriveLog> {
+        let key = seconds.map(f64::to_bits);
+        if let Some(i) = self.logs.iter().position(|(k, _)| *k == key) {
+            return Ok(&self.logs[i].1);
+        }
+        if self.scene.is_none() {
+            let world = generate(&self.cfg.train_world).context("training world")?;
+            let scene = Scene::new(&world)?;
+            self.scene = Some((world, scene, Renderer::new(self.panorama)?));
+        }
+        let (world, scene, renderer) = self.scene.as_ref().expect("made above");
+        let mut ex = self.cfg.explore.clone();
+        if let Some(s) = seconds {
+            ex.duration_s = s;
+        }
+        if self.progress {
+            log::info!(
+                "exploring the training world for {:.0} s of drive time…",
+                ex.duration_s
+            );
+        }
+        let exploration = explore(world, scene, renderer, &self.cfg.eval.trial.fitam, &ex)?;
+        let log = drive_log(world, exploration, renderer.config().camera);
+        self.logs.push((key, log));
+        Ok(&self.logs.last().expect("pushed").1)
+    }
+}
+
+/// What a row's model depends on, written beside it as `row.json`: a model is reused only
+/// where this matches whole.
+#[derive(Serialize)]
+struct RowKey<'a> {
+    fitam: &'a FitamConfig,
+    drive_s: f64,
+    train_world: &'a fitam_sim::worldgen::WorldConfig,
+    explore: &'a fitam_sim::explore::ExploreConfig,
+    dataset: &'a fitam_learn::DatasetConfig,
+    train: &'a fitam_runtime::TrainConfig,
+    panorama_width: u32,
+}
+
+/// Model `m`: the one under `out/rows/<name>/` when its `row.json` matches, else trained (and
+/// saved there, `row.json` last, so an interrupted task leaves nothing that looks finished).
+/// The time is None for a model found.
+fn obtain(
+    cfg: &AblateConfig,
+    m: &ModelSpec,
+    drives: &mut Drives<'_>,
+    out: Option<&Path>,
+) -> Result<(FarFieldModel, Option<f64>)> {
+    let demo = &cfg.demo;
+    let panorama = drives.panorama;
+    let key = serde_json::to_value(RowKey {
+        fitam: &m.fitam,
+        drive_s: m.drive_s.unwrap_or(demo.explore.duration_s),
+        train_world: &demo.train_world,
+        explore: &demo.explore,
+        dataset: &demo.dataset,
+        train: &demo.train,
+        panorama_width: panorama.camera.width,
+    })?;
+    let dir = out.map(|o| o.join("rows").join(&m.name));
+    if let Some(dir) = &dir {
+        let stored = std::fs::read(dir.join("row.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+        if stored.as_ref() == Some(&key) {
+            let model = FarFieldModel::load(dir.join("model"))
+                .with_context(|| format!("{}: its row.json matches but its model", m.name))?;
+            return Ok((model, None));
+        }
+    }
+    let t = Instant::now();
+    let log = drives.log(m.drive_s)?;
+    let dataset = Dataset::build(log, &m.fitam, &demo.dataset)
+        .with_context(|| format!("{}: dataset", m.name))?;
+    let (spec, weights, report) = fitam_learn::train(&dataset, log, &demo.train, false)
+        .with_context(|| format!("{}: training", m.name))?;
+    let mut card = ModelCard::new(spec, &m.fitam, panorama.camera.width);
+    card.training = Some(report);
+    card.intrinsics = log.camera;
+    let model = FarFieldModel::new(card, weights)?;
+    let seconds = t.elapsed().as_secs_f64();
+    if let Some(dir) = &dir {
+        model.save(dir.join("model"))?;
+        std::fs::write(dir.join("row.json"), serde_json::to_vec_pretty(&key)?)?;
+    }
+    Ok((model, Some(seconds)))
 }
 
 /// Table II: per family, the evaluation's table of its rows beside No FF, GT FF and Perfect
