@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # CI: a one-node SLURM cluster runs the tiny sharded evaluation ci-eval.json through submit.sh
 # (3 shards, 2 at once, then the merge job); its reports must equal a local unsharded run's
-# byte for byte. Installs Debian's munge and SLURM where missing, then starts munged, slurmctld
+# byte for byte. Then the tiny ablation ci-ablate.json through submit-ablate.sh (a task per
+# model, then the evaluation); its Table II and trials must equal a local run's. Installs Debian's munge and SLURM where missing, then starts munged, slurmctld
 # and slurmd by hand (no systemd, no slurmdbd) in a network namespace of their own whose only
 # interface is the loopback: controller and node on 127.0.0.1, nothing leaves the machine and
 # nothing reaches the daemons from outside. Their key, socket and state live in a fresh
@@ -150,4 +151,25 @@ for f in trials.jsonl trials.csv summary.json table.md scatter.png paths.png; do
 done
 echo "SLURM array $array (3 shards) + merge $merge: reports identical to the unsharded run"
 cat "$work/run/table.md"
+
+# The ablation: an array task per model (3 tiny models, 2 at once), then the evaluation of every
+# row; Table II and the trials must equal a local run's.
+config=deploy/slurm/ci-ablate.json
+submitted=$(FITAM=$fitam FITAM_CPUS=1 timeout "$(left)" deploy/slurm/submit-ablate.sh "$config" 2 "$work/ablate")
+echo "$submitted"
+array=$(sed -E 's/^array ([0-9]+).*/\1/' <<<"$submitted")
+evaluation=$(sed -E 's/.*evaluation ([0-9]+):.*/\1/' <<<"$submitted")
+job_ids=("$array" "$evaluation")
+timeout "$(left)" "$fitam" --log-level warn ablate --config "$config" --out "$work/ablate-local" >/dev/null
+while [ -n "$(timeout 5 squeue -h -j "$array,$evaluation" 2>/dev/null)" ]; do
+  [ "$SECONDS" -lt "$deadline" ] || { echo "the ablation jobs did not finish before the deadline"; timeout 5 squeue || true; exit 1; }
+  sleep 1
+done
+state=$(timeout 5 scontrol show job "$evaluation" | grep -o 'JobState=[A-Z_]*' || true)
+[ "$state" = JobState=COMPLETED ] || { echo "ablation evaluation job $evaluation: ${state:-gone}"; exit 1; }
+grep -q "3 found" "$work/ablate/logs/eval.out" || { echo "the evaluation job trained models itself:"; tail -3 "$work/ablate/logs/eval.out"; exit 1; }
+for f in table-ii.md eval/trials.jsonl; do
+  cmp "$work/ablate-local/$f" "$work/ablate/$f"
+done
+echo "SLURM array $array (3 models) + evaluation $evaluation: Table II identical to the local run"
 ok=1

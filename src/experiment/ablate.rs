@@ -238,8 +238,14 @@ impl AblateConfig {
                 anyhow::bail!("{} ({}) has no rows", f.id(), f.title());
             }
         }
+        // Only the rows of the families run are checked (the others are never read).
+        let runs = |f: Family| self.families.contains(&f);
         let full = self.demo.explore.duration_s;
-        for &t in &self.collection_s {
+        for &t in self
+            .collection_s
+            .iter()
+            .filter(|_| runs(Family::CollectionTime))
+        {
             if !(t.is_finite() && t > 0.0 && t <= full) {
                 anyhow::bail!(
                     "collection_s has {t}: expected a drive time in (0, {full}] s (demo.explore.duration_s)"
@@ -260,13 +266,17 @@ impl AblateConfig {
             let bins = (d - inner) / LONG_RANGE_BIN_M;
             d > inner && (bins - bins.round()).abs() < 1e-4
         };
-        if self.families.contains(&Family::MaxDistance) && !on_edge(self.long_range_m) {
+        if runs(Family::MaxDistance) && !on_edge(self.long_range_m) {
             anyhow::bail!(
                 "long_range_m is {}: expected {inner} m plus a whole number of 25 m bins",
                 self.long_range_m
             );
         }
-        for &d in &self.max_distance_m {
+        for &d in self
+            .max_distance_m
+            .iter()
+            .filter(|_| runs(Family::MaxDistance))
+        {
             if !(on_edge(d) && d <= self.long_range_m) {
                 anyhow::bail!(
                     "max_distance_m has {d}: expected a bin edge of II-2's model ({inner} m plus a multiple of 25 m, at most long_range_m = {})",
@@ -833,6 +843,12 @@ mod tests {
         assert!(bad(&|c| c.families = vec![Family::Classes, Family::Classes]).contains("twice"));
         assert!(bad(&|c| c.heading_bins.clear()).contains("II-4"));
         assert!(bad(&|c| c.range_bins = vec![2, 2]).contains("II-3 lists the row 2 twice"));
+        // The rows of a family not run are not read.
+        let mut c = AblateConfig::default();
+        c.families = vec![Family::Classes];
+        c.collection_s = vec![1e9];
+        c.max_distance_m = vec![110.0];
+        c.validate().unwrap();
     }
 
     #[test]
