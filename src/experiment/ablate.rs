@@ -844,10 +844,12 @@ mod tests {
         assert!(bad(&|c| c.heading_bins.clear()).contains("II-4"));
         assert!(bad(&|c| c.range_bins = vec![2, 2]).contains("II-3 lists the row 2 twice"));
         // The rows of a family not run are not read.
-        let mut c = AblateConfig::default();
-        c.families = vec![Family::Classes];
-        c.collection_s = vec![1e9];
-        c.max_distance_m = vec![110.0];
+        let c = AblateConfig {
+            families: vec![Family::Classes],
+            collection_s: vec![1e9],
+            max_distance_m: vec![110.0],
+            ..AblateConfig::default()
+        };
         c.validate().unwrap();
     }
 
