@@ -129,6 +129,17 @@ pids+=($!)
 await $! '[ "$(timeout 5 sinfo -h -n ci -o %T 2>/dev/null)" = idle ]' "the node becoming idle"
 echo "one-node SLURM up on 127.0.0.1 in its own network namespace (slurmctld :$ctld_port, slurmd :$slurmd_port; $node)"
 
+# Waits until job array $1 and its dependent job $2 have left the queue; $2 must have completed.
+finished() {
+  while [ -n "$(timeout 5 squeue -h -j "$1,$2" 2>/dev/null)" ]; do
+    [ "$SECONDS" -lt "$deadline" ] || { echo "jobs $1, $2 did not finish before the deadline (FITAM_CI_SLURM_TIMEOUT)"; timeout 5 squeue || true; exit 1; }
+    sleep 1
+  done
+  local state
+  state=$(timeout 5 scontrol show job "$2" | grep -o 'JobState=[A-Z_]*' || true)
+  [ "$state" = JobState=COMPLETED ] || { echo "$3 $2: ${state:-gone}"; exit 1; }
+}
+
 # 3 shards, 2 at once, 1 CPU each (the node's 2 CPUs), then the merge.
 config=deploy/slurm/ci-eval.json
 submitted=$(FITAM=$fitam FITAM_CPUS=1 timeout "$(left)" deploy/slurm/submit.sh "$config" 3 2 "$work/run")
@@ -140,12 +151,7 @@ job_ids=("$array" "$merge")
 # The local unsharded run, while the cluster works.
 timeout "$(left)" "$fitam" --log-level warn eval --config "$config" --out "$work/local" >/dev/null
 
-while [ -n "$(timeout 5 squeue -h -j "$array,$merge" 2>/dev/null)" ]; do
-  [ "$SECONDS" -lt "$deadline" ] || { echo "the jobs did not finish before the deadline (FITAM_CI_SLURM_TIMEOUT)"; timeout 5 squeue || true; exit 1; }
-  sleep 1
-done
-state=$(timeout 5 scontrol show job "$merge" | grep -o 'JobState=[A-Z_]*' || true)
-[ "$state" = JobState=COMPLETED ] || { echo "merge job $merge: ${state:-gone}"; exit 1; }
+finished "$array" "$merge" "merge job"
 for f in trials.jsonl trials.csv summary.json table.md scatter.png paths.png; do
   cmp "$work/local/$f" "$work/run/$f"
 done
@@ -161,12 +167,7 @@ array=$(sed -E 's/^array ([0-9]+).*/\1/' <<<"$submitted")
 evaluation=$(sed -E 's/.*evaluation ([0-9]+):.*/\1/' <<<"$submitted")
 job_ids=("$array" "$evaluation")
 timeout "$(left)" "$fitam" --log-level warn ablate --config "$config" --out "$work/ablate-local" >/dev/null
-while [ -n "$(timeout 5 squeue -h -j "$array,$evaluation" 2>/dev/null)" ]; do
-  [ "$SECONDS" -lt "$deadline" ] || { echo "the ablation jobs did not finish before the deadline"; timeout 5 squeue || true; exit 1; }
-  sleep 1
-done
-state=$(timeout 5 scontrol show job "$evaluation" | grep -o 'JobState=[A-Z_]*' || true)
-[ "$state" = JobState=COMPLETED ] || { echo "ablation evaluation job $evaluation: ${state:-gone}"; exit 1; }
+finished "$array" "$evaluation" "ablation evaluation job"
 grep -q "3 found" "$work/ablate/logs/eval.out" || { echo "the evaluation job trained models itself:"; tail -3 "$work/ablate/logs/eval.out"; exit 1; }
 for f in table-ii.md eval/trials.jsonl; do
   cmp "$work/ablate-local/$f" "$work/ablate/$f"
