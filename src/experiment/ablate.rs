@@ -528,13 +528,7 @@ pub fn run(cfg: &AblateConfig, out: Option<&Path>, progress: bool) -> Result<Abl
         )?;
     }
 
-    let mut drives = Drives {
-        cfg: demo,
-        panorama,
-        progress,
-        scene: None,
-        logs: Vec::new(),
-    };
+    let mut drives = Drives::new(demo, panorama, progress);
     let mut trained = Vec::with_capacity(models.len());
     let (mut train_seconds, mut reused) = (Vec::new(), Vec::new());
     for (i, m) in models.iter().enumerate() {
@@ -612,13 +606,7 @@ pub fn train_model(
             models.len().saturating_sub(1)
         )
     })?;
-    let mut drives = Drives {
-        cfg: &cfg.demo,
-        panorama: PanoramaConfig::default(),
-        progress,
-        scene: None,
-        logs: Vec::new(),
-    };
+    let mut drives = Drives::new(&cfg.demo, PanoramaConfig::default(), progress);
     let (_, seconds) = obtain(cfg, m, &mut drives, Some(out))?;
     Ok((m.name.clone(), seconds))
 }
@@ -634,7 +622,18 @@ struct Drives<'a> {
     logs: Vec<(Option<u64>, DriveLog)>,
 }
 
-impl Drives<'_> {
+impl<'a> Drives<'a> {
+    /// Nothing made yet.
+    fn new(cfg: &'a DemoConfig, panorama: PanoramaConfig, progress: bool) -> Self {
+        Self {
+            cfg,
+            panorama,
+            progress,
+            scene: None,
+            logs: Vec::new(),
+        }
+    }
+
     /// The drive of `seconds` (None: the whole budget); a shorter one is the same seeded drive
     /// stopped earlier.
     fn log(&mut self, seconds: Option<f64>) -> Result<&DriveLog> {
